@@ -1,0 +1,338 @@
+"""``silog convert wod``: a split's shards -> one MCAP log per sequence.
+
+Two passes: :func:`catalog_split` finds every sequence's records, then each sequence is read by
+offset and written by one worker process. Logs appear under their final names only when complete,
+so ``resume`` can trust that a log that exists is finished.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from converters.wod.catalog import RecordLocation, SplitCatalog, catalog_split, find_shards
+from converters.wod.codec import FrameDecodeError, decode_frame
+from converters.wod.frame import CameraName
+from converters.wod.issues import InputIssue, IssueKind, StrictModeError, count_by_kind
+from converters.wod.splits import split_of_shard
+from converters.wod.tfrecord import TFRecordError, read_payload
+from converters.wod.to_mcap import SequenceLogBuilder
+from silog import __version__
+from silog.log_reader import is_complete_mcap
+from silog.log_writer import LogWriter
+
+SCENARIO_CLUSTERS_FILE = "val_sequence_name_to_scenario_cluster.json"
+SUBMISSION_FRAMES_FILE = "test_sequence_frames_for_submission.json"
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    out_dir: Path
+    cameras: tuple[CameraName, ...] = tuple(CameraName)[1:]
+    workers: int = 1
+    resume: bool = False
+    strict: bool = False
+    compression: str = "lz4"
+    split: str | None = None  # inferred from shard names when None
+    scenario_clusters: Path | None = None
+    submission_frames: Path | None = None
+
+
+@dataclass(frozen=True)
+class SequenceResult:
+    sequence_id: str
+    path: Path | None  # None when no frame could be written
+    frames: int
+    images: int
+    bytes_read: int
+    issues: list[InputIssue]
+
+
+@dataclass
+class ConvertReport:
+    shards: int = 0
+    input_bytes: int = 0
+    sequences_written: int = 0
+    sequences_skipped: int = 0  # already converted (--resume)
+    sequences_failed: int = 0
+    frames: int = 0
+    images: int = 0
+    output_bytes: int = 0
+    seconds: float = 0.0
+    logs: list[str] = field(default_factory=list)
+    issues: list[InputIssue] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "shards": self.shards,
+            "input_bytes": self.input_bytes,
+            "sequences_written": self.sequences_written,
+            "sequences_skipped": self.sequences_skipped,
+            "sequences_failed": self.sequences_failed,
+            "frames": self.frames,
+            "images": self.images,
+            "output_bytes": self.output_bytes,
+            "seconds": round(self.seconds, 3),
+            "logs": self.logs,
+            "issue_counts": count_by_kind(self.issues),
+            "issues": [i.to_json() for i in self.issues],
+        }
+
+
+class ConvertProgress:
+    """Callbacks the CLI turns into progress bars; all run in the main process."""
+
+    def catalog_started(self, shards: int, total_bytes: int) -> None: ...
+    def shard_cataloged(self, shard: Path, records: int) -> None: ...
+    def conversion_started(self, frames: int, total_bytes: int, skipped_frames: int) -> None: ...
+    def frames_done(self, frames: int, payload_bytes: int) -> None: ...
+
+
+def log_path(out_dir: Path, sequence_id: str) -> Path:
+    return out_dir / f"{sequence_id}.mcap"
+
+
+def convert_wod(
+    sources: list[Path], options: ConvertOptions, progress: ConvertProgress | None = None
+) -> ConvertReport:
+    """Convert every sequence found in ``sources`` (shard files or directories)."""
+    progress = progress or ConvertProgress()
+    started = time.monotonic()
+    shards = find_shards(sources)
+    if not shards:
+        raise FileNotFoundError(f"no *.tfrecord* shards in {', '.join(map(str, sources))}")
+    split = options.split or _common_split(shards)
+    side = _side_metadata(shards, options)
+    options.out_dir.mkdir(parents=True, exist_ok=True)
+    _remove_partials(options.out_dir)
+
+    report = ConvertReport(shards=len(shards))
+    progress.catalog_started(len(shards), sum(p.stat().st_size for p in shards))
+    catalog = catalog_split(shards, strict=options.strict, on_shard_done=progress.shard_cataloged)
+    report.input_bytes = catalog.total_bytes
+    report.issues.extend(catalog.issues)
+
+    todo: list[str] = []
+    skipped_frames = 0
+    for sequence_id, records in catalog.sequences.items():
+        target = log_path(options.out_dir, sequence_id)
+        if options.resume and is_complete_mcap(target):
+            report.sequences_skipped += 1
+            report.logs.append(str(target))
+            skipped_frames += len(records)
+        else:
+            todo.append(sequence_id)
+    progress.conversion_started(
+        sum(len(catalog.sequences[s]) for s in todo),
+        sum(catalog.sequence_bytes(s) for s in todo),
+        skipped_frames,
+    )
+
+    jobs = [
+        _SequenceJob(
+            sequence_id=s,
+            records=catalog.sequences[s],
+            shards=catalog.shards,
+            options=options,
+            metadata=_log_metadata(s, split, catalog, side),
+        )
+        for s in todo
+    ]
+    for result in _run_jobs(jobs, options.workers, progress):
+        report.issues.extend(result.issues)
+        report.frames += result.frames
+        report.images += result.images
+        if result.path is None:
+            report.sequences_failed += 1
+        else:
+            report.sequences_written += 1
+            report.logs.append(str(result.path))
+            report.output_bytes += result.path.stat().st_size
+    report.logs.sort()
+    report.seconds = time.monotonic() - started
+    return report
+
+
+@dataclass(frozen=True)
+class _SequenceJob:
+    sequence_id: str
+    records: list[RecordLocation]
+    shards: list[Path]
+    options: ConvertOptions
+    metadata: dict[str, dict[str, str]]
+
+
+_progress_queue: Any = None
+
+
+def _init_worker(queue: Any) -> None:
+    global _progress_queue
+    _progress_queue = queue
+
+
+def _run_jobs(
+    jobs: list[_SequenceJob], workers: int, progress: ConvertProgress
+) -> list[SequenceResult]:
+    if workers <= 1 or len(jobs) <= 1:
+        return [convert_sequence(job, progress.frames_done) for job in jobs]
+    context = multiprocessing.get_context("spawn")
+    queue = context.Queue()
+    results: list[SequenceResult] = []
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(queue,)
+    ) as pool:
+        pending = {pool.submit(_convert_in_worker, job) for job in jobs}
+        while pending:
+            _drain(queue, progress)
+            done = {f for f in pending if f.done()}
+            for future in done:
+                results.append(future.result())
+            pending -= done
+            if pending:
+                time.sleep(0.05)
+        _drain(queue, progress)
+    return results
+
+
+def _drain(queue: Any, progress: ConvertProgress) -> None:
+    while not queue.empty():
+        frames, payload_bytes = queue.get_nowait()
+        progress.frames_done(frames, payload_bytes)
+
+
+def _convert_in_worker(job: _SequenceJob) -> SequenceResult:
+    return convert_sequence(job, lambda frames, size: _progress_queue.put((frames, size)))
+
+
+def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) -> SequenceResult:
+    """Read one sequence's records by offset and write its log."""
+    issues: list[InputIssue] = []
+
+    def report(issue: InputIssue) -> None:
+        if job.options.strict:
+            raise StrictModeError(issue)
+        issues.append(issue)
+
+    target = log_path(job.options.out_dir, job.sequence_id)
+    bytes_read = 0
+    streams: dict[int, Any] = {}
+    try:
+        with LogWriter(target, compression=job.options.compression) as log:
+            builder = SequenceLogBuilder(log, job.options.cameras, report)
+            for record in job.records:
+                shard = job.shards[record.shard]
+                stream = streams.get(record.shard)
+                if stream is None:
+                    stream = streams[record.shard] = open(shard, "rb")  # noqa: SIM115
+                bytes_read += record.length
+                try:
+                    frame = decode_frame(read_payload(stream, shard, record.header))
+                except TFRecordError as exc:
+                    report(InputIssue(IssueKind.CORRUPT_DATA, str(shard), exc.reason,
+                                      record.offset, f"{job.sequence_id}-{record.index:03d}"))
+                    continue
+                except FrameDecodeError as exc:
+                    report(InputIssue(IssueKind.NOT_A_FRAME, str(shard), str(exc), record.offset))
+                    continue
+                builder.add_frame(frame, str(shard), record.offset)
+                on_frame(1, record.length)
+            if builder.frames == 0:
+                raise _NothingToWrite
+            for name, data in _final_metadata(job, builder).items():
+                log.add_metadata(name, data)
+    except _NothingToWrite:
+        return SequenceResult(job.sequence_id, None, 0, 0, bytes_read, issues)
+    finally:
+        for stream in streams.values():
+            stream.close()
+    return SequenceResult(job.sequence_id, target, builder.frames, builder.images, bytes_read,
+                          issues)
+
+
+class _NothingToWrite(Exception):
+    pass
+
+
+def _final_metadata(job: _SequenceJob, builder: SequenceLogBuilder) -> dict[str, dict[str, str]]:
+    metadata = {name: dict(values) for name, values in job.metadata.items()}
+    metadata["silog"].update(
+        frame_count=str(builder.frames),
+        first_frame_index=str(builder.first_index),
+        last_frame_index=str(builder.last_index),
+        rated_frames=str(builder.rated_frames),
+        odometry_breaks=str(builder.odometry.breaks),
+        cameras=",".join(c.slug for c in sorted(job.options.cameras)),
+    )
+    return metadata
+
+
+def _log_metadata(
+    sequence_id: str, split: str, catalog: SplitCatalog, side: dict[str, dict[str, Any]]
+) -> dict[str, dict[str, str]]:
+    source_shards = sorted({catalog.shards[r.shard].name for r in catalog.sequences[sequence_id]})
+    wod = {"sequence_id": sequence_id, "split": split}
+    cluster = side.get("scenario_clusters", {}).get(sequence_id)
+    if cluster is not None:
+        wod["scenario_cluster"] = str(cluster.get("scenario_cluster", ""))
+    submission_index = side.get("submission_frames", {}).get(sequence_id)
+    if submission_index is not None:
+        wod["submission_frame_index"] = str(int(submission_index))
+        wod["submission_frame_name"] = f"{sequence_id}-{int(submission_index):03d}"
+    return {
+        "silog": {
+            "silog_version": __version__,
+            "log_format": "silog/1",
+            "converter": "converters.wod",
+            "sequence_id": sequence_id,
+            "source_shards": json.dumps(source_shards),
+        },
+        "wod": wod,
+    }
+
+
+def _common_split(shards: list[Path]) -> str:
+    splits = {split_of_shard(p.name) for p in shards}
+    if len(splits) != 1:
+        raise ValueError(
+            f"shards of several splits given ({', '.join(sorted(map(str, splits)))}); "
+            "convert one split at a time or pass --split"
+        )
+    return splits.pop()
+
+
+def _side_metadata(shards: list[Path], options: ConvertOptions) -> dict[str, dict[str, Any]]:
+    """Side files given explicitly, else found beside the shards."""
+    found: dict[str, dict[str, Any]] = {}
+    folders = sorted({p.parent for p in shards})
+    for key, explicit, file_name in (
+        ("scenario_clusters", options.scenario_clusters, SCENARIO_CLUSTERS_FILE),
+        ("submission_frames", options.submission_frames, SUBMISSION_FRAMES_FILE),
+    ):
+        candidates = [explicit] if explicit else [d / file_name for d in folders]
+        for candidate in candidates:
+            if candidate is not None and (explicit or candidate.is_file()):
+                found[key] = _read_json_object(candidate)
+                break
+    return found
+
+
+def _read_json_object(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read side file {path}: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"side file {path} is not a JSON object keyed by sequence id")
+    return data
+
+
+def _remove_partials(out_dir: Path) -> None:
+    """Partial logs of an earlier, killed run: they are redone from scratch."""
+    for leftover in out_dir.glob(".*.mcap.partial"):
+        leftover.unlink(missing_ok=True)

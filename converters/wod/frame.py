@@ -1,0 +1,170 @@
+"""Plain typed records for one WOD-E2E frame (the decoded subset of ``E2EDFrame``).
+
+These are what the reader yields and what the synthetic generator builds; the wire format lives
+in :mod:`converters.wod.codec`. Trajectory arrays are float32, as on the wire, so a round trip is
+bit-exact.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+FRAME_RATE_HZ = 10.0
+STATE_RATE_HZ = 4.0
+PAST_STEPS = 16
+FUTURE_STEPS = 20
+
+
+class CameraName(enum.IntEnum):
+    UNKNOWN = 0
+    FRONT = 1
+    FRONT_LEFT = 2
+    FRONT_RIGHT = 3
+    SIDE_LEFT = 4
+    SIDE_RIGHT = 5
+    REAR_LEFT = 6
+    REAR = 7
+    REAR_RIGHT = 8
+
+    @property
+    def slug(self) -> str:
+        """Lower-case name used in topics and frame ids (``front_left``)."""
+        return self.name.lower()
+
+
+class RouteIntent(enum.IntEnum):
+    """``EgoIntent.Intent``: the high-level routing command."""
+
+    UNKNOWN = 0
+    GO_STRAIGHT = 1
+    GO_LEFT = 2
+    GO_RIGHT = 3
+
+
+def _f32(values: object) -> np.ndarray:
+    return np.asarray(values, dtype=np.float32).reshape(-1)
+
+
+@dataclass
+class TrajectoryStates:
+    """``EgoTrajectoryStates``: parallel float32 arrays; absent fields are empty arrays."""
+
+    pos_x: np.ndarray = field(default_factory=lambda: _f32([]))
+    pos_y: np.ndarray = field(default_factory=lambda: _f32([]))
+    pos_z: np.ndarray = field(default_factory=lambda: _f32([]))
+    vel_x: np.ndarray = field(default_factory=lambda: _f32([]))
+    vel_y: np.ndarray = field(default_factory=lambda: _f32([]))
+    accel_x: np.ndarray = field(default_factory=lambda: _f32([]))
+    accel_y: np.ndarray = field(default_factory=lambda: _f32([]))
+    preference_score: float | None = None
+
+    ARRAY_FIELDS = ("pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "accel_x", "accel_y")
+
+    def __post_init__(self) -> None:
+        for name in self.ARRAY_FIELDS:
+            setattr(self, name, _f32(getattr(self, name)))
+
+    def __len__(self) -> int:
+        return len(self.pos_x)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, TrajectoryStates):
+            return NotImplemented
+        same_arrays = all(
+            np.array_equal(getattr(self, n), getattr(other, n)) for n in self.ARRAY_FIELDS
+        )
+        return same_arrays and self.preference_score == other.preference_score
+
+
+@dataclass(eq=False)
+class CameraCalibration:
+    """Intrinsics ``[f_u, f_v, c_u, c_v, k1, k2, p1, p2, k3]`` at the stored image size and the
+    4x4 camera-to-vehicle extrinsic in Waymo's camera axes (x forward, y left, z up)."""
+
+    name: CameraName
+    intrinsic: np.ndarray
+    extrinsic: np.ndarray
+    width: int
+    height: int
+    rolling_shutter_direction: int = 0
+
+    def __post_init__(self) -> None:
+        self.name = CameraName(self.name)
+        self.intrinsic = np.asarray(self.intrinsic, dtype=np.float64).reshape(9)
+        self.extrinsic = np.asarray(self.extrinsic, dtype=np.float64).reshape(4, 4)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, CameraCalibration):
+            return NotImplemented
+        return (
+            self.name == other.name
+            and np.array_equal(self.intrinsic, other.intrinsic)
+            and np.array_equal(self.extrinsic, other.extrinsic)
+            and (self.width, self.height, self.rolling_shutter_direction)
+            == (other.width, other.height, other.rolling_shutter_direction)
+        )
+
+
+@dataclass
+class CameraImage:
+    name: CameraName
+    jpeg: bytes
+
+    def __post_init__(self) -> None:
+        self.name = CameraName(self.name)
+
+
+@dataclass
+class WodFrame:
+    """One ``E2EDFrame``. ``name`` is ``<sequence id>-<frame index>``."""
+
+    name: str
+    images: list[CameraImage]
+    calibrations: list[CameraCalibration]
+    past: TrajectoryStates
+    future: TrajectoryStates
+    intent: RouteIntent = RouteIntent.UNKNOWN
+    preference_trajectories: list[TrajectoryStates] = field(default_factory=list)
+    timestamp_micros: int = 0
+
+    @property
+    def sequence_id(self) -> str:
+        return split_frame_name(self.name)[0]
+
+    @property
+    def index(self) -> int:
+        return split_frame_name(self.name)[1]
+
+    def calibration_for(self, camera: CameraName) -> CameraCalibration | None:
+        """Calibration matched by camera name (never by list position)."""
+        for calibration in self.calibrations:
+            if calibration.name == camera:
+                return calibration
+        return None
+
+    @property
+    def rated_trajectories(self) -> list[TrajectoryStates]:
+        """Rater trajectories with a valid score; the -1 placeholders are left out."""
+        return [
+            t
+            for t in self.preference_trajectories
+            if t.preference_score is not None and t.preference_score >= 0
+        ]
+
+
+def split_frame_name(name: str) -> tuple[str, int]:
+    """``"<id>-<index>"`` -> ``(id, index)``, split at the last dash.
+
+    Raises ValueError when there is no dash or the suffix is not an integer.
+    """
+    sequence_id, dash, suffix = name.rpartition("-")
+    if not dash or not sequence_id or not suffix.isdigit():
+        raise ValueError(f"frame name {name!r} is not '<sequence id>-<frame index>'")
+    return sequence_id, int(suffix)
+
+
+def frame_name(sequence_id: str, index: int) -> str:
+    return f"{sequence_id}-{index:03d}"

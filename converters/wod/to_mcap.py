@@ -1,0 +1,251 @@
+"""One WOD-E2E frame -> the messages of a silog log (topics in :mod:`silog.topics`).
+
+Log time is the frame index at 10 Hz (WOD-E2E zeroes every timestamp field), so a frame's time
+also names it. JPEG bytes are forwarded untouched; calibrations are matched to images by camera
+name; extrinsics go on /tf_static in the ROS optical-frame convention.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from converters.wod.frame import (
+    FRAME_RATE_HZ,
+    STATE_RATE_HZ,
+    CameraCalibration,
+    CameraName,
+    TrajectoryStates,
+    WodFrame,
+)
+from converters.wod.issues import InputIssue, IssueKind
+from converters.wod.odometry import OdometryIntegrator
+from silog import ros_builders as ros
+from silog import topics
+from silog.log_writer import LogWriter
+from silog.messages import message_class
+
+FRAME_PERIOD_NS = int(1e9 / FRAME_RATE_HZ)
+STATE_STEP_NS = int(1e9 / STATE_RATE_HZ)
+
+# Columns are the ROS optical axes (x right, y down, z forward) in Waymo camera axes
+# (x forward, y left, z up): T_vehicle_optical = T_vehicle_camera @ OPTICAL_IN_WAYMO_CAMERA.
+OPTICAL_IN_WAYMO_CAMERA = np.array(
+    [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
+
+# A passenger car around the rear-axle origin, for viewers' 3D panels.
+EGO_BOX_CENTER = (1.4, 0.0, 0.8)
+EGO_BOX_SIZE = (4.8, 2.0, 1.6)
+
+
+def frame_time_ns(index: int) -> int:
+    return index * FRAME_PERIOD_NS
+
+
+def optical_extrinsic(calibration: CameraCalibration) -> np.ndarray:
+    return calibration.extrinsic @ OPTICAL_IN_WAYMO_CAMERA
+
+
+class SequenceLogBuilder:
+    """Writes the frames of one sequence, in index order, into a :class:`LogWriter`."""
+
+    def __init__(
+        self,
+        log: LogWriter,
+        cameras: Sequence[CameraName],
+        report: Callable[[InputIssue], None],
+    ) -> None:
+        self.log = log
+        self.cameras = frozenset(cameras)
+        self.report = report
+        self.odometry = OdometryIntegrator()
+        self._static_extrinsics: dict[CameraName, np.ndarray] = {}
+        self.frames = 0
+        self.images = 0
+        self.rated_frames = 0
+        self.first_index: int | None = None
+        self.last_index: int | None = None
+
+    def add_frame(self, frame: WodFrame, source: str, offset: int) -> None:
+        index = frame.index
+        t = frame_time_ns(index)
+        self.first_index = index if self.first_index is None else self.first_index
+        self.last_index = index
+        self._write_cameras(frame, t, source, offset)
+        self._write_ego(frame, t)
+        self.frames += 1
+
+    def _write_cameras(self, frame: WodFrame, t: int, source: str, offset: int) -> None:
+        changed: list[CameraCalibration] = []
+        for image in frame.images:
+            if image.name not in self.cameras:
+                continue
+            calibration = frame.calibration_for(image.name)
+            if calibration is None:
+                self.report(
+                    InputIssue(
+                        IssueKind.IMAGE_WITHOUT_CALIBRATION,
+                        source,
+                        f"camera {image.name.name} has an image but no calibration; image skipped",
+                        offset,
+                        frame.name,
+                    )
+                )
+                continue
+            previous = self._static_extrinsics.get(image.name)
+            if previous is None or not np.array_equal(previous, calibration.extrinsic):
+                self._static_extrinsics[image.name] = calibration.extrinsic
+                changed.append(calibration)
+            slug = image.name.slug
+            frame_id = topics.camera_frame(slug)
+            self.log.write(
+                topics.camera_image_topic(slug),
+                topics.IMAGE_TYPE,
+                t,
+                message_class(topics.IMAGE_TYPE)(
+                    header=ros.header(t, frame_id),
+                    format="jpeg",
+                    data=np.frombuffer(image.jpeg, dtype=np.uint8),
+                ),
+            )
+            self.log.write(
+                topics.camera_info_topic(slug), topics.CAMERA_INFO_TYPE, t,
+                camera_info(calibration, t, frame_id),
+            )
+            self.images += 1
+        if changed:
+            # Re-sent whole so a reader that keeps only the latest /tf_static still has every camera.
+            all_cameras = [
+                _static_camera_transform(name, extrinsic, t)
+                for name, extrinsic in sorted(self._static_extrinsics.items())
+            ]
+            self.log.write(topics.TF_STATIC, topics.TYPES[topics.TF_STATIC], t,
+                           ros.tf_message(all_cameras))
+
+    def _write_ego(self, frame: WodFrame, t: int) -> None:
+        pose = self.odometry.update(frame.index, frame.past)
+        self.log.write(
+            topics.TF, topics.TYPES[topics.TF], t,
+            ros.tf_message([
+                ros.transform_stamped(t, topics.ODOM_FRAME, topics.BASE_FRAME, (pose.x, pose.y, 0.0),
+                                      ros.quaternion_from_yaw(pose.yaw))
+            ]),
+        )
+        self.log.write(topics.EGO_STATE, topics.TYPES[topics.EGO_STATE], t, ego_state(frame, t))
+        route = message_class(topics.TYPES[topics.WOD_ROUTE])
+        self.log.write(
+            topics.WOD_ROUTE, topics.TYPES[topics.WOD_ROUTE], t,
+            route(header=ros.header(t, topics.BASE_FRAME), command=int(frame.intent),
+                  name=frame.intent.name),
+        )
+        if len(frame.future):
+            self.log.write(
+                topics.EGO_FUTURE, topics.TYPES[topics.EGO_FUTURE], t,
+                ego_trajectory(frame.future, t, time_offset=1.0 / STATE_RATE_HZ),
+            )
+            self.log.write(
+                topics.EGO_FUTURE_PATH, topics.TYPES[topics.EGO_FUTURE_PATH], t,
+                ros.path(t, topics.BASE_FRAME, frame.future.pos_x, frame.future.pos_y,
+                         frame.future.pos_z, STATE_STEP_NS),
+            )
+        rated = frame.rated_trajectories
+        if rated:
+            self.log.write(topics.WOD_RATED, topics.TYPES[topics.WOD_RATED], t,
+                           rated_trajectories(rated, t))
+            self.rated_frames += 1
+        self.log.write(topics.EGO_MARKER, topics.TYPES[topics.EGO_MARKER], t, ego_marker(t))
+
+
+def camera_info(calibration: CameraCalibration, t: int, frame_id: str) -> object:
+    f_u, f_v, c_u, c_v, k1, k2, p1, p2, k3 = calibration.intrinsic.tolist()
+    return message_class(topics.CAMERA_INFO_TYPE)(
+        header=ros.header(t, frame_id),
+        height=calibration.height,
+        width=calibration.width,
+        distortion_model="plumb_bob",
+        d=np.array([k1, k2, p1, p2, k3], dtype=np.float64),
+        k=np.array([f_u, 0.0, c_u, 0.0, f_v, c_v, 0.0, 0.0, 1.0]),
+        r=np.eye(3).reshape(9),
+        p=np.array([f_u, 0.0, c_u, 0.0, 0.0, f_v, c_v, 0.0, 0.0, 0.0, 1.0, 0.0]),
+        binning_x=0,
+        binning_y=0,
+        roi=message_class("sensor_msgs/msg/RegionOfInterest")(
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        ),
+    )
+
+
+def _static_camera_transform(name: CameraName, extrinsic: np.ndarray, t: int) -> object:
+    optical = extrinsic @ OPTICAL_IN_WAYMO_CAMERA
+    return ros.transform_stamped(
+        t, topics.BASE_FRAME, topics.camera_frame(name.slug),
+        tuple(float(v) for v in optical[:3, 3]), ros.quaternion_from_matrix(optical[:3, :3]),
+    )
+
+
+def ego_trajectory(states: TrajectoryStates, t: int, *, time_offset: float) -> object:
+    return message_class("silog_msgs/msg/EgoTrajectory")(
+        header=ros.header(t, topics.BASE_FRAME),
+        time_step=1.0 / STATE_RATE_HZ,
+        time_offset=time_offset,
+        **{name: getattr(states, name) for name in TrajectoryStates.ARRAY_FIELDS},
+    )
+
+
+def ego_state(frame: WodFrame, t: int) -> object:
+    past = frame.past
+    speed = float(math.hypot(past.vel_x[-1], past.vel_y[-1])) if len(past.vel_x) else 0.0
+    accel = float(past.accel_x[-1]) if len(past.accel_x) else 0.0
+    return message_class(topics.TYPES[topics.EGO_STATE])(
+        header=ros.header(t, topics.BASE_FRAME),
+        frame_name=frame.name,
+        frame_index=frame.index,
+        speed=speed,
+        accel=accel,
+        yaw_rate=_yaw_rate(past),
+        past=ego_trajectory(past, t, time_offset=-(len(past) - 1) / STATE_RATE_HZ),
+    )
+
+
+def _yaw_rate(past: TrajectoryStates) -> float:
+    if len(past) < 3:
+        return 0.0
+    dx, dy = np.diff(past.pos_x[-3:].astype(np.float64)), np.diff(past.pos_y[-3:].astype(np.float64))
+    if np.hypot(dx, dy).min() < 0.05:  # standing (almost) still: heading is unobservable
+        return 0.0
+    turn = math.atan2(math.sin(math.atan2(dy[1], dx[1]) - math.atan2(dy[0], dx[0])),
+                      math.cos(math.atan2(dy[1], dx[1]) - math.atan2(dy[0], dx[0])))
+    return turn * STATE_RATE_HZ
+
+
+def rated_trajectories(rated: list[TrajectoryStates], t: int) -> object:
+    rated_type = message_class("silog_msgs/msg/RatedTrajectory")
+    return message_class(topics.TYPES[topics.WOD_RATED])(
+        header=ros.header(t, topics.BASE_FRAME),
+        trajectories=[
+            rated_type(score=float(r.preference_score), time_step=1.0 / STATE_RATE_HZ,
+                       pos_x=r.pos_x, pos_y=r.pos_y, pos_z=r.pos_z)
+            for r in rated
+        ],
+    )
+
+
+def ego_marker(t: int) -> object:
+    marker = message_class(topics.TYPES[topics.EGO_MARKER])
+    color = message_class("std_msgs/msg/ColorRGBA")
+    return marker(
+        header=ros.header(t, topics.BASE_FRAME), ns="ego", id=0, type=marker.CUBE,
+        action=marker.ADD, pose=ros.pose(*EGO_BOX_CENTER, 0.0), scale=ros.vector3(*EGO_BOX_SIZE),
+        color=color(r=0.1, g=0.45, b=0.9, a=0.8),
+        lifetime=message_class("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
+        frame_locked=True, points=[], colors=[], texture_resource="",
+        texture=message_class("sensor_msgs/msg/CompressedImage")(
+            header=ros.header(0, ""), format="", data=np.zeros(0, dtype=np.uint8)
+        ),
+        uv_coordinates=[], text="", mesh_resource="", mesh_file=message_class(
+            "visualization_msgs/msg/MeshFile")(filename="", data=np.zeros(0, dtype=np.uint8)),
+        mesh_use_embedded_materials=False,
+    )

@@ -1,0 +1,3 @@
+"""silog: WOD-E2E logs, SI annotations, index, planner, replay and diffs."""
+
+__version__ = "0.1.0"

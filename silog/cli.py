@@ -1,0 +1,281 @@
+"""The ``silog`` command line. Exit codes: 0 success, 1 failure, 2 usage error,
+3 finished but some input records were skipped (details in the report)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+from silog import __version__
+
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_SKIPPED_INPUT = 0, 1, 2, 3
+
+# Off a terminal rich would wrap at 80 columns; logs and pipes get wide lines instead.
+err = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
+out = Console(width=None if sys.stdout.isatty() else 160)
+
+
+def _fail(message: str, code: int = EXIT_FAILURE) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False)
+    sys.exit(code)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="silog")
+def main() -> None:
+    """silog: WOD-E2E driving logs as MCAP, with SI annotations, index, planner and replay."""
+
+
+# ---------------------------------------------------------------------------------------- synth
+@main.group()
+def synth() -> None:
+    """Generate synthetic datasets (no licence or download needed)."""
+
+
+def _parse_size(_ctx: click.Context, _param: click.Parameter, value: str | None) -> Any:
+    if value is None:
+        return None
+    try:
+        width, height = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter("expected WxH, e.g. 972x1079") from None
+    return (width, height)
+
+
+@synth.command("wod")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Directory for the shards, side files and ground truth.")
+@click.option("--split", type=click.Choice(["training", "val", "test"]), default="val",
+              show_default=True)
+@click.option("--sequences", type=click.IntRange(min=1), default=4, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--shards", type=click.IntRange(min=1), default=2, show_default=True)
+@click.option("--frames", "frames_per_sequence", type=click.IntRange(min=1), default=None,
+              help="Frames per sequence at 10 Hz (default: a short sequence).")
+@click.option("--image-size", callback=_parse_size, default=None,
+              help="FRONT camera size WxH; 972x1079 is the real size.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+def synth_wod(out_dir: Path, split: str, sequences: int, seed: int, shards: int,
+              frames_per_sequence: int | None, image_size: tuple[int, int] | None,
+              as_json: bool) -> None:
+    """Write WOD-E2E shards of procedural driving scenes, in the exact released format."""
+    from silog.synth import SynthConfig, generate_wod_split
+
+    overrides: dict[str, Any] = {}
+    if frames_per_sequence is not None:
+        overrides["frames_per_sequence"] = frames_per_sequence
+    if image_size is not None:
+        overrides["image_size"] = image_size
+    try:
+        config = SynthConfig(out_dir=out_dir, split=split, sequences=sequences, seed=seed,
+                             shards=shards, **overrides)
+    except ValueError as exc:
+        _fail(str(exc), EXIT_USAGE)
+    with _progress() as bar:
+        task = bar.add_task("synth frames", total=None, rate="")
+
+        def on_progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        try:
+            summary = generate_wod_split(config, progress=on_progress)
+        except ValueError as exc:
+            _fail(str(exc), EXIT_USAGE)
+    result = {
+        "shards": [str(p) for p in summary.shard_paths],
+        "ground_truth": str(summary.ground_truth_path),
+        "side_files": [str(p) for p in summary.side_files],
+        "sequences": len(summary.sequence_ids),
+        "frames": summary.frame_count,
+        "intent_counts": summary.intent_counts,
+    }
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    else:
+        err.print(f"wrote {len(summary.shard_paths)} shards, {summary.frame_count} frames of "
+                  f"{len(summary.sequence_ids)} sequences to {out_dir}")
+
+
+# -------------------------------------------------------------------------------------- convert
+@main.group()
+def convert() -> None:
+    """Convert datasets into silog MCAP logs."""
+
+
+def _parse_cameras(_ctx: click.Context, _param: click.Parameter, values: tuple[str, ...]) -> Any:
+    from converters.wod.frame import CameraName
+
+    if not values:
+        return tuple(CameraName)[1:]
+    names = [n.strip().lower() for v in values for n in v.split(",") if n.strip()]
+    known = {c.slug: c for c in CameraName if c is not CameraName.UNKNOWN}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise click.BadParameter(f"unknown camera {unknown[0]!r}; choose from {', '.join(known)}")
+    return tuple(known[n] for n in dict.fromkeys(names))
+
+
+@convert.command("wod")
+@click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Directory for the logs (one <sequence id>.mcap per sequence).")
+@click.option("--cameras", multiple=True, callback=_parse_cameras,
+              help="Cameras to keep, comma-separated (default: all 8).")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Sequences converted in parallel.")
+@click.option("--resume", is_flag=True, help="Skip sequences whose log is already complete.")
+@click.option("--strict", is_flag=True, help="Fail on the first bad record instead of skipping.")
+@click.option("--compression", type=click.Choice(["none", "lz4", "zstd"]), default="lz4",
+              show_default=True, help="MCAP chunk compression.")
+@click.option("--split", type=click.Choice(["training", "val", "test"]), default=None,
+              help="Split name (default: from the shard file names).")
+@click.option("--scenario-clusters", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="val_sequence_name_to_scenario_cluster.json (default: found beside the shards).")
+@click.option("--submission-frames", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="test_sequence_frames_for_submission.json (default: found beside the shards).")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+def convert_wod_command(sources: tuple[Path, ...], out_dir: Path, cameras: tuple[Any, ...],
+                        workers: int, resume: bool, strict: bool, compression: str,
+                        split: str | None, scenario_clusters: Path | None,
+                        submission_frames: Path | None, as_json: bool) -> None:
+    """Convert WOD-E2E TFRecord shards (files or directories) into one MCAP log per sequence."""
+    from converters.wod.convert import ConvertOptions, convert_wod
+    from converters.wod.issues import StrictModeError
+
+    options = ConvertOptions(out_dir=out_dir, cameras=cameras, workers=workers, resume=resume,
+                             strict=strict, compression=compression, split=split,
+                             scenario_clusters=scenario_clusters,
+                             submission_frames=submission_frames)
+    with _progress() as bar:
+        try:
+            report = convert_wod(list(sources), options, _ConvertBars(bar))
+        except StrictModeError as exc:
+            _fail(f"--strict: {exc}")
+        except (FileNotFoundError, ValueError) as exc:
+            _fail(str(exc))
+    if as_json:
+        click.echo(json.dumps(report.to_json(), indent=2))
+    else:
+        _print_convert_report(report)
+    if report.sequences_written + report.sequences_skipped == 0:
+        sys.exit(EXIT_FAILURE)
+    if report.issues:
+        sys.exit(EXIT_SKIPPED_INPUT)
+
+
+class _ConvertBars:
+    def __init__(self, bar: Progress) -> None:
+        self.bar = bar
+        self.scan: TaskID | None = None
+        self.frames: TaskID | None = None
+        self.bytes_done = 0
+        self.started = 0.0
+
+    def catalog_started(self, shards: int, total_bytes: int) -> None:
+        self.scan = self.bar.add_task("scan shards", total=shards, rate="")
+
+    def shard_cataloged(self, shard: Path, records: int) -> None:
+        assert self.scan is not None
+        self.bar.advance(self.scan)
+
+    def conversion_started(self, frames: int, total_bytes: int, skipped_frames: int) -> None:
+        import time
+
+        self.started = time.monotonic()
+        label = "convert frames" + (f" ({skipped_frames} done before)" if skipped_frames else "")
+        self.frames = self.bar.add_task(label, total=frames, rate="")
+
+    def frames_done(self, frames: int, payload_bytes: int) -> None:
+        import time
+
+        assert self.frames is not None
+        self.bytes_done += payload_bytes
+        elapsed = max(time.monotonic() - self.started, 1e-6)
+        task = self.bar.tasks[self.frames]
+        rate = (
+            f"{(task.completed + frames) / elapsed:6.1f} frames/s "
+            f"{self.bytes_done / elapsed / 1e6:7.1f} MB/s"
+        )
+        self.bar.update(self.frames, advance=frames, rate=rate)
+
+
+def _print_convert_report(report: Any) -> None:
+    from converters.wod.issues import count_by_kind
+
+    err.print(
+        f"{report.sequences_written} logs written, {report.sequences_skipped} already done, "
+        f"{report.sequences_failed} failed; {report.frames} frames, {report.images} images, "
+        f"{report.input_bytes / 1e6:.1f} MB in, {report.output_bytes / 1e6:.1f} MB out, "
+        f"{report.seconds:.1f} s"
+    )
+    if report.issues:
+        err.print(f"[yellow]skipped input[/]: {count_by_kind(report.issues)}")
+        for issue in report.issues[:20]:
+            err.print(f"  {issue}", highlight=False)
+        if len(report.issues) > 20:
+            err.print(f"  ... and {len(report.issues) - 20} more (see --json)")
+
+
+# ----------------------------------------------------------------------------------------- info
+@main.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print JSON on stdout.")
+def info(logs: tuple[str, ...], as_json: bool) -> None:
+    """Duration, time range, topics (count, rate, type), metadata and sequence of MCAP logs."""
+    from silog.info import log_info
+    from silog.log_reader import LogError
+
+    results = []
+    for log in logs:
+        try:
+            results.append(log_info(log))
+        except LogError as exc:
+            _fail(str(exc))
+    if as_json:
+        click.echo(json.dumps(results[0] if len(results) == 1 else results, indent=2))
+        return
+    for result in results:
+        _print_info(result)
+
+
+def _print_info(result: dict[str, Any]) -> None:
+    out.print(f"[bold]{result['path']}[/]  ({result['size_bytes'] / 1e6:.2f} MB)", highlight=False)
+    out.print(f"sequence: {result['sequence_id']}")
+    out.print(f"duration: {result['duration_s']:.2f} s   time: {result['start_ns'] / 1e9:.3f} s"
+              f" .. {result['end_ns'] / 1e9:.3f} s   messages: {result['message_count']}")
+    table = Table("topic", "type", "count", "rate (Hz)", box=None, pad_edge=False)
+    for topic in result["topics"]:
+        table.add_row(topic["topic"], topic["type"], str(topic["count"]), f"{topic['rate_hz']:.2f}")
+    out.print(table)
+    for name, values in result["metadata"].items():
+        out.print(f"[bold]metadata {name}[/]")
+        for key, value in values.items():
+            out.print(f"  {key}: {value}", highlight=False)
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=err,
+        transient=False,
+    )

@@ -1,0 +1,77 @@
+"""Reading silog logs with the plain mcap reader: summaries, metadata, raw messages."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema, Statistics
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+class LogError(Exception):
+    """A file that is not a readable MCAP log."""
+
+
+def is_complete_mcap(path: str | os.PathLike[str]) -> bool:
+    """True when ``path`` starts and ends with the MCAP magic (a finished file)."""
+    try:
+        size = os.path.getsize(path)
+        if size < 2 * len(MAGIC):
+            return False
+        with open(path, "rb") as stream:
+            head = stream.read(len(MAGIC))
+            stream.seek(size - len(MAGIC))
+            return head == MAGIC and stream.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
+
+
+@dataclass(frozen=True)
+class LogSummary:
+    path: Path
+    size: int
+    statistics: Statistics
+    channels: dict[int, Channel]
+    schemas: dict[int, Schema]
+    metadata: dict[str, dict[str, str]]
+
+
+def read_summary(path: str | os.PathLike[str]) -> LogSummary:
+    path = Path(path)
+    if not is_complete_mcap(path):
+        raise LogError(f"{path}: not a complete MCAP file (missing magic; truncated or not MCAP)")
+    try:
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                raise LogError(f"{path}: MCAP file without a summary section")
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    except McapError as exc:
+        raise LogError(f"{path}: {exc}") from exc
+    return LogSummary(
+        path=path,
+        size=path.stat().st_size,
+        statistics=summary.statistics,
+        channels=dict(summary.channels),
+        schemas=dict(summary.schemas),
+        metadata=metadata,
+    )
+
+
+def iter_raw_messages(
+    path: str | os.PathLike[str], topics: list[str] | None = None
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """Messages in log-time order with their channel and schema, undecoded."""
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        try:
+            yield from reader.iter_messages(topics=topics, log_time_order=True)
+        except McapError as exc:
+            raise LogError(f"{path}: {exc}") from exc
