@@ -1,0 +1,3 @@
+from silog.cli import main
+
+main()
