@@ -58,21 +58,43 @@ def _parse_size(_ctx: click.Context, _param: click.Parameter, value: str | None)
 
 
 @synth.command("wod")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Directory for the shards, side files and ground truth.")
-@click.option("--split", type=click.Choice(["training", "val", "test"]), default="val",
-              show_default=True)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Directory for the shards, side files and ground truth.",
+)
+@click.option(
+    "--split", type=click.Choice(["training", "val", "test"]), default="val", show_default=True
+)
 @click.option("--sequences", type=click.IntRange(min=1), default=4, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--shards", type=click.IntRange(min=1), default=2, show_default=True)
-@click.option("--frames", "frames_per_sequence", type=click.IntRange(min=1), default=None,
-              help="Frames per sequence at 10 Hz (default: a short sequence).")
-@click.option("--image-size", callback=_parse_size, default=None,
-              help="FRONT camera size WxH; 972x1079 is the real size.")
+@click.option(
+    "--frames",
+    "frames_per_sequence",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Frames per sequence at 10 Hz (default: a short sequence).",
+)
+@click.option(
+    "--image-size",
+    callback=_parse_size,
+    default=None,
+    help="FRONT camera size WxH; 972x1079 is the real size.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
-def synth_wod(out_dir: Path, split: str, sequences: int, seed: int, shards: int,
-              frames_per_sequence: int | None, image_size: tuple[int, int] | None,
-              as_json: bool) -> None:
+def synth_wod(
+    out_dir: Path,
+    split: str,
+    sequences: int,
+    seed: int,
+    shards: int,
+    frames_per_sequence: int | None,
+    image_size: tuple[int, int] | None,
+    as_json: bool,
+) -> None:
     """Write WOD-E2E shards of procedural driving scenes, in the exact released format."""
     from silog.synth import SynthConfig, generate_wod_split
 
@@ -82,8 +104,9 @@ def synth_wod(out_dir: Path, split: str, sequences: int, seed: int, shards: int,
     if image_size is not None:
         overrides["image_size"] = image_size
     try:
-        config = SynthConfig(out_dir=out_dir, split=split, sequences=sequences, seed=seed,
-                             shards=shards, **overrides)
+        config = SynthConfig(
+            out_dir=out_dir, split=split, sequences=sequences, seed=seed, shards=shards, **overrides
+        )
     except ValueError as exc:
         _fail(str(exc), EXIT_USAGE)
     with _progress() as bar:
@@ -107,8 +130,10 @@ def synth_wod(out_dir: Path, split: str, sequences: int, seed: int, shards: int,
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
-        err.print(f"wrote {len(summary.shard_paths)} shards, {summary.frame_count} frames of "
-                  f"{len(summary.sequence_ids)} sequences to {out_dir}")
+        err.print(
+            f"wrote {len(summary.shard_paths)} shards, {summary.frame_count} frames of "
+            f"{len(summary.sequence_ids)} sequences to {out_dir}"
+        )
 
 
 # -------------------------------------------------------------------------------------- convert
@@ -132,35 +157,80 @@ def _parse_cameras(_ctx: click.Context, _param: click.Parameter, values: tuple[s
 
 @convert.command("wod")
 @click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Directory for the logs (one <sequence id>.mcap per sequence).")
-@click.option("--cameras", multiple=True, callback=_parse_cameras,
-              help="Cameras to keep, comma-separated (default: all 8).")
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Sequences converted in parallel.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Directory for the logs (one <sequence id>.mcap per sequence).",
+)
+@click.option(
+    "--cameras",
+    multiple=True,
+    callback=_parse_cameras,
+    help="Cameras to keep, comma-separated (default: all 8).",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Sequences converted in parallel.",
+)
 @click.option("--resume", is_flag=True, help="Skip sequences whose log is already complete.")
 @click.option("--strict", is_flag=True, help="Fail on the first bad record instead of skipping.")
-@click.option("--compression", type=click.Choice(["none", "lz4", "zstd"]), default="lz4",
-              show_default=True, help="MCAP chunk compression.")
-@click.option("--split", type=click.Choice(["training", "val", "test"]), default=None,
-              help="Split name (default: from the shard file names).")
-@click.option("--scenario-clusters", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="val_sequence_name_to_scenario_cluster.json (default: found beside the shards).")
-@click.option("--submission-frames", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="test_sequence_frames_for_submission.json (default: found beside the shards).")
+@click.option(
+    "--compression",
+    type=click.Choice(["none", "lz4", "zstd"]),
+    default="lz4",
+    show_default=True,
+    help="MCAP chunk compression.",
+)
+@click.option(
+    "--split",
+    type=click.Choice(["training", "val", "test"]),
+    default=None,
+    help="Split name (default: from the shard file names).",
+)
+@click.option(
+    "--scenario-clusters",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="val_sequence_name_to_scenario_cluster.json (default: found beside the shards).",
+)
+@click.option(
+    "--submission-frames",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="test_sequence_frames_for_submission.json (default: found beside the shards).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
-def convert_wod_command(sources: tuple[Path, ...], out_dir: Path, cameras: tuple[Any, ...],
-                        workers: int, resume: bool, strict: bool, compression: str,
-                        split: str | None, scenario_clusters: Path | None,
-                        submission_frames: Path | None, as_json: bool) -> None:
+def convert_wod_command(
+    sources: tuple[Path, ...],
+    out_dir: Path,
+    cameras: tuple[Any, ...],
+    workers: int,
+    resume: bool,
+    strict: bool,
+    compression: str,
+    split: str | None,
+    scenario_clusters: Path | None,
+    submission_frames: Path | None,
+    as_json: bool,
+) -> None:
     """Convert WOD-E2E TFRecord shards (files or directories) into one MCAP log per sequence."""
     from converters.wod.convert import ConvertOptions, convert_wod
     from converters.wod.issues import StrictModeError
 
-    options = ConvertOptions(out_dir=out_dir, cameras=cameras, workers=workers, resume=resume,
-                             strict=strict, compression=compression, split=split,
-                             scenario_clusters=scenario_clusters,
-                             submission_frames=submission_frames)
+    options = ConvertOptions(
+        out_dir=out_dir,
+        cameras=cameras,
+        workers=workers,
+        resume=resume,
+        strict=strict,
+        compression=compression,
+        split=split,
+        scenario_clusters=scenario_clusters,
+        submission_frames=submission_frames,
+    )
     with _progress() as bar:
         try:
             report = convert_wod(list(sources), options, _ConvertBars(bar))
@@ -256,8 +326,10 @@ def info(logs: tuple[str, ...], as_json: bool) -> None:
 def _print_info(result: dict[str, Any]) -> None:
     out.print(f"[bold]{result['path']}[/]  ({result['size_bytes'] / 1e6:.2f} MB)", highlight=False)
     out.print(f"sequence: {result['sequence_id']}")
-    out.print(f"duration: {result['duration_s']:.2f} s   time: {result['start_ns'] / 1e9:.3f} s"
-              f" .. {result['end_ns'] / 1e9:.3f} s   messages: {result['message_count']}")
+    out.print(
+        f"duration: {result['duration_s']:.2f} s   time: {result['start_ns'] / 1e9:.3f} s"
+        f" .. {result['end_ns'] / 1e9:.3f} s   messages: {result['message_count']}"
+    )
     table = Table("topic", "type", "count", "rate (Hz)", box=None, pad_edge=False)
     for topic in result["topics"]:
         table.add_row(topic["topic"], topic["type"], str(topic["count"]), f"{topic['rate_hz']:.2f}")

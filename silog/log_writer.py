@@ -15,7 +15,11 @@ from mcap.writer import CompressionType, Writer
 from silog import __version__
 from silog.messages import schema_text, serialize
 
-COMPRESSIONS = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
+COMPRESSIONS = {
+    "none": CompressionType.NONE,
+    "lz4": CompressionType.LZ4,
+    "zstd": CompressionType.ZSTD,
+}
 
 
 def partial_path(final: Path) -> Path:

@@ -10,7 +10,9 @@ from silog.messages import message_class
 
 
 def stamp(t_ns: int) -> object:
-    return message_class("builtin_interfaces/msg/Time")(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+    return message_class("builtin_interfaces/msg/Time")(
+        sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000
+    )
 
 
 def header(t_ns: int, frame_id: str) -> object:
@@ -56,7 +58,10 @@ def point(x: float, y: float, z: float) -> object:
 
 
 def transform_stamped(
-    t_ns: int, parent: str, child: str, translation: tuple[float, float, float],
+    t_ns: int,
+    parent: str,
+    child: str,
+    translation: tuple[float, float, float],
     rotation: tuple[float, float, float, float],
 ) -> object:
     transform = message_class("geometry_msgs/msg/Transform")(
@@ -77,8 +82,9 @@ def pose(x: float, y: float, z: float, yaw: float) -> object:
     )
 
 
-def path(t_ns: int, frame_id: str, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray | None,
-         step_ns: int) -> object:
+def path(
+    t_ns: int, frame_id: str, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray | None, step_ns: int
+) -> object:
     """A nav_msgs/Path through the points, each pose facing along the path."""
     n = len(xs)
     zs = np.zeros(n) if zs is None or len(zs) != n else zs

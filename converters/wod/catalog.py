@@ -134,7 +134,10 @@ def catalog_split(
 
 
 def _frame_name_of(
-    shard: Path, header: RecordHeader, stream, report: IssueSink  # noqa: ANN001 - a binary stream
+    shard: Path,
+    header: RecordHeader,
+    stream,
+    report: IssueSink,
 ) -> str | None:
     name = peek_frame_name(stream.read(min(header.length, _NAME_PREFIX_BYTES)))
     if name is None:

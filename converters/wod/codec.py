@@ -111,13 +111,16 @@ def _classes() -> dict[str, type[message.Message]]:
     return build_message_classes()
 
 
-def E2EDFrameMessage() -> message.Message:  # noqa: N802 - reads like the proto type
+def E2EDFrameMessage() -> message.Message:
     return _classes()["E2EDFrame"]()
 
 
 def _states_from_proto(proto: message.Message) -> TrajectoryStates:
     return TrajectoryStates(
-        **{name: np.array(getattr(proto, name), dtype=np.float32) for name in TrajectoryStates.ARRAY_FIELDS},
+        **{
+            name: np.array(getattr(proto, name), dtype=np.float32)
+            for name in TrajectoryStates.ARRAY_FIELDS
+        },
         preference_score=proto.preference_score if proto.HasField("preference_score") else None,
     )
 
@@ -257,4 +260,3 @@ def _read_varint(buf: bytes, pos: int) -> tuple[int | None, int]:
             return result, pos
         shift += 7
     return None, pos
-

@@ -11,7 +11,7 @@ import json
 import multiprocessing
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -234,8 +234,15 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
                 try:
                     frame = decode_frame(read_payload(stream, shard, record.header))
                 except TFRecordError as exc:
-                    report(InputIssue(IssueKind.CORRUPT_DATA, str(shard), exc.reason,
-                                      record.offset, f"{job.sequence_id}-{record.index:03d}"))
+                    report(
+                        InputIssue(
+                            IssueKind.CORRUPT_DATA,
+                            str(shard),
+                            exc.reason,
+                            record.offset,
+                            f"{job.sequence_id}-{record.index:03d}",
+                        )
+                    )
                     continue
                 except FrameDecodeError as exc:
                     report(InputIssue(IssueKind.NOT_A_FRAME, str(shard), str(exc), record.offset))
@@ -251,8 +258,9 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
     finally:
         for stream in streams.values():
             stream.close()
-    return SequenceResult(job.sequence_id, target, builder.frames, builder.images, bytes_read,
-                          issues)
+    return SequenceResult(
+        job.sequence_id, target, builder.frames, builder.images, bytes_read, issues
+    )
 
 
 class _NothingToWrite(Exception):

@@ -117,9 +117,7 @@ class OdometryIntegrator:
     def update(self, index: int, past: TrajectoryStates) -> Pose2D:
         if self._previous is not None:
             previous_index, previous_past = self._previous
-            motion = relative_motion(
-                previous_past, past, (index - previous_index) / FRAME_RATE_HZ
-            )
+            motion = relative_motion(previous_past, past, (index - previous_index) / FRAME_RATE_HZ)
             if motion is None:
                 self.breaks += 1
             else:

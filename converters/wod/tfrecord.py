@@ -71,11 +71,15 @@ class RecordHeader:
         return self.offset + RECORD_OVERHEAD + self.length
 
 
-def read_header(stream: BinaryIO, path: str | os.PathLike[str], offset: int, size: int) -> RecordHeader:
+def read_header(
+    stream: BinaryIO, path: str | os.PathLike[str], offset: int, size: int
+) -> RecordHeader:
     """Read and check the 12-byte header at ``offset`` of a file of ``size`` bytes."""
     head = stream.read(HEADER_SIZE)
     if len(head) < HEADER_SIZE:
-        raise TruncatedRecordError(path, offset, f"file ends inside a record header ({len(head)} of 12 bytes)")
+        raise TruncatedRecordError(
+            path, offset, f"file ends inside a record header ({len(head)} of 12 bytes)"
+        )
     length_bytes = head[:8]
     (stored_crc,) = struct.unpack_from("<I", head, 8)
     if masked_crc32c(length_bytes) != stored_crc:
@@ -83,7 +87,9 @@ def read_header(stream: BinaryIO, path: str | os.PathLike[str], offset: int, siz
     header = RecordHeader(offset, struct.unpack("<Q", length_bytes)[0])
     if header.end > size:
         raise TruncatedRecordError(
-            path, offset, f"record of {header.length} bytes runs past the end of the file ({size} bytes)"
+            path,
+            offset,
+            f"record of {header.length} bytes runs past the end of the file ({size} bytes)",
         )
     return header
 

@@ -112,49 +112,77 @@ class SequenceLogBuilder:
                 ),
             )
             self.log.write(
-                topics.camera_info_topic(slug), topics.CAMERA_INFO_TYPE, t,
+                topics.camera_info_topic(slug),
+                topics.CAMERA_INFO_TYPE,
+                t,
                 camera_info(calibration, t, frame_id),
             )
             self.images += 1
         if changed:
-            # Re-sent whole so a reader that keeps only the latest /tf_static still has every camera.
+            # Sent whole: a reader keeping only the latest /tf_static still has every camera.
             all_cameras = [
                 _static_camera_transform(name, extrinsic, t)
                 for name, extrinsic in sorted(self._static_extrinsics.items())
             ]
-            self.log.write(topics.TF_STATIC, topics.TYPES[topics.TF_STATIC], t,
-                           ros.tf_message(all_cameras))
+            self.log.write(
+                topics.TF_STATIC, topics.TYPES[topics.TF_STATIC], t, ros.tf_message(all_cameras)
+            )
 
     def _write_ego(self, frame: WodFrame, t: int) -> None:
         pose = self.odometry.update(frame.index, frame.past)
         self.log.write(
-            topics.TF, topics.TYPES[topics.TF], t,
-            ros.tf_message([
-                ros.transform_stamped(t, topics.ODOM_FRAME, topics.BASE_FRAME, (pose.x, pose.y, 0.0),
-                                      ros.quaternion_from_yaw(pose.yaw))
-            ]),
+            topics.TF,
+            topics.TYPES[topics.TF],
+            t,
+            ros.tf_message(
+                [
+                    ros.transform_stamped(
+                        t,
+                        topics.ODOM_FRAME,
+                        topics.BASE_FRAME,
+                        (pose.x, pose.y, 0.0),
+                        ros.quaternion_from_yaw(pose.yaw),
+                    )
+                ]
+            ),
         )
         self.log.write(topics.EGO_STATE, topics.TYPES[topics.EGO_STATE], t, ego_state(frame, t))
         route = message_class(topics.TYPES[topics.WOD_ROUTE])
         self.log.write(
-            topics.WOD_ROUTE, topics.TYPES[topics.WOD_ROUTE], t,
-            route(header=ros.header(t, topics.BASE_FRAME), command=int(frame.intent),
-                  name=frame.intent.name),
+            topics.WOD_ROUTE,
+            topics.TYPES[topics.WOD_ROUTE],
+            t,
+            route(
+                header=ros.header(t, topics.BASE_FRAME),
+                command=int(frame.intent),
+                name=frame.intent.name,
+            ),
         )
         if len(frame.future):
             self.log.write(
-                topics.EGO_FUTURE, topics.TYPES[topics.EGO_FUTURE], t,
+                topics.EGO_FUTURE,
+                topics.TYPES[topics.EGO_FUTURE],
+                t,
                 ego_trajectory(frame.future, t, time_offset=1.0 / STATE_RATE_HZ),
             )
             self.log.write(
-                topics.EGO_FUTURE_PATH, topics.TYPES[topics.EGO_FUTURE_PATH], t,
-                ros.path(t, topics.BASE_FRAME, frame.future.pos_x, frame.future.pos_y,
-                         frame.future.pos_z, STATE_STEP_NS),
+                topics.EGO_FUTURE_PATH,
+                topics.TYPES[topics.EGO_FUTURE_PATH],
+                t,
+                ros.path(
+                    t,
+                    topics.BASE_FRAME,
+                    frame.future.pos_x,
+                    frame.future.pos_y,
+                    frame.future.pos_z,
+                    STATE_STEP_NS,
+                ),
             )
         rated = frame.rated_trajectories
         if rated:
-            self.log.write(topics.WOD_RATED, topics.TYPES[topics.WOD_RATED], t,
-                           rated_trajectories(rated, t))
+            self.log.write(
+                topics.WOD_RATED, topics.TYPES[topics.WOD_RATED], t, rated_trajectories(rated, t)
+            )
             self.rated_frames += 1
         self.log.write(topics.EGO_MARKER, topics.TYPES[topics.EGO_MARKER], t, ego_marker(t))
 
@@ -181,8 +209,11 @@ def camera_info(calibration: CameraCalibration, t: int, frame_id: str) -> object
 def _static_camera_transform(name: CameraName, extrinsic: np.ndarray, t: int) -> object:
     optical = extrinsic @ OPTICAL_IN_WAYMO_CAMERA
     return ros.transform_stamped(
-        t, topics.BASE_FRAME, topics.camera_frame(name.slug),
-        tuple(float(v) for v in optical[:3, 3]), ros.quaternion_from_matrix(optical[:3, :3]),
+        t,
+        topics.BASE_FRAME,
+        topics.camera_frame(name.slug),
+        tuple(float(v) for v in optical[:3, 3]),
+        ros.quaternion_from_matrix(optical[:3, :3]),
     )
 
 
@@ -213,11 +244,16 @@ def ego_state(frame: WodFrame, t: int) -> object:
 def _yaw_rate(past: TrajectoryStates) -> float:
     if len(past) < 3:
         return 0.0
-    dx, dy = np.diff(past.pos_x[-3:].astype(np.float64)), np.diff(past.pos_y[-3:].astype(np.float64))
+    dx, dy = (
+        np.diff(past.pos_x[-3:].astype(np.float64)),
+        np.diff(past.pos_y[-3:].astype(np.float64)),
+    )
     if np.hypot(dx, dy).min() < 0.05:  # standing (almost) still: heading is unobservable
         return 0.0
-    turn = math.atan2(math.sin(math.atan2(dy[1], dx[1]) - math.atan2(dy[0], dx[0])),
-                      math.cos(math.atan2(dy[1], dx[1]) - math.atan2(dy[0], dx[0])))
+    turn = math.atan2(
+        math.sin(math.atan2(dy[1], dx[1]) - math.atan2(dy[0], dx[0])),
+        math.cos(math.atan2(dy[1], dx[1]) - math.atan2(dy[0], dx[0])),
+    )
     return turn * STATE_RATE_HZ
 
 
@@ -226,8 +262,13 @@ def rated_trajectories(rated: list[TrajectoryStates], t: int) -> object:
     return message_class(topics.TYPES[topics.WOD_RATED])(
         header=ros.header(t, topics.BASE_FRAME),
         trajectories=[
-            rated_type(score=float(r.preference_score), time_step=1.0 / STATE_RATE_HZ,
-                       pos_x=r.pos_x, pos_y=r.pos_y, pos_z=r.pos_z)
+            rated_type(
+                score=float(r.preference_score),
+                time_step=1.0 / STATE_RATE_HZ,
+                pos_x=r.pos_x,
+                pos_y=r.pos_y,
+                pos_z=r.pos_z,
+            )
             for r in rated
         ],
     )
@@ -237,15 +278,27 @@ def ego_marker(t: int) -> object:
     marker = message_class(topics.TYPES[topics.EGO_MARKER])
     color = message_class("std_msgs/msg/ColorRGBA")
     return marker(
-        header=ros.header(t, topics.BASE_FRAME), ns="ego", id=0, type=marker.CUBE,
-        action=marker.ADD, pose=ros.pose(*EGO_BOX_CENTER, 0.0), scale=ros.vector3(*EGO_BOX_SIZE),
+        header=ros.header(t, topics.BASE_FRAME),
+        ns="ego",
+        id=0,
+        type=marker.CUBE,
+        action=marker.ADD,
+        pose=ros.pose(*EGO_BOX_CENTER, 0.0),
+        scale=ros.vector3(*EGO_BOX_SIZE),
         color=color(r=0.1, g=0.45, b=0.9, a=0.8),
         lifetime=message_class("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
-        frame_locked=True, points=[], colors=[], texture_resource="",
+        frame_locked=True,
+        points=[],
+        colors=[],
+        texture_resource="",
         texture=message_class("sensor_msgs/msg/CompressedImage")(
             header=ros.header(0, ""), format="", data=np.zeros(0, dtype=np.uint8)
         ),
-        uv_coordinates=[], text="", mesh_resource="", mesh_file=message_class(
-            "visualization_msgs/msg/MeshFile")(filename="", data=np.zeros(0, dtype=np.uint8)),
+        uv_coordinates=[],
+        text="",
+        mesh_resource="",
+        mesh_file=message_class("visualization_msgs/msg/MeshFile")(
+            filename="", data=np.zeros(0, dtype=np.uint8)
+        ),
         mesh_use_embedded_materials=False,
     )
