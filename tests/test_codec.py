@@ -38,8 +38,9 @@ def test_images_matched_to_calibrations_by_name() -> None:
 def _with_packing(packed: bool) -> dict:
     tables = {name: list(rows) for name, rows in FIELD_TABLES.items()}
     for name in ("EgoTrajectoryStates", "CameraCalibration", "Transform"):
-        tables[name] = [(n, f, t, lab, tn, packed if lab == 3 else p)
-                        for n, f, t, lab, tn, p in tables[name]]
+        tables[name] = [
+            (n, f, t, lab, tn, packed if lab == 3 else p) for n, f, t, lab, tn, p in tables[name]
+        ]
     return build_message_classes(tables, file_name=f"packed_{packed}.proto")
 
 

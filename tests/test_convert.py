@@ -25,8 +25,12 @@ def _rated(frames: list[WodFrame], position: int) -> None:
     for k, frame in enumerate(frames):
         if k == position:
             frame.preference_trajectories = [
-                TrajectoryStates(pos_x=np.arange(21) * (0.5 + r), pos_y=np.full(21, 0.1 * r),
-                                 pos_z=np.zeros(21), preference_score=float(9 - 3 * r))
+                TrajectoryStates(
+                    pos_x=np.arange(21) * (0.5 + r),
+                    pos_y=np.full(21, 0.1 * r),
+                    pos_z=np.zeros(21),
+                    preference_score=float(9 - 3 * r),
+                )
                 for r in range(3)
             ]
         else:
@@ -35,11 +39,13 @@ def _rated(frames: list[WodFrame], position: int) -> None:
 
 def _quat_matrix(q) -> np.ndarray:
     x, y, z, w = q.x, q.y, q.z, q.w
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def test_round_trip_is_exact(tmp_path: Path) -> None:
@@ -67,8 +73,9 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
             assert info.header.frame_id == f"camera_{camera.slug}_optical"
         # Log time is the 10 Hz frame index.
         assert [t for t, _ in log["/ego/state"]] == [f.index * 100_000_000 for f in source]
-        for (_, state), (_, future), frame in zip(log["/ego/state"], log["/ego/future"], source,
-                                                   strict=True):
+        for (_, state), (_, future), frame in zip(
+            log["/ego/state"], log["/ego/future"], source, strict=True
+        ):
             assert state.frame_name == frame.name and state.frame_index == frame.index
             for field in TrajectoryStates.ARRAY_FIELDS:
                 assert np.array_equal(getattr(state.past, field), getattr(frame.past, field))
@@ -78,10 +85,12 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
         assert len(log["/ego/future_path"]) == len(source)
         assert len(log["/ego/future_path"][0][1].poses) == 20
 
-        (_, static), = log["/tf_static"]
+        ((_, static),) = log["/tf_static"]
         assert len(static.transforms) == 8
         for transform in static.transforms:
-            camera = next(c for c in CAMERAS if transform.child_frame_id.endswith(f"_{c.slug}_optical"))
+            camera = next(
+                c for c in CAMERAS if transform.child_frame_id.endswith(f"_{c.slug}_optical")
+            )
             extrinsic = source[0].calibration_for(camera).extrinsic
             expected = extrinsic @ OPTICAL_IN_WAYMO_CAMERA
             t = transform.transform
@@ -97,8 +106,9 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
 
     rated = read_log(log_path(tmp_path / "out", A))["/wod/rated_trajectories"]
     assert len(rated) == 1 and rated[0][0] == frames[A][4].index * 100_000_000
-    for stored, original in zip(rated[0][1].trajectories, frames[A][4].preference_trajectories,
-                                strict=True):
+    for stored, original in zip(
+        rated[0][1].trajectories, frames[A][4].preference_trajectories, strict=True
+    ):
         assert stored.score == original.preference_score
         assert np.array_equal(stored.pos_x, original.pos_x)
         assert np.array_equal(stored.pos_y, original.pos_y)
@@ -116,14 +126,23 @@ def test_camera_subset_and_side_files(tmp_path: Path) -> None:
     (tmp_path / "in" / "test_sequence_frames_for_submission.json").write_text(json.dumps({A: 2}))
     clusters = tmp_path / "clusters.json"
     clusters.write_text(json.dumps({A: {"scenario_cluster": "Cut_ins"}}))
-    convert_wod(shards, ConvertOptions(out_dir=tmp_path / "out", scenario_clusters=clusters,
-                                       cameras=(CameraName.FRONT, CameraName.REAR)))
+    convert_wod(
+        shards,
+        ConvertOptions(
+            out_dir=tmp_path / "out",
+            scenario_clusters=clusters,
+            cameras=(CameraName.FRONT, CameraName.REAR),
+        ),
+    )
     path = log_path(tmp_path / "out", A)
     images = sorted(t for t in read_log(path) if t.endswith("/image"))
     assert images == ["/camera/front/image", "/camera/rear/image"]
     assert read_metadata(path)["wod"] == {
-        "sequence_id": A, "split": "test", "scenario_cluster": "Cut_ins",
-        "submission_frame_index": "2", "submission_frame_name": f"{A}-002",
+        "sequence_id": A,
+        "split": "test",
+        "scenario_cluster": "Cut_ins",
+        "submission_frame_index": "2",
+        "submission_frame_name": f"{A}-002",
     }
 
 
@@ -133,8 +152,10 @@ def test_parallel_workers_write_the_same_logs(tmp_path: Path) -> None:
     report = convert_wod(shards, ConvertOptions(out_dir=tmp_path / "two", workers=2))
     assert report.sequences_written == 2
     for sequence_id in (A, B):
-        assert log_path(tmp_path / "one", sequence_id).read_bytes() == log_path(
-            tmp_path / "two", sequence_id).read_bytes()
+        assert (
+            log_path(tmp_path / "one", sequence_id).read_bytes()
+            == log_path(tmp_path / "two", sequence_id).read_bytes()
+        )
 
 
 def _corrupt_one_record(shard: Path) -> None:
@@ -176,17 +197,26 @@ def test_image_without_calibration(tmp_path: Path) -> None:
 
 def test_cli_exit_codes_and_json_report(tmp_path: Path) -> None:
     shards = write_shards(tmp_path / "in", sequence_frames(A, 4), shards=1)
-    ok = subprocess.run([*SILOG, "convert", "wod", str(tmp_path / "in"), "--out",
-                         str(tmp_path / "ok"), "--json"], capture_output=True, text=True)
+    ok = subprocess.run(
+        [*SILOG, "convert", "wod", str(tmp_path / "in"), "--out", str(tmp_path / "ok"), "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert ok.returncode == 0, ok.stderr
     assert json.loads(ok.stdout)["sequences_written"] == 1
     _corrupt_one_record(shards[0])
-    skipped = subprocess.run([*SILOG, "convert", "wod", str(shards[0]), "--out",
-                              str(tmp_path / "skip"), "--json"], capture_output=True, text=True)
+    skipped = subprocess.run(
+        [*SILOG, "convert", "wod", str(shards[0]), "--out", str(tmp_path / "skip"), "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert skipped.returncode == 3
     assert json.loads(skipped.stdout)["issue_counts"] == {"corrupt_data": 1}
-    strict = subprocess.run([*SILOG, "convert", "wod", str(shards[0]), "--out",
-                             str(tmp_path / "strict"), "--strict"], capture_output=True, text=True)
+    strict = subprocess.run(
+        [*SILOG, "convert", "wod", str(shards[0]), "--out", str(tmp_path / "strict"), "--strict"],
+        capture_output=True,
+        text=True,
+    )
     assert strict.returncode == 1 and "data CRC mismatch" in strict.stderr
     assert str(shards[0]) in strict.stderr and "offset 0" in strict.stderr
 
@@ -196,8 +226,11 @@ def test_resume_after_killing_a_conversion(tmp_path: Path) -> None:
     frames = [f for sequence_id in ids for f in sequence_frames(sequence_id, 12)]
     write_shards(tmp_path / "in", frames, shards=4)
     out = tmp_path / "out"
-    process = subprocess.Popen([*SILOG, "convert", "wod", str(tmp_path / "in"), "--out", str(out)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [*SILOG, "convert", "wod", str(tmp_path / "in"), "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(list(out.glob("*.mcap"))) < 3:
         time.sleep(0.005)
@@ -209,8 +242,11 @@ def test_resume_after_killing_a_conversion(tmp_path: Path) -> None:
     before = {p: p.stat().st_mtime_ns for p in finished}
     (out / f".{ids[-1]}.mcap.partial").write_bytes(b"left over by the killed run")
 
-    result = subprocess.run([*SILOG, "convert", "wod", str(tmp_path / "in"), "--out", str(out),
-                             "--resume", "--json"], capture_output=True, text=True)
+    result = subprocess.run(
+        [*SILOG, "convert", "wod", str(tmp_path / "in"), "--out", str(out), "--resume", "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert report["sequences_skipped"] == len(finished)
@@ -219,3 +255,17 @@ def test_resume_after_killing_a_conversion(tmp_path: Path) -> None:
     assert list(out.glob(".*partial")) == []
     assert all(p.stat().st_mtime_ns == before[p] for p in finished)
     assert all(len(read_log(out / f"{i}.mcap")["/ego/state"]) == 12 for i in ids)
+
+
+def test_rosbags_anyreader_reads_every_message_from_the_file_alone(tmp_path: Path) -> None:
+    from rosbags.highlevel import AnyReader
+
+    shards = write_shards(tmp_path / "in", sequence_frames(A, 4), shards=1)
+    convert_wod(shards, ConvertOptions(out_dir=tmp_path / "out"))
+    path = log_path(tmp_path / "out", A)
+    expected = sum(len(messages) for messages in read_log(path).values())
+    with AnyReader([path]) as reader:  # no type store given: types come from the file
+        decoded = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()]
+        types = {c.msgtype for c in reader.connections}
+    assert len(decoded) == expected
+    assert "silog_msgs/msg/EgoState" in types and "sensor_msgs/msg/CompressedImage" in types

@@ -50,7 +50,9 @@ def test_gap_longer_than_the_history_holds_the_pose() -> None:
     first = odometry.update(0, _past_in_ego_frame(_circle, 0.0))
     held = odometry.update(50, _past_in_ego_frame(_circle, 5.0))
     assert held == first and odometry.breaks == 1
-    assert relative_motion(TrajectoryStates(pos_x=[0.0]), TrajectoryStates(pos_x=[0.0]), 0.1) is None
+    assert (
+        relative_motion(TrajectoryStates(pos_x=[0.0]), TrajectoryStates(pos_x=[0.0]), 0.1) is None
+    )
 
 
 def test_pose_algebra() -> None:

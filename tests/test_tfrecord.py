@@ -25,8 +25,8 @@ def test_masked_crc_vectors_from_the_reference() -> None:
 
 
 def test_record_bytes_match_reference_vectors() -> None:
-    assert encode_record(b"").hex() == "0000000000000000" "29039807" "d8ea82a2"
-    assert encode_record(b"hello").hex() == "0500000000000000" "eab2043e" "68656c6c6f" "bb1f1c19"
+    assert encode_record(b"").hex() == "000000000000000029039807d8ea82a2"
+    assert encode_record(b"hello").hex() == "0500000000000000eab2043e68656c6c6fbb1f1c19"
 
 
 def test_round_trip_of_several_records(tmp_path: Path) -> None:

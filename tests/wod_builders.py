@@ -37,8 +37,14 @@ def calibration(camera: CameraName) -> CameraCalibration:
     c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
     extrinsic[:2, :2] = [[c, -s], [s, c]]
     extrinsic[:3, 3] = [1.5, 0.1 * int(camera), 2.0]
-    return CameraCalibration(camera, [40.0 + camera, 41.0, 16.0, 18.0, -0.1, 0.01, 0.001, -0.002,
-                                      0.0003], extrinsic, 32, 36, 2)
+    return CameraCalibration(
+        camera,
+        [40.0 + camera, 41.0, 16.0, 18.0, -0.1, 0.01, 0.001, -0.002, 0.0003],
+        extrinsic,
+        32,
+        36,
+        2,
+    )
 
 
 def straight_frame(sequence_id: str, index: int, speed: float = 5.0) -> WodFrame:
@@ -46,11 +52,16 @@ def straight_frame(sequence_id: str, index: int, speed: float = 5.0) -> WodFrame
     past_t = (np.arange(16) - 15) * 0.25
     future_t = np.arange(1, 21) * 0.25
     past = TrajectoryStates(
-        pos_x=past_t * speed, pos_y=np.zeros(16), vel_x=np.full(16, speed), vel_y=np.zeros(16),
-        accel_x=np.zeros(16), accel_y=np.zeros(16),
+        pos_x=past_t * speed,
+        pos_y=np.zeros(16),
+        vel_x=np.full(16, speed),
+        vel_y=np.zeros(16),
+        accel_x=np.zeros(16),
+        accel_y=np.zeros(16),
     )
-    future = TrajectoryStates(pos_x=future_t * speed, pos_y=future_t * 0.01,
-                              pos_z=np.full(20, 0.02))
+    future = TrajectoryStates(
+        pos_x=future_t * speed, pos_y=future_t * 0.01, pos_z=np.full(20, 0.02)
+    )
     return WodFrame(
         name=frame_name(sequence_id, index),
         images=[CameraImage(c, jpeg((index * 7 % 256, int(c) * 30, 90))) for c in CAMERAS],
