@@ -269,3 +269,15 @@ def test_rosbags_anyreader_reads_every_message_from_the_file_alone(tmp_path: Pat
         types = {c.msgtype for c in reader.connections}
     assert len(decoded) == expected
     assert "silog_msgs/msg/EgoState" in types and "sensor_msgs/msg/CompressedImage" in types
+
+
+def test_strict_with_workers_stops_and_reports_the_issue(tmp_path: Path) -> None:
+    ids = [f"{n:032x}" for n in range(8)]
+    shards = write_shards(
+        tmp_path / "in", [f for i in ids for f in sequence_frames(i, 4)], shards=1
+    )
+    _corrupt_one_record(shards[0])
+    with pytest.raises(StrictModeError) as info:
+        convert_wod(shards, ConvertOptions(out_dir=tmp_path / "out", strict=True, workers=2))
+    assert info.value.issue.kind is IssueKind.CORRUPT_DATA  # the typed issue crossed processes
+    assert all(is_complete_mcap(p) for p in (tmp_path / "out").iterdir())

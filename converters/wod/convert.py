@@ -184,9 +184,10 @@ def _run_jobs(
     context = multiprocessing.get_context("spawn")
     queue = context.Queue()
     results: list[SequenceResult] = []
-    with ProcessPoolExecutor(
+    pool = ProcessPoolExecutor(
         max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(queue,)
-    ) as pool:
+    )
+    try:
         pending = {pool.submit(_convert_in_worker, job) for job in jobs}
         while pending:
             _drain(queue, progress)
@@ -197,6 +198,9 @@ def _run_jobs(
             if pending:
                 time.sleep(0.05)
         _drain(queue, progress)
+    finally:
+        # After a failure (--strict, Ctrl-C) the sequences not yet started are not started.
+        pool.shutdown(wait=True, cancel_futures=True)
     return results
 
 

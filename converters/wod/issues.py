@@ -39,7 +39,10 @@ class StrictModeError(Exception):
 
     def __init__(self, issue: InputIssue) -> None:
         self.issue = issue
-        super().__init__(str(issue))
+        super().__init__(issue)  # the issue itself, so the error survives pickling from a worker
+
+    def __str__(self) -> str:
+        return str(self.issue)
 
 
 def count_by_kind(issues: list[InputIssue]) -> dict[str, int]:
