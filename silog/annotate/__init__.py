@@ -1,0 +1,1 @@
+"""SI annotation: 2 Hz clips, rule meta-actions, the 20-class intent taxonomy, CoT and VQA."""
