@@ -1,0 +1,126 @@
+"""Stage 3 rules: a pre-classification of the intent from the meta-actions and the WOD routing
+command, and the kinematic consistency validator every annotator's intent goes through.
+
+The paper's hard constraints are the model: an intent must not contradict either meta-action
+axis ("if lateral_action = steer_left, do not output turning_right / lane_change_right; if
+longitudinal_action = stop, do not output cruising"). Each intent therefore lists the
+longitudinal and lateral actions it is compatible with; anything else is a contradiction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from silog.annotate.meta_actions import MetaActions
+from silog.annotate.taxonomy import INTENTS
+
+MOVING = frozenset({"stopping", "starting", "accelerate", "decelerate", "maintain_speed"})
+FORWARD_LATERAL = frozenset({"steer_left", "steer_right", "nudge_left", "nudge_right", "maintain"})
+STRAIGHTISH = frozenset({"maintain", "nudge_left", "nudge_right"})
+ANY_LON = MOVING | {"stop", "reverse"}
+ANY_LAT = FORWARD_LATERAL | {"reverse_left", "reverse_right"}
+
+# intent -> (compatible longitudinal actions, compatible lateral actions)
+COMPATIBLE: dict[str, tuple[frozenset[str], frozenset[str]]] = {
+    "cruising": (frozenset({"maintain_speed", "accelerate", "decelerate"}), STRAIGHTISH),
+    "lane_keeping": (frozenset({"maintain_speed", "accelerate", "decelerate"}), STRAIGHTISH),
+    "following": (MOVING, STRAIGHTISH),
+    "lane_change_left": (MOVING, frozenset({"nudge_left", "steer_left"})),
+    "lane_change_right": (MOVING, frozenset({"nudge_right", "steer_right"})),
+    "turning_left": (MOVING, frozenset({"steer_left"})),
+    "turning_right": (MOVING, frozenset({"steer_right"})),
+    "u_turn": (MOVING, frozenset({"steer_left", "steer_right"})),
+    "starting": (frozenset({"starting", "accelerate"}), FORWARD_LATERAL),
+    "stopping": (frozenset({"stopping", "decelerate"}), FORWARD_LATERAL),
+    "waiting": (frozenset({"stop"}), FORWARD_LATERAL),  # creeping at a standstill may yaw
+    "accelerating": (frozenset({"accelerate", "starting"}), FORWARD_LATERAL),
+    "decelerating": (frozenset({"decelerate", "stopping"}), FORWARD_LATERAL),
+    "braking": (frozenset({"decelerate", "stopping"}), FORWARD_LATERAL),
+    "yielding": (frozenset({"decelerate", "stopping", "stop", "maintain_speed"}), FORWARD_LATERAL),
+    "overtaking": (
+        frozenset({"maintain_speed", "accelerate", "decelerate"}),
+        frozenset({"nudge_left", "nudge_right", "steer_left", "steer_right"}),
+    ),
+    "merging": (MOVING, frozenset({"nudge_left", "nudge_right", "steer_left", "steer_right"})),
+    "avoiding_obstacle": (
+        frozenset({"maintain_speed", "accelerate", "decelerate", "stopping"}),
+        frozenset({"nudge_left", "nudge_right", "steer_left", "steer_right"}),
+    ),
+    "parking": (ANY_LON, ANY_LAT),
+    "reversing": (frozenset({"reverse"}), frozenset({"reverse_left", "reverse_right", "maintain"})),
+}
+assert set(COMPATIBLE) == set(INTENTS)
+
+BRAKING_DECEL = 2.5  # m/s^2 mean over the window: harder than ordinary slowing down
+CRUISING_SPEED = 8.0  # m/s: below it steady driving is lane keeping, not cruising
+U_TURN_HEADING = 135.0  # degrees
+TURN_HEADING = 30.0  # degrees
+
+
+@dataclass(frozen=True)
+class RuleIntent:
+    intent: str
+    reason: str
+    needs_llm: bool  # the kinematics fit several intents; only the scene can tell
+
+
+def rule_intent(actions: MetaActions, route: str) -> RuleIntent:
+    """Pre-classify from kinematics and the routing command (GO_STRAIGHT/GO_LEFT/GO_RIGHT)."""
+    lon, lat, facts = actions.longitudinal, actions.lateral, actions.facts
+    turn = abs(facts.heading_change_deg)
+    if lon == "reverse":
+        return RuleIntent("reversing", "backwards displacement over the window", True)
+    if lon == "stop":
+        return RuleIntent("waiting", "stationary for the whole window", True)
+    if lat.startswith("steer_"):
+        side = lat.removeprefix("steer_")
+        if turn >= U_TURN_HEADING:
+            return RuleIntent("u_turn", f"heading change {turn:.0f} deg", False)
+        if turn >= TURN_HEADING or route == f"GO_{side.upper()}":
+            return RuleIntent(f"turning_{side}", f"{lat}, heading {turn:.0f} deg, {route}", False)
+        return RuleIntent(f"lane_change_{side}", f"{lat} with a small heading change", True)
+    if lat.startswith("nudge_"):
+        side = lat.removeprefix("nudge_")
+        return RuleIntent(f"lane_change_{side}", f"{lat}: a lane-change-scale offset", True)
+    if lon == "stopping":
+        return RuleIntent("stopping", "comes to a stop within the window", True)
+    if lon == "starting":
+        return RuleIntent("starting", "pulls away from standstill", False)
+    if lon == "accelerate":
+        return RuleIntent("accelerating", "speed rises past the threshold", False)
+    if lon == "decelerate":
+        decel = (facts.start_speed - facts.end_speed) / 3.0
+        if decel >= BRAKING_DECEL:
+            return RuleIntent("braking", f"mean deceleration {decel:.1f} m/s^2", True)
+        return RuleIntent("decelerating", f"mean deceleration {decel:.1f} m/s^2", True)
+    if facts.start_speed >= CRUISING_SPEED:
+        return RuleIntent("cruising", f"steady at {facts.start_speed:.1f} m/s", True)
+    return RuleIntent("lane_keeping", f"steady at {facts.start_speed:.1f} m/s", True)
+
+
+def contradiction(intent: str, actions: MetaActions) -> str | None:
+    """Why ``intent`` contradicts the meta-actions, or None when it is consistent."""
+    if intent not in COMPATIBLE:
+        return f"unknown intent {intent!r}"
+    lon_ok, lat_ok = COMPATIBLE[intent]
+    if actions.longitudinal not in lon_ok:
+        return f"{intent} contradicts longitudinal action {actions.longitudinal}"
+    if actions.lateral not in lat_ok:
+        return f"{intent} contradicts lateral action {actions.lateral}"
+    return None
+
+
+@dataclass(frozen=True)
+class ValidatedIntent:
+    intent: str
+    proposed: str
+    overridden: bool
+    reason: str | None
+
+
+def validate_intent(proposed: str, actions: MetaActions, fallback: RuleIntent) -> ValidatedIntent:
+    """Keep ``proposed`` unless it contradicts a meta-action axis; then take the rule fallback."""
+    why = contradiction(proposed, actions)
+    if why is None:
+        return ValidatedIntent(proposed, proposed, False, None)
+    return ValidatedIntent(fallback.intent, proposed, True, why)
