@@ -40,8 +40,12 @@ def converted_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_info_json(converted_log: Path) -> None:
-    result = subprocess.run([sys.executable, "-m", "silog", "info", str(converted_log), "--json"],
-                            capture_output=True, text=True, check=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "silog", "info", str(converted_log), "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     info = json.loads(result.stdout)
     assert info["sequence_id"] == SEQ
     assert info["start_ns"] == 800_000_000 and info["end_ns"] == 2_800_000_000
@@ -64,7 +68,8 @@ def test_info_table(converted_log: Path) -> None:
 def test_info_on_a_broken_file_fails_clearly(tmp_path: Path, converted_log: Path) -> None:
     truncated = tmp_path / "cut.mcap"
     truncated.write_bytes(converted_log.read_bytes()[:5000])
-    result = subprocess.run([sys.executable, "-m", "silog", "info", str(truncated)],
-                            capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "silog", "info", str(truncated)], capture_output=True, text=True
+    )
     assert result.returncode == 1
     assert "not a complete MCAP file" in result.stderr and str(truncated) in result.stderr

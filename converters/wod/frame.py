@@ -12,10 +12,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from silog.trajectory import STATE_RATE_HZ, TrajectoryStates
+
 FRAME_RATE_HZ = 10.0
-STATE_RATE_HZ = 4.0
 PAST_STEPS = 16
 FUTURE_STEPS = 20
+
+__all__ = ["STATE_RATE_HZ", "TrajectoryStates"]  # re-exported: part of a frame's vocabulary
 
 
 class CameraName(enum.IntEnum):
@@ -42,41 +45,6 @@ class RouteIntent(enum.IntEnum):
     GO_STRAIGHT = 1
     GO_LEFT = 2
     GO_RIGHT = 3
-
-
-def _f32(values: object) -> np.ndarray:
-    return np.asarray(values, dtype=np.float32).reshape(-1)
-
-
-@dataclass
-class TrajectoryStates:
-    """``EgoTrajectoryStates``: parallel float32 arrays; absent fields are empty arrays."""
-
-    pos_x: np.ndarray = field(default_factory=lambda: _f32([]))
-    pos_y: np.ndarray = field(default_factory=lambda: _f32([]))
-    pos_z: np.ndarray = field(default_factory=lambda: _f32([]))
-    vel_x: np.ndarray = field(default_factory=lambda: _f32([]))
-    vel_y: np.ndarray = field(default_factory=lambda: _f32([]))
-    accel_x: np.ndarray = field(default_factory=lambda: _f32([]))
-    accel_y: np.ndarray = field(default_factory=lambda: _f32([]))
-    preference_score: float | None = None
-
-    ARRAY_FIELDS = ("pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "accel_x", "accel_y")
-
-    def __post_init__(self) -> None:
-        for name in self.ARRAY_FIELDS:
-            setattr(self, name, _f32(getattr(self, name)))
-
-    def __len__(self) -> int:
-        return len(self.pos_x)
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, TrajectoryStates):
-            return NotImplemented
-        same_arrays = all(
-            np.array_equal(getattr(self, n), getattr(other, n)) for n in self.ARRAY_FIELDS
-        )
-        return same_arrays and self.preference_score == other.preference_score
 
 
 @dataclass(eq=False)

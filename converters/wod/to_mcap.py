@@ -26,6 +26,7 @@ from silog import ros_builders as ros
 from silog import topics
 from silog.log_writer import LogWriter
 from silog.messages import message_class
+from silog.trajectory import ego_trajectory
 
 FRAME_PERIOD_NS = int(1e9 / FRAME_RATE_HZ)
 STATE_STEP_NS = int(1e9 / STATE_RATE_HZ)
@@ -214,15 +215,6 @@ def _static_camera_transform(name: CameraName, extrinsic: np.ndarray, t: int) ->
         topics.camera_frame(name.slug),
         tuple(float(v) for v in optical[:3, 3]),
         ros.quaternion_from_matrix(optical[:3, :3]),
-    )
-
-
-def ego_trajectory(states: TrajectoryStates, t: int, *, time_offset: float) -> object:
-    return message_class("silog_msgs/msg/EgoTrajectory")(
-        header=ros.header(t, topics.BASE_FRAME),
-        time_step=1.0 / STATE_RATE_HZ,
-        time_offset=time_offset,
-        **{name: getattr(states, name) for name in TrajectoryStates.ARRAY_FIELDS},
     )
 
 

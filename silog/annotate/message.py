@@ -1,0 +1,79 @@
+"""A :class:`ClipLabel` as the ``silog_msgs/msg/ClipLabel`` message on ``/label/clip``."""
+
+from __future__ import annotations
+
+from silog import ros_builders as ros
+from silog import topics
+from silog.annotate.label import ClipLabel
+from silog.annotate.taxonomy import INTENT_INDEX
+from silog.messages import message_class
+from silog.trajectory import STATE_RATE_HZ, ego_trajectory
+
+CLIP_LABEL_TYPE = "silog_msgs/msg/ClipLabel"
+
+
+def clip_label_message(label: ClipLabel, t: int) -> object:
+    clip, actions, rule = label.clip, label.actions, label.rule
+    facts_type = message_class("silog_msgs/msg/KinematicFacts")
+    if actions is None:
+        facts = facts_type(
+            start_speed=0.0,
+            end_speed=0.0,
+            max_speed=0.0,
+            forward_displacement=0.0,
+            lateral_displacement=0.0,
+            heading_change_deg=0.0,
+            distance=0.0,
+            sustained_yaw="",
+        )
+    else:
+        f = actions.facts
+        facts = facts_type(
+            start_speed=f.start_speed,
+            end_speed=f.end_speed,
+            max_speed=f.max_speed,
+            forward_displacement=f.forward_displacement,
+            lateral_displacement=f.lateral_displacement,
+            heading_change_deg=f.heading_change_deg,
+            distance=f.distance,
+            sustained_yaw=f.sustained_yaw or "",
+        )
+    vqa_type = message_class("silog_msgs/msg/VqaPair")
+    return message_class(CLIP_LABEL_TYPE)(
+        header=ros.header(t, topics.BASE_FRAME),
+        sequence_id=clip.sequence_id,
+        frame_name=clip.frame_name,
+        frame_index=clip.frame_index,
+        clip_index=clip.clip_index,
+        previous_clip_index=clip.clip_index - 1 if clip.previous_frame_name else -1,
+        previous_frame_name=clip.previous_frame_name or "",
+        route_command=clip.route_command,
+        past=ego_trajectory(clip.past, t, time_offset=-(len(clip.past) - 1) / STATE_RATE_HZ),
+        future=ego_trajectory(clip.future, t, time_offset=1.0 / STATE_RATE_HZ),
+        has_kinematics=actions is not None,
+        lon_action=actions.longitudinal if actions else "",
+        lat_action=actions.lateral if actions else "",
+        facts=facts,
+        intent=label.intent or "",
+        intent_index=INTENT_INDEX.get(label.intent or "", -1),
+        intent_source=label.annotator
+        if label.intent and not label.validator_overrode
+        else ("rules" if label.intent else ""),
+        rule_intent=rule.intent if rule else "",
+        rule_reason=rule.reason if rule else "",
+        needs_llm=rule.needs_llm if rule else True,
+        validator_overrode=label.validator_overrode,
+        proposed_intent=label.proposed_intent or "",
+        validator_reason=label.validator_reason or "",
+        confidence=label.confidence,
+        annotator=label.annotator,
+        annotator_version=label.annotator_version,
+        cot_perceive=label.cot.perceive,
+        cot_predict=label.cot.predict,
+        cot_judge=label.cot.judge,
+        cot_plan=label.cot.plan,
+        cot_text=label.cot_text,
+        vqa=[
+            vqa_type(category=v.category, question=v.question, answer=v.answer) for v in label.vqa
+        ],
+    )

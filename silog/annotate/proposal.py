@@ -1,0 +1,24 @@
+"""What an annotator proposes for one clip, before the consistency validator sees it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from silog.annotate.cot import EMPTY_COT, ChainOfThought
+
+VQA_CATEGORIES = ("existence", "counting", "spatial_ref", "occlusion", "motion", "common_sense")
+
+
+@dataclass(frozen=True)
+class VqaPair:
+    category: str
+    question: str
+    answer: str
+
+
+@dataclass(frozen=True)
+class Proposal:
+    intent: str | None
+    confidence: float
+    cot: ChainOfThought = EMPTY_COT
+    vqa: tuple[VqaPair, ...] = field(default_factory=tuple)
