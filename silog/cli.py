@@ -293,6 +293,8 @@ def _print_convert_report(report: Any) -> None:
         f"{report.input_bytes / 1e6:.1f} MB in, {report.output_bytes / 1e6:.1f} MB out, "
         f"{report.seconds:.1f} s"
     )
+    for warning in report.label_warnings[:10]:
+        err.print(f"[yellow]label[/] {warning}", highlight=False)
     if report.issues:
         err.print(f"[yellow]skipped input[/]: {count_by_kind(report.issues)}")
         for issue in report.issues[:20]:

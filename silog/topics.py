@@ -10,6 +10,7 @@ EGO_FUTURE_PATH = "/ego/future_path"
 EGO_MARKER = "/ego/marker"
 WOD_ROUTE = "/wod/route"
 WOD_RATED = "/wod/rated_trajectories"
+LABEL_CLIP = "/label/clip"
 
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
@@ -23,6 +24,7 @@ TYPES: dict[str, str] = {
     EGO_MARKER: "visualization_msgs/msg/Marker",
     WOD_ROUTE: "silog_msgs/msg/RouteCommand",
     WOD_RATED: "silog_msgs/msg/RatedTrajectories",
+    LABEL_CLIP: "silog_msgs/msg/ClipLabel",
 }
 IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"

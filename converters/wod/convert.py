@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import time
+from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -18,12 +19,20 @@ from typing import Any
 
 from converters.wod.catalog import RecordLocation, SplitCatalog, catalog_split, find_shards
 from converters.wod.codec import FrameDecodeError, decode_frame
-from converters.wod.frame import CameraName
+from converters.wod.frame import CameraName, split_frame_name
 from converters.wod.issues import InputIssue, IssueKind, StrictModeError, count_by_kind
 from converters.wod.splits import split_of_shard
 from converters.wod.tfrecord import TFRecordError, read_payload
 from converters.wod.to_mcap import SequenceLogBuilder
 from silog import __version__
+from silog.annotate.imported import (
+    ImportAnnotator,
+    ImportedLabel,
+    group_labels_by_sequence,
+    load_label_file,
+)
+from silog.annotate.label import Annotator
+from silog.annotate.rules import RulesAnnotator
 from silog.log_reader import is_complete_mcap
 from silog.log_writer import LogWriter
 
@@ -42,6 +51,8 @@ class ConvertOptions:
     split: str | None = None  # inferred from shard names when None
     scenario_clusters: Path | None = None
     submission_frames: Path | None = None
+    annotator: str = "rules"  # rules | import | none
+    labels: Path | None = None  # the JSONL of the import annotator
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,7 @@ class SequenceResult:
     images: int
     bytes_read: int
     issues: list[InputIssue]
+    label_counts: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -67,6 +79,8 @@ class ConvertReport:
     seconds: float = 0.0
     logs: list[str] = field(default_factory=list)
     issues: list[InputIssue] = field(default_factory=list)
+    label_counts: Counter[str] = field(default_factory=Counter)
+    label_warnings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -80,6 +94,8 @@ class ConvertReport:
             "output_bytes": self.output_bytes,
             "seconds": round(self.seconds, 3),
             "logs": self.logs,
+            "label_counts": dict(sorted(self.label_counts.items())),
+            "label_warnings": self.label_warnings,
             "issue_counts": count_by_kind(self.issues),
             "issues": [i.to_json() for i in self.issues],
         }
@@ -109,6 +125,7 @@ def convert_wod(
         raise FileNotFoundError(f"no *.tfrecord* shards in {', '.join(map(str, sources))}")
     split = options.split or _common_split(shards)
     side = _side_metadata(shards, options)
+    imported = _load_imported_labels(options)
     options.out_dir.mkdir(parents=True, exist_ok=True)
     _remove_partials(options.out_dir)
 
@@ -117,6 +134,8 @@ def convert_wod(
     catalog = catalog_split(shards, strict=options.strict, on_shard_done=progress.shard_cataloged)
     report.input_bytes = catalog.total_bytes
     report.issues.extend(catalog.issues)
+    if imported is not None:
+        report.label_warnings = _unmatched_labels(imported, catalog, options.labels)
 
     todo: list[str] = []
     skipped_frames = 0
@@ -141,6 +160,7 @@ def convert_wod(
             shards=catalog.shards,
             options=options,
             metadata=_log_metadata(s, split, catalog, side),
+            annotator=_annotator_for(options, imported, s),
         )
         for s in todo
     ]
@@ -148,6 +168,7 @@ def convert_wod(
         report.issues.extend(result.issues)
         report.frames += result.frames
         report.images += result.images
+        report.label_counts.update(result.label_counts)
         if result.path is None:
             report.sequences_failed += 1
         else:
@@ -166,6 +187,7 @@ class _SequenceJob:
     shards: list[Path]
     options: ConvertOptions
     metadata: dict[str, dict[str, str]]
+    annotator: Annotator | None
 
 
 _progress_queue: Any = None
@@ -228,7 +250,7 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
     streams: dict[int, Any] = {}
     try:
         with LogWriter(target, compression=job.options.compression) as log:
-            builder = SequenceLogBuilder(log, job.options.cameras, report)
+            builder = SequenceLogBuilder(log, job.options.cameras, report, job.annotator)
             for record in job.records:
                 shard = job.shards[record.shard]
                 stream = streams.get(record.shard)
@@ -273,6 +295,15 @@ class _NothingToWrite(Exception):
 
 def _final_metadata(job: _SequenceJob, builder: SequenceLogBuilder) -> dict[str, dict[str, str]]:
     metadata = {name: dict(values) for name, values in job.metadata.items()}
+    if job.annotator is not None:
+        metadata["annotation"] = {
+            "annotator": job.annotator.name,
+            "annotator_version": job.annotator.version,
+            "clips": str(
+                sum(v for k, v in builder.label_counts.items() if k.startswith("intent:"))
+            ),
+            "validator_overrides": str(builder.label_counts.get("validator_overrode", 0)),
+        }
     metadata["silog"].update(
         frame_count=str(builder.frames),
         first_frame_index=str(builder.first_index),
@@ -306,6 +337,41 @@ def _log_metadata(
         },
         "wod": wod,
     }
+
+
+def _load_imported_labels(options: ConvertOptions) -> dict[str, dict[str, ImportedLabel]] | None:
+    if options.annotator != "import":
+        if options.labels is not None:
+            raise ValueError("--labels is only used with --annotator import")
+        return None
+    if options.labels is None:
+        raise ValueError("--annotator import needs --labels FILE (a JSONL keyed by frame name)")
+    return group_labels_by_sequence(load_label_file(options.labels))
+
+
+def _annotator_for(
+    options: ConvertOptions, imported: dict[str, dict[str, ImportedLabel]] | None, sequence: str
+) -> Annotator | None:
+    if options.annotator == "none":
+        return None
+    if options.annotator == "rules":
+        return RulesAnnotator()
+    if options.annotator == "import" and imported is not None:
+        return ImportAnnotator(imported.get(sequence, {}), RulesAnnotator())
+    raise ValueError(f"unknown annotator {options.annotator!r}")
+
+
+def _unmatched_labels(
+    imported: dict[str, dict[str, ImportedLabel]], catalog: SplitCatalog, path: Path | None
+) -> list[str]:
+    """Label lines naming frames the input does not have: likely the wrong file or split."""
+    warnings = []
+    for sequence_id, labels in imported.items():
+        known = {r.index for r in catalog.sequences.get(sequence_id, [])}
+        for name, label in labels.items():
+            if split_frame_name(name)[1] not in known:
+                warnings.append(f"{path}:{label.line}: frame {name} is not in the input")
+    return warnings
 
 
 def _common_split(shards: list[Path]) -> str:

@@ -67,7 +67,7 @@ def label_clip(clip: ClipInput, annotator: Annotator) -> ClipLabel:
         validator_reason=reason,
         # A label the validator had to replace is only as good as the rule behind it.
         confidence=min(proposal.confidence, 0.5) if overrode else proposal.confidence,
-        annotator=annotator.name,
+        annotator=proposal.source or annotator.name,
         annotator_version=annotator.version,
         cot=proposal.cot,
         vqa=proposal.vqa,

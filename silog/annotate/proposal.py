@@ -22,3 +22,4 @@ class Proposal:
     confidence: float
     cot: ChainOfThought = EMPTY_COT
     vqa: tuple[VqaPair, ...] = field(default_factory=tuple)
+    source: str | None = None  # the annotator that really produced it, when not the one asked
