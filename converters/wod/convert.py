@@ -285,7 +285,13 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
         for stream in streams.values():
             stream.close()
     return SequenceResult(
-        job.sequence_id, target, builder.frames, builder.images, bytes_read, issues
+        job.sequence_id,
+        target,
+        builder.frames,
+        builder.images,
+        bytes_read,
+        issues,
+        dict(builder.label_counts),
     )
 
 
