@@ -336,6 +336,10 @@ def _print_info(result: dict[str, Any]) -> None:
     for topic in result["topics"]:
         table.add_row(topic["topic"], topic["type"], str(topic["count"]), f"{topic['rate_hz']:.2f}")
     out.print(table)
+    if result.get("labels"):
+        for name, counts in result["labels"].items():
+            line = ", ".join(f"{k} {v}" for k, v in counts.items())
+            out.print(f"[bold]{name}[/]: {line}", highlight=False)
     for name, values in result["metadata"].items():
         out.print(f"[bold]metadata {name}[/]")
         for key, value in values.items():

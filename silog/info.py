@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import os
+from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
-from silog.log_reader import read_summary
+from silog import topics
+from silog.log_reader import iter_raw_messages, read_summary
+from silog.schema_decoder import SchemaDecoder
 
 
 @dataclass(frozen=True)
@@ -22,13 +25,13 @@ def log_info(path: str | os.PathLike[str]) -> dict[str, Any]:
     stats = summary.statistics
     start, end = stats.message_start_time, stats.message_end_time
     duration = (end - start) / 1e9 if stats.message_count else 0.0
-    topics: list[TopicInfo] = []
+    topic_rows: list[TopicInfo] = []
     for channel_id, channel in sorted(summary.channels.items(), key=lambda c: c[1].topic):
         count = stats.channel_message_counts.get(channel_id, 0)
         schema = summary.schemas.get(channel.schema_id)
         # n messages spread evenly over the duration are n - 1 periods apart.
         rate = (count - 1) / duration if count > 1 and duration > 0 else 0.0
-        topics.append(TopicInfo(channel.topic, schema.name if schema else "", count, rate))
+        topic_rows.append(TopicInfo(channel.topic, schema.name if schema else "", count, rate))
     return {
         "path": str(summary.path),
         "size_bytes": summary.size,
@@ -37,6 +40,32 @@ def log_info(path: str | os.PathLike[str]) -> dict[str, Any]:
         "start_ns": start,
         "end_ns": end,
         "duration_s": duration,
-        "topics": [t.__dict__ for t in topics],
+        "topics": [t.__dict__ for t in topic_rows],
         "metadata": summary.metadata,
+        "labels": label_counts(path)
+        if any(c.topic == topics.LABEL_CLIP for c in summary.channels.values())
+        else None,
     }
+
+
+def label_counts(path: str | os.PathLike[str]) -> dict[str, dict[str, int]]:
+    """Clips per intent, per meta-action and per intent source, from /label/clip."""
+    decoder = SchemaDecoder()
+    counts: dict[str, Counter[str]] = {
+        "intent": Counter(),
+        "lon_action": Counter(),
+        "lat_action": Counter(),
+        "intent_source": Counter(),
+    }
+    overridden = 0
+    for schema, _, message in iter_raw_messages(path, topics=[topics.LABEL_CLIP]):
+        assert schema is not None
+        label = decoder.decode(schema.name, schema.data.decode(), message.data)
+        counts["intent"][label.intent or "(none)"] += 1
+        counts["lon_action"][label.lon_action or "(none)"] += 1
+        counts["lat_action"][label.lat_action or "(none)"] += 1
+        counts["intent_source"][label.intent_source or "(none)"] += 1
+        overridden += int(label.validator_overrode)
+    result = {name: dict(counter.most_common()) for name, counter in counts.items()}
+    result["validator"] = {"overridden": overridden}
+    return result
