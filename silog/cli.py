@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -202,6 +203,18 @@ def _parse_cameras(_ctx: click.Context, _param: click.Parameter, values: tuple[s
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="test_sequence_frames_for_submission.json (default: found beside the shards).",
 )
+@click.option(
+    "--annotator",
+    type=click.Choice(["rules", "import", "none"]),
+    default="rules",
+    show_default=True,
+    help="Who labels the 2 Hz clips on /label/clip.",
+)
+@click.option(
+    "--labels",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="JSONL of labels keyed by frame name, for --annotator import.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def convert_wod_command(
     sources: tuple[Path, ...],
@@ -214,12 +227,15 @@ def convert_wod_command(
     split: str | None,
     scenario_clusters: Path | None,
     submission_frames: Path | None,
+    annotator: str,
+    labels: Path | None,
     as_json: bool,
 ) -> None:
     """Convert WOD-E2E TFRecord shards (files or directories) into one MCAP log per sequence."""
     from converters.wod.convert import ConvertOptions, convert_wod
     from converters.wod.issues import StrictModeError
 
+    choice = _annotator_choice(annotator, labels)
     options = ConvertOptions(
         out_dir=out_dir,
         cameras=cameras,
@@ -230,6 +246,7 @@ def convert_wod_command(
         split=split,
         scenario_clusters=scenario_clusters,
         submission_frames=submission_frames,
+        annotator=choice,
     )
     with _progress() as bar:
         try:
@@ -301,6 +318,76 @@ def _print_convert_report(report: Any) -> None:
             err.print(f"  {issue}", highlight=False)
         if len(report.issues) > 20:
             err.print(f"  ... and {len(report.issues) - 20} more (see --json)")
+
+
+def _annotator_choice(name: str, labels: Path | None) -> Any:
+    from silog.annotate.choice import AnnotatorChoice
+
+    try:
+        return AnnotatorChoice(name, labels)
+    except ValueError as exc:  # LabelFileError included: it names file and line
+        _fail(
+            str(exc),
+            EXIT_USAGE if "needs --labels" in str(exc) or "only used" in str(exc) else EXIT_FAILURE,
+        )
+
+
+# ------------------------------------------------------------------------------------- annotate
+@main.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Directory for the relabelled logs (same file names).",
+)
+@click.option(
+    "--annotator", type=click.Choice(["rules", "import"]), default="rules", show_default=True
+)
+@click.option(
+    "--labels",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="JSONL of labels keyed by frame name, for --annotator import.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+def annotate(
+    logs: tuple[Path, ...], out_dir: Path, annotator: str, labels: Path | None, as_json: bool
+) -> None:
+    """Re-annotate existing logs into new files; every other message is copied bit-exact."""
+    from converters.wod.frame import split_frame_name
+    from silog.annotate.relabel import relabel_log
+    from silog.log_reader import LogError
+
+    choice = _annotator_choice(annotator, labels)
+    paths = [p for log in logs for p in (sorted(log.glob("*.mcap")) if log.is_dir() else [log])]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = []
+    with _progress() as bar:
+        task = bar.add_task("annotate logs", total=len(paths), rate="")
+        for path in paths:
+            try:
+                sequence_id = split_frame_name(f"{path.stem}-0")[0]
+                result = relabel_log(path, out_dir / path.name, choice.for_sequence(sequence_id))
+            except (LogError, ValueError) as exc:
+                _fail(str(exc))
+            results.append(result)
+            bar.update(task, advance=1, rate=f"{result.clips} clips")
+    summary = {
+        "logs": [str(r.target) for r in results],
+        "clips": sum(r.clips for r in results),
+        "messages_copied": sum(r.messages_copied for r in results),
+        "label_counts": dict(
+            sorted(sum((Counter(r.label_counts) for r in results), Counter()).items())
+        ),
+    }
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        err.print(
+            f"{len(results)} logs relabelled into {out_dir}: {summary['clips']} clips, "
+            f"{summary['messages_copied']} messages copied unchanged"
+        )
 
 
 # ----------------------------------------------------------------------------------------- info

@@ -43,20 +43,21 @@ class LogWriter:
             self._stream, chunk_size=chunk_size, compression=COMPRESSIONS[compression]
         )
         self._writer.start(profile="ros2", library=f"silog/{__version__}")
-        self._schemas: dict[str, int] = {}
+        self._schemas: dict[tuple[str, bytes], int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self.message_count = 0
 
-    def channel(self, topic: str, typename: str) -> int:
+    def channel(self, topic: str, typename: str, schema_data: bytes | None = None) -> int:
+        """The channel of ``topic``, registered on first use with silog's schema of
+        ``typename`` or, when copying from another log, that log's ``schema_data``."""
         channel_id = self._channels.get(topic)
         if channel_id is None:
-            schema_id = self._schemas.get(typename)
+            data = schema_data if schema_data is not None else schema_text(typename).encode()
+            schema_id = self._schemas.get((typename, data))
             if schema_id is None:
-                schema_id = self._writer.register_schema(
-                    typename, "ros2msg", schema_text(typename).encode()
-                )
-                self._schemas[typename] = schema_id
+                schema_id = self._writer.register_schema(typename, "ros2msg", data)
+                self._schemas[(typename, data)] = schema_id
             channel_id = self._writer.register_channel(topic, "cdr", schema_id)
             self._channels[topic] = channel_id
             self._sequence[channel_id] = 0
@@ -65,14 +66,23 @@ class LogWriter:
     def write(self, topic: str, typename: str, log_time_ns: int, message: object) -> None:
         self.write_raw(topic, typename, log_time_ns, serialize(message, typename))
 
-    def write_raw(self, topic: str, typename: str, log_time_ns: int, data: bytes) -> None:
+    def write_raw(
+        self,
+        topic: str,
+        typename: str,
+        log_time_ns: int,
+        data: bytes,
+        *,
+        publish_time_ns: int | None = None,
+        sequence: int | None = None,
+    ) -> None:
         channel_id = self.channel(topic, typename)
         self._writer.add_message(
             channel_id,
             log_time=log_time_ns,
             data=data,
-            publish_time=log_time_ns,
-            sequence=self._sequence[channel_id],
+            publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+            sequence=self._sequence[channel_id] if sequence is None else sequence,
         )
         self._sequence[channel_id] += 1
         self.message_count += 1

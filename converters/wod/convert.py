@@ -19,20 +19,14 @@ from typing import Any
 
 from converters.wod.catalog import RecordLocation, SplitCatalog, catalog_split, find_shards
 from converters.wod.codec import FrameDecodeError, decode_frame
-from converters.wod.frame import CameraName, split_frame_name
+from converters.wod.frame import CameraName
 from converters.wod.issues import InputIssue, IssueKind, StrictModeError, count_by_kind
 from converters.wod.splits import split_of_shard
 from converters.wod.tfrecord import TFRecordError, read_payload
 from converters.wod.to_mcap import SequenceLogBuilder
 from silog import __version__
-from silog.annotate.imported import (
-    ImportAnnotator,
-    ImportedLabel,
-    group_labels_by_sequence,
-    load_label_file,
-)
+from silog.annotate.choice import AnnotatorChoice
 from silog.annotate.label import Annotator
-from silog.annotate.rules import RulesAnnotator
 from silog.log_reader import is_complete_mcap
 from silog.log_writer import LogWriter
 
@@ -51,8 +45,7 @@ class ConvertOptions:
     split: str | None = None  # inferred from shard names when None
     scenario_clusters: Path | None = None
     submission_frames: Path | None = None
-    annotator: str = "rules"  # rules | import | none
-    labels: Path | None = None  # the JSONL of the import annotator
+    annotator: AnnotatorChoice = field(default_factory=AnnotatorChoice)
 
 
 @dataclass(frozen=True)
@@ -125,7 +118,6 @@ def convert_wod(
         raise FileNotFoundError(f"no *.tfrecord* shards in {', '.join(map(str, sources))}")
     split = options.split or _common_split(shards)
     side = _side_metadata(shards, options)
-    imported = _load_imported_labels(options)
     options.out_dir.mkdir(parents=True, exist_ok=True)
     _remove_partials(options.out_dir)
 
@@ -134,8 +126,9 @@ def convert_wod(
     catalog = catalog_split(shards, strict=options.strict, on_shard_done=progress.shard_cataloged)
     report.input_bytes = catalog.total_bytes
     report.issues.extend(catalog.issues)
-    if imported is not None:
-        report.label_warnings = _unmatched_labels(imported, catalog, options.labels)
+    report.label_warnings = options.annotator.unmatched_labels(
+        {s: {r.index for r in records} for s, records in catalog.sequences.items()}
+    )
 
     todo: list[str] = []
     skipped_frames = 0
@@ -160,7 +153,7 @@ def convert_wod(
             shards=catalog.shards,
             options=options,
             metadata=_log_metadata(s, split, catalog, side),
-            annotator=_annotator_for(options, imported, s),
+            annotator=options.annotator.for_sequence(s),
         )
         for s in todo
     ]
@@ -343,41 +336,6 @@ def _log_metadata(
         },
         "wod": wod,
     }
-
-
-def _load_imported_labels(options: ConvertOptions) -> dict[str, dict[str, ImportedLabel]] | None:
-    if options.annotator != "import":
-        if options.labels is not None:
-            raise ValueError("--labels is only used with --annotator import")
-        return None
-    if options.labels is None:
-        raise ValueError("--annotator import needs --labels FILE (a JSONL keyed by frame name)")
-    return group_labels_by_sequence(load_label_file(options.labels))
-
-
-def _annotator_for(
-    options: ConvertOptions, imported: dict[str, dict[str, ImportedLabel]] | None, sequence: str
-) -> Annotator | None:
-    if options.annotator == "none":
-        return None
-    if options.annotator == "rules":
-        return RulesAnnotator()
-    if options.annotator == "import" and imported is not None:
-        return ImportAnnotator(imported.get(sequence, {}), RulesAnnotator())
-    raise ValueError(f"unknown annotator {options.annotator!r}")
-
-
-def _unmatched_labels(
-    imported: dict[str, dict[str, ImportedLabel]], catalog: SplitCatalog, path: Path | None
-) -> list[str]:
-    """Label lines naming frames the input does not have: likely the wrong file or split."""
-    warnings = []
-    for sequence_id, labels in imported.items():
-        known = {r.index for r in catalog.sequences.get(sequence_id, [])}
-        for name, label in labels.items():
-            if split_frame_name(name)[1] not in known:
-                warnings.append(f"{path}:{label.line}: frame {name} is not in the input")
-    return warnings
 
 
 def _common_split(shards: list[Path]) -> str:

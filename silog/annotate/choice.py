@@ -1,0 +1,57 @@
+"""Choosing an annotator by name, as ``convert --annotator`` and ``annotate --annotator`` do."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Set
+from pathlib import Path
+
+from converters.wod.frame import split_frame_name
+from silog.annotate.imported import (
+    ImportAnnotator,
+    ImportedLabel,
+    group_labels_by_sequence,
+    load_label_file,
+)
+from silog.annotate.label import Annotator
+from silog.annotate.rules import RulesAnnotator
+
+ANNOTATOR_NAMES = ("rules", "import", "none")
+
+
+class AnnotatorChoice:
+    """An annotator name and its settings, checked up front; hands each sequence (each worker)
+    the annotator it needs. ``none`` writes no labels."""
+
+    def __init__(self, name: str = "rules", labels: Path | None = None) -> None:
+        if name not in ANNOTATOR_NAMES:
+            raise ValueError(
+                f"unknown annotator {name!r}; choose from {', '.join(ANNOTATOR_NAMES)}"
+            )
+        if name == "import" and labels is None:
+            raise ValueError("--annotator import needs --labels FILE (a JSONL keyed by frame name)")
+        if name != "import" and labels is not None:
+            raise ValueError("--labels is only used with --annotator import")
+        self.name = name
+        self.labels_path = labels
+        self._imported: dict[str, dict[str, ImportedLabel]] = (
+            group_labels_by_sequence(load_label_file(labels)) if labels is not None else {}
+        )
+
+    def for_sequence(self, sequence_id: str) -> Annotator | None:
+        if self.name == "none":
+            return None
+        if self.name == "import":
+            return ImportAnnotator(self._imported.get(sequence_id, {}), RulesAnnotator())
+        return RulesAnnotator()
+
+    def unmatched_labels(self, frames: Mapping[str, Set[int]]) -> list[str]:
+        """Label lines naming frames the input does not have: the wrong file or split."""
+        warnings = []
+        for sequence_id, labels in self._imported.items():
+            known = frames.get(sequence_id, frozenset())
+            for name, label in labels.items():
+                if split_frame_name(name)[1] not in known:
+                    warnings.append(
+                        f"{self.labels_path}:{label.line}: frame {name} is not in the input"
+                    )
+        return warnings

@@ -1,0 +1,132 @@
+"""``silog annotate``: new clip labels for existing logs, written to new files.
+
+Every message but ``/label/clip`` is copied with its bytes, times, sequence number and schema
+unchanged; labels are recomputed from ``/ego/state``, ``/ego/future``, ``/wod/route`` and the
+front cameras at each 2 Hz anchor. Originals are never opened for writing.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mcap.records import Channel, Message, Schema
+
+from converters.wod.frame import split_frame_name
+from silog import topics
+from silog.annotate.clips import FRONT_CAMERAS, ClipSequencer, is_clip_anchor
+from silog.annotate.label import Annotator, label_clip
+from silog.annotate.message import clip_label_message
+from silog.log_reader import iter_raw_messages, read_summary
+from silog.log_writer import LogWriter
+from silog.schema_decoder import SchemaDecoder
+from silog.trajectory import TrajectoryStates, states_from_message
+
+_FRONT_IMAGE_TOPICS = {topics.camera_image_topic(c): c for c in FRONT_CAMERAS}
+
+
+@dataclass(frozen=True)
+class RelabelResult:
+    source: Path
+    target: Path
+    messages_copied: int
+    clips: int
+    label_counts: dict[str, int]
+
+
+def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResult:
+    if target.resolve() == source.resolve():
+        raise ValueError(f"{source}: the output would overwrite the original; choose another --out")
+    summary = read_summary(source)
+    decoder = SchemaDecoder()
+    sequencer = ClipSequencer()
+    counts: Counter[str] = Counter()
+    copied = 0
+    with LogWriter(target) as log:
+        group: list[tuple[Schema | None, Channel, Message]] = []
+
+        def flush() -> None:
+            nonlocal copied
+            for schema, channel, message in group:
+                name = schema.name if schema else ""
+                log.channel(channel.topic, name, schema.data if schema else b"")
+                log.write_raw(
+                    channel.topic,
+                    name,
+                    message.log_time,
+                    message.data,
+                    publish_time_ns=message.publish_time,
+                    sequence=message.sequence,
+                )
+                copied += 1
+            clip = _clip_of(group, decoder, sequencer)
+            if clip is not None:
+                t = group[0][2].log_time
+                label = label_clip(clip, annotator)
+                log.write(
+                    topics.LABEL_CLIP,
+                    topics.TYPES[topics.LABEL_CLIP],
+                    t,
+                    clip_label_message(label, t),
+                )
+                counts[f"intent:{label.intent or 'none'}"] += 1
+                if label.actions is not None:
+                    counts[f"lon:{label.actions.longitudinal}"] += 1
+                    counts[f"lat:{label.actions.lateral}"] += 1
+                if label.validator_overrode:
+                    counts["validator_overrode"] += 1
+            group.clear()
+
+        for schema, channel, message in iter_raw_messages(source):
+            if channel.topic == topics.LABEL_CLIP:
+                continue
+            if group and message.log_time != group[0][2].log_time:
+                flush()
+            group.append((schema, channel, message))
+        if group:
+            flush()
+        metadata = {k: v for k, v in summary.metadata.items() if k != "annotation"}
+        metadata["annotation"] = {
+            "annotator": annotator.name,
+            "annotator_version": annotator.version,
+            "clips": str(sum(v for k, v in counts.items() if k.startswith("intent:"))),
+            "validator_overrides": str(counts.get("validator_overrode", 0)),
+            "relabelled_from": source.name,
+        }
+        for name, data in metadata.items():
+            log.add_metadata(name, data)
+    clips = sum(v for k, v in counts.items() if k.startswith("intent:"))
+    return RelabelResult(source, target, copied, clips, dict(counts))
+
+
+def _clip_of(
+    group: list[tuple[Schema | None, Channel, Message]],
+    decoder: SchemaDecoder,
+    sequencer: ClipSequencer,
+) -> Any:
+    decoded: dict[str, Any] = {}
+    front: dict[str, bytes] = {}
+    for schema, channel, message in group:
+        if schema is None:
+            continue
+        if channel.topic in (topics.EGO_STATE, topics.EGO_FUTURE, topics.WOD_ROUTE):
+            decoded[channel.topic] = decoder.decode(schema.name, schema.data.decode(), message.data)
+        elif channel.topic in _FRONT_IMAGE_TOPICS:
+            image = decoder.decode(schema.name, schema.data.decode(), message.data)
+            front[_FRONT_IMAGE_TOPICS[channel.topic]] = bytes(image.data)
+    state = decoded.get(topics.EGO_STATE)
+    if state is None or not is_clip_anchor(state.frame_index):
+        return None
+    future = decoded.get(topics.EGO_FUTURE)
+    route = decoded.get(topics.WOD_ROUTE)
+    return sequencer.next_clip(
+        split_frame_name(state.frame_name)[0],
+        state.frame_name,
+        state.frame_index,
+        route.name if route is not None else "UNKNOWN",
+        states_from_message(state.past),
+        states_from_message(future) if future is not None else TrajectoryStates(),
+        front,
+    )
