@@ -270,6 +270,7 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
                 on_frame(1, record.length)
             if builder.frames == 0:
                 raise _NothingToWrite
+            builder.finish()
             for name, data in _final_metadata(job, builder).items():
                 log.add_metadata(name, data)
     except _NothingToWrite:
@@ -284,7 +285,7 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
         builder.images,
         bytes_read,
         issues,
-        dict(builder.label_counts),
+        dict(builder.labels.counts) if builder.labels is not None else {},
     )
 
 
@@ -294,15 +295,8 @@ class _NothingToWrite(Exception):
 
 def _final_metadata(job: _SequenceJob, builder: SequenceLogBuilder) -> dict[str, dict[str, str]]:
     metadata = {name: dict(values) for name, values in job.metadata.items()}
-    if job.annotator is not None:
-        metadata["annotation"] = {
-            "annotator": job.annotator.name,
-            "annotator_version": job.annotator.version,
-            "clips": str(
-                sum(v for k, v in builder.label_counts.items() if k.startswith("intent:"))
-            ),
-            "validator_overrides": str(builder.label_counts.get("validator_overrode", 0)),
-        }
+    if builder.labels is not None:
+        metadata["annotation"] = builder.labels.metadata()
     metadata["silog"].update(
         frame_count=str(builder.frames),
         first_frame_index=str(builder.first_index),

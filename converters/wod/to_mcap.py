@@ -8,7 +8,6 @@ name; extrinsics go on /tf_static in the ROS optical-frame convention.
 from __future__ import annotations
 
 import math
-from collections import Counter
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -25,9 +24,9 @@ from converters.wod.issues import InputIssue, IssueKind
 from converters.wod.odometry import OdometryIntegrator
 from silog import ros_builders as ros
 from silog import topics
-from silog.annotate.clips import FRONT_CAMERAS, ClipSequencer, is_clip_anchor
-from silog.annotate.label import Annotator, label_clip
-from silog.annotate.message import clip_label_message
+from silog.annotate.clips import FRONT_CAMERAS, is_clip_anchor
+from silog.annotate.label import Annotator
+from silog.annotate.writer import ClipLabelWriter
 from silog.log_writer import LogWriter
 from silog.messages import message_class
 from silog.trajectory import ego_trajectory
@@ -65,9 +64,7 @@ class SequenceLogBuilder:
         annotator: Annotator | None = None,
     ) -> None:
         self.log = log
-        self.annotator = annotator
-        self.clips = ClipSequencer()
-        self.label_counts: Counter[str] = Counter()
+        self.labels = ClipLabelWriter(log, annotator) if annotator is not None else None
         self.cameras = frozenset(cameras)
         self.report = report
         self.odometry = OdometryIntegrator()
@@ -85,17 +82,19 @@ class SequenceLogBuilder:
         self.last_index = index
         self._write_cameras(frame, t, source, offset)
         self._write_ego(frame, t)
-        if self.annotator is not None and is_clip_anchor(index):
-            self._write_clip_label(frame, t)
+        if self.labels is not None and is_clip_anchor(index):
+            self._add_clip(frame, t)
         self.frames += 1
 
-    def _write_clip_label(self, frame: WodFrame, t: int) -> None:
+    def _add_clip(self, frame: WodFrame, t: int) -> None:
+        assert self.labels is not None
         front = {
             image.name.slug: image.jpeg
             for image in frame.images
             if image.name.slug in FRONT_CAMERAS
         }
-        clip = self.clips.next_clip(
+        self.labels.add_clip(
+            t,
             frame.sequence_id,
             frame.name,
             frame.index,
@@ -104,16 +103,11 @@ class SequenceLogBuilder:
             frame.future,
             front,
         )
-        label = label_clip(clip, self.annotator)
-        self.log.write(
-            topics.LABEL_CLIP, topics.TYPES[topics.LABEL_CLIP], t, clip_label_message(label, t)
-        )
-        self.label_counts[f"intent:{label.intent or 'none'}"] += 1
-        if label.actions is not None:
-            self.label_counts[f"lon:{label.actions.longitudinal}"] += 1
-            self.label_counts[f"lat:{label.actions.lateral}"] += 1
-        if label.validator_overrode:
-            self.label_counts["validator_overrode"] += 1
+
+    def finish(self) -> None:
+        """Write what is only known at the end of the sequence: the clip labels."""
+        if self.labels is not None:
+            self.labels.finish()
 
     def _write_cameras(self, frame: WodFrame, t: int, source: str, offset: int) -> None:
         changed: list[CameraCalibration] = []

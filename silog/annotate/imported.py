@@ -117,6 +117,7 @@ class ImportAnnotator:
 
     name = "import"
     version = "1"
+    needs_images = False
 
     def __init__(self, labels: dict[str, ImportedLabel], fallback: Annotator) -> None:
         self.labels = labels

@@ -43,14 +43,38 @@ class ClipLabel:
         return self.cot.text(self.intent) if self.intent and self.cot != EMPTY_COT else ""
 
 
+def label_clips(clips: list[ClipInput], annotator: Annotator) -> list[ClipLabel]:
+    """Label the clips of a sequence (in order): meta-actions and rule pre-class, the
+    annotator's proposals, then the validator."""
+    items = [(clip, *_kinematics(clip)) for clip in clips]
+    batch = getattr(annotator, "annotate_batch", None)
+    proposals = batch(items) if batch is not None else [annotator.annotate(*i) for i in items]
+    return [
+        _validated(clip, actions, rule, proposal, annotator)
+        for (clip, actions, rule), proposal in zip(items, proposals, strict=True)
+    ]
+
+
 def label_clip(clip: ClipInput, annotator: Annotator) -> ClipLabel:
-    actions = rule = None
-    if clip.has_future:
-        actions = label_meta_actions(
-            clip.past.pos_x, clip.past.pos_y, clip.future.pos_x, clip.future.pos_y
-        )
-        rule = rule_intent(actions, clip.route_command)
-    proposal = annotator.annotate(clip, actions, rule)
+    return label_clips([clip], annotator)[0]
+
+
+def _kinematics(clip: ClipInput) -> tuple[MetaActions | None, RuleIntent | None]:
+    if not clip.has_future:
+        return None, None
+    actions = label_meta_actions(
+        clip.past.pos_x, clip.past.pos_y, clip.future.pos_x, clip.future.pos_y
+    )
+    return actions, rule_intent(actions, clip.route_command)
+
+
+def _validated(
+    clip: ClipInput,
+    actions: MetaActions | None,
+    rule: RuleIntent | None,
+    proposal: Proposal,
+    annotator: Annotator,
+) -> ClipLabel:
     intent, overrode, reason = proposal.intent, False, None
     if proposal.intent is not None and actions is not None and rule is not None:
         checked = validate_intent(proposal.intent, actions, rule)

@@ -7,7 +7,6 @@ front cameras at each 2 Hz anchor. Originals are never opened for writing.
 
 from __future__ import annotations
 
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,9 +15,9 @@ from mcap.records import Channel, Message, Schema
 
 from converters.wod.frame import split_frame_name
 from silog import topics
-from silog.annotate.clips import FRONT_CAMERAS, ClipSequencer, is_clip_anchor
-from silog.annotate.label import Annotator, label_clip
-from silog.annotate.message import clip_label_message
+from silog.annotate.clips import FRONT_CAMERAS, is_clip_anchor
+from silog.annotate.label import Annotator
+from silog.annotate.writer import ClipLabelWriter
 from silog.log_reader import iter_raw_messages, read_summary
 from silog.log_writer import LogWriter
 from silog.schema_decoder import SchemaDecoder
@@ -41,10 +40,9 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
         raise ValueError(f"{source}: the output would overwrite the original; choose another --out")
     summary = read_summary(source)
     decoder = SchemaDecoder()
-    sequencer = ClipSequencer()
-    counts: Counter[str] = Counter()
     copied = 0
     with LogWriter(target) as log:
+        labels = ClipLabelWriter(log, annotator)
         group: list[tuple[Schema | None, Channel, Message]] = []
 
         def flush() -> None:
@@ -61,22 +59,7 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
                     sequence=message.sequence,
                 )
                 copied += 1
-            clip = _clip_of(group, decoder, sequencer)
-            if clip is not None:
-                t = group[0][2].log_time
-                label = label_clip(clip, annotator)
-                log.write(
-                    topics.LABEL_CLIP,
-                    topics.TYPES[topics.LABEL_CLIP],
-                    t,
-                    clip_label_message(label, t),
-                )
-                counts[f"intent:{label.intent or 'none'}"] += 1
-                if label.actions is not None:
-                    counts[f"lon:{label.actions.longitudinal}"] += 1
-                    counts[f"lat:{label.actions.lateral}"] += 1
-                if label.validator_overrode:
-                    counts["validator_overrode"] += 1
+            _add_clip(group, decoder, labels)
             group.clear()
 
         for schema, channel, message in iter_raw_messages(source):
@@ -87,25 +70,19 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
             group.append((schema, channel, message))
         if group:
             flush()
+        labels.finish()
         metadata = {k: v for k, v in summary.metadata.items() if k != "annotation"}
-        metadata["annotation"] = {
-            "annotator": annotator.name,
-            "annotator_version": annotator.version,
-            "clips": str(sum(v for k, v in counts.items() if k.startswith("intent:"))),
-            "validator_overrides": str(counts.get("validator_overrode", 0)),
-            "relabelled_from": source.name,
-        }
+        metadata["annotation"] = {**labels.metadata(), "relabelled_from": source.name}
         for name, data in metadata.items():
             log.add_metadata(name, data)
-    clips = sum(v for k, v in counts.items() if k.startswith("intent:"))
-    return RelabelResult(source, target, copied, clips, dict(counts))
+    return RelabelResult(source, target, copied, labels.clip_count, dict(labels.counts))
 
 
-def _clip_of(
+def _add_clip(
     group: list[tuple[Schema | None, Channel, Message]],
     decoder: SchemaDecoder,
-    sequencer: ClipSequencer,
-) -> Any:
+    labels: ClipLabelWriter,
+) -> None:
     decoded: dict[str, Any] = {}
     front: dict[str, bytes] = {}
     for schema, channel, message in group:
@@ -118,10 +95,11 @@ def _clip_of(
             front[_FRONT_IMAGE_TOPICS[channel.topic]] = bytes(image.data)
     state = decoded.get(topics.EGO_STATE)
     if state is None or not is_clip_anchor(state.frame_index):
-        return None
+        return
     future = decoded.get(topics.EGO_FUTURE)
     route = decoded.get(topics.WOD_ROUTE)
-    return sequencer.next_clip(
+    labels.add_clip(
+        group[0][2].log_time,
         split_frame_name(state.frame_name)[0],
         state.frame_name,
         state.frame_index,

@@ -35,6 +35,7 @@ PLANS: dict[str, str] = {
 class RulesAnnotator:
     name = "rules"
     version = "1"
+    needs_images = False
 
     def annotate(
         self, clip: ClipInput, actions: MetaActions | None, rule: RuleIntent | None
