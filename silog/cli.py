@@ -137,6 +137,65 @@ def synth_wod(
         )
 
 
+def _vlm_options(command: Any) -> Any:
+    """The VLM client settings shared by convert and annotate (defaults from the environment)."""
+    options = [
+        click.option(
+            "--vlm-base-url",
+            help="OpenAI-compatible API base URL "
+            "(default: $SILOG_VLM_BASE_URL or $OPENAI_BASE_URL).",
+        ),
+        click.option("--vlm-model", help="Model name (default: $SILOG_VLM_MODEL)."),
+        click.option(
+            "--vlm-concurrency",
+            type=click.IntRange(min=1),
+            default=4,
+            show_default=True,
+            help="Requests in flight at once.",
+        ),
+        click.option(
+            "--vlm-timeout",
+            type=click.FloatRange(min=0.1),
+            default=60.0,
+            show_default=True,
+            help="Seconds per request.",
+        ),
+        click.option("--vlm-retries", type=click.IntRange(min=0), default=3, show_default=True),
+        click.option(
+            "--vlm-cache",
+            type=click.Path(file_okay=False, path_type=Path),
+            help="Directory caching answers by frame, so a rerun does not pay twice.",
+        ),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def _annotator_choice(name: str, labels: Path | None, vlm: dict[str, Any]) -> Any:
+    from silog.annotate.choice import AnnotatorChoice
+    from silog.annotate.vlm import VlmConfig
+
+    try:
+        config = None
+        if name == "vlm":
+            overrides = {
+                "base_url": vlm["vlm_base_url"],
+                "model": vlm["vlm_model"],
+                "concurrency": vlm["vlm_concurrency"],
+                "timeout_s": vlm["vlm_timeout"],
+                "retries": vlm["vlm_retries"],
+                "cache_dir": vlm["vlm_cache"],
+            }
+            config = VlmConfig.from_env(**{k: v for k, v in overrides.items() if v is not None})
+        return AnnotatorChoice(name, labels, config)
+    except ValueError as exc:  # LabelFileError included: it names file and line
+        _fail(
+            str(exc),
+            EXIT_USAGE if "needs --labels" in str(exc) or "only used" in str(exc) else EXIT_FAILURE,
+        )
+
+
 # -------------------------------------------------------------------------------------- convert
 @main.group()
 def convert() -> None:
@@ -205,7 +264,7 @@ def _parse_cameras(_ctx: click.Context, _param: click.Parameter, values: tuple[s
 )
 @click.option(
     "--annotator",
-    type=click.Choice(["rules", "import", "none"]),
+    type=click.Choice(["rules", "import", "vlm", "none"]),
     default="rules",
     show_default=True,
     help="Who labels the 2 Hz clips on /label/clip.",
@@ -215,6 +274,7 @@ def _parse_cameras(_ctx: click.Context, _param: click.Parameter, values: tuple[s
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="JSONL of labels keyed by frame name, for --annotator import.",
 )
+@_vlm_options
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def convert_wod_command(
     sources: tuple[Path, ...],
@@ -230,12 +290,13 @@ def convert_wod_command(
     annotator: str,
     labels: Path | None,
     as_json: bool,
+    **vlm: Any,
 ) -> None:
     """Convert WOD-E2E TFRecord shards (files or directories) into one MCAP log per sequence."""
     from converters.wod.convert import ConvertOptions, convert_wod
     from converters.wod.issues import StrictModeError
 
-    choice = _annotator_choice(annotator, labels)
+    choice = _annotator_choice(annotator, labels, vlm)
     options = ConvertOptions(
         out_dir=out_dir,
         cameras=cameras,
@@ -320,18 +381,6 @@ def _print_convert_report(report: Any) -> None:
             err.print(f"  ... and {len(report.issues) - 20} more (see --json)")
 
 
-def _annotator_choice(name: str, labels: Path | None) -> Any:
-    from silog.annotate.choice import AnnotatorChoice
-
-    try:
-        return AnnotatorChoice(name, labels)
-    except ValueError as exc:  # LabelFileError included: it names file and line
-        _fail(
-            str(exc),
-            EXIT_USAGE if "needs --labels" in str(exc) or "only used" in str(exc) else EXIT_FAILURE,
-        )
-
-
 # ------------------------------------------------------------------------------------- annotate
 @main.command()
 @click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
@@ -343,23 +392,29 @@ def _annotator_choice(name: str, labels: Path | None) -> Any:
     help="Directory for the relabelled logs (same file names).",
 )
 @click.option(
-    "--annotator", type=click.Choice(["rules", "import"]), default="rules", show_default=True
+    "--annotator", type=click.Choice(["rules", "import", "vlm"]), default="rules", show_default=True
 )
 @click.option(
     "--labels",
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="JSONL of labels keyed by frame name, for --annotator import.",
 )
+@_vlm_options
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 def annotate(
-    logs: tuple[Path, ...], out_dir: Path, annotator: str, labels: Path | None, as_json: bool
+    logs: tuple[Path, ...],
+    out_dir: Path,
+    annotator: str,
+    labels: Path | None,
+    as_json: bool,
+    **vlm: Any,
 ) -> None:
     """Re-annotate existing logs into new files; every other message is copied bit-exact."""
     from converters.wod.frame import split_frame_name
     from silog.annotate.relabel import relabel_log
     from silog.log_reader import LogError
 
-    choice = _annotator_choice(annotator, labels)
+    choice = _annotator_choice(annotator, labels, vlm)
     paths = [p for log in logs for p in (sorted(log.glob("*.mcap")) if log.is_dir() else [log])]
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []

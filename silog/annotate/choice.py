@@ -14,15 +14,18 @@ from silog.annotate.imported import (
 )
 from silog.annotate.label import Annotator
 from silog.annotate.rules import RulesAnnotator
+from silog.annotate.vlm import VlmAnnotator, VlmConfig
 
-ANNOTATOR_NAMES = ("rules", "import", "none")
+ANNOTATOR_NAMES = ("rules", "import", "vlm", "none")
 
 
 class AnnotatorChoice:
     """An annotator name and its settings, checked up front; hands each sequence (each worker)
     the annotator it needs. ``none`` writes no labels."""
 
-    def __init__(self, name: str = "rules", labels: Path | None = None) -> None:
+    def __init__(
+        self, name: str = "rules", labels: Path | None = None, vlm: VlmConfig | None = None
+    ) -> None:
         if name not in ANNOTATOR_NAMES:
             raise ValueError(
                 f"unknown annotator {name!r}; choose from {', '.join(ANNOTATOR_NAMES)}"
@@ -31,8 +34,11 @@ class AnnotatorChoice:
             raise ValueError("--annotator import needs --labels FILE (a JSONL keyed by frame name)")
         if name != "import" and labels is not None:
             raise ValueError("--labels is only used with --annotator import")
+        if name == "vlm" and vlm is None:
+            raise ValueError("--annotator vlm needs a VLM endpoint and model (see --help)")
         self.name = name
         self.labels_path = labels
+        self.vlm = vlm
         self._imported: dict[str, dict[str, ImportedLabel]] = (
             group_labels_by_sequence(load_label_file(labels)) if labels is not None else {}
         )
@@ -42,6 +48,9 @@ class AnnotatorChoice:
             return None
         if self.name == "import":
             return ImportAnnotator(self._imported.get(sequence_id, {}), RulesAnnotator())
+        if self.name == "vlm":
+            assert self.vlm is not None
+            return VlmAnnotator(self.vlm)
         return RulesAnnotator()
 
     def unmatched_labels(self, frames: Mapping[str, Set[int]]) -> list[str]:
