@@ -140,11 +140,22 @@ def _straight_past(speed: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize(
-    ("rate", "expected"), [(1.0, None), (1.0 + 1e-3, "left"), (-1.0 - 1e-3, "right")]
+    ("rate", "expected"), [(1.0 - 1e-3, None), (1.0 + 1e-3, "left"), (-1.0 - 1e-3, "right")]
 )
 def test_sustained_yaw_mean_threshold(rate: float, expected: str | None) -> None:
     fx, fy = _arc(8.0, rate, 20)
     assert kinematic_facts(*_straight_past(8.0), fx, fy).sustained_yaw == expected
+
+
+def test_sustained_yaw_exactly_at_the_thresholds() -> None:
+    at = np.full(12, ma.SUSTAINED_YAW_MEAN)
+    assert ma._sustained_yaw(at) is None
+    assert ma._sustained_yaw(at + 1e-9) == "left"
+    assert ma._sustained_yaw(-at - 1e-9) == "right"
+    # Exactly 80 % of the steps sharing the sign is enough (>=): 8 of 10.
+    mixed = np.array([3.0] * 8 + [-0.5] * 2)
+    assert ma._sustained_yaw(mixed) == "left"
+    assert ma._sustained_yaw(np.array([3.0] * 7 + [-0.5] * 3)) is None
 
 
 def test_sustained_yaw_needs_eighty_percent_of_steps_sharing_the_sign() -> None:
@@ -190,3 +201,11 @@ def test_full_labels_of_typical_windows() -> None:
 def test_window_too_short_is_an_error() -> None:
     with pytest.raises(ValueError, match="future points"):
         kinematic_facts(np.zeros(16), np.zeros(16), np.zeros(5), np.zeros(5))
+
+
+def test_u_turn_heading_is_unwrapped_and_not_mistaken_for_reversing() -> None:
+    fx, fy = _arc(5.0, 9.5, 20)  # 190 degrees in 5 s
+    facts = kinematic_facts(*_straight_past(5.0), fx, fy)
+    assert facts.heading_change_deg == pytest.approx(9.5 * 12, abs=0.5)
+    assert facts.horizon_heading_change_deg == pytest.approx(190.0, abs=0.5)
+    assert facts.sustained_yaw == "left"

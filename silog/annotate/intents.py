@@ -17,14 +17,16 @@ from silog.annotate.taxonomy import INTENTS
 MOVING = frozenset({"stopping", "starting", "accelerate", "decelerate", "maintain_speed"})
 FORWARD_LATERAL = frozenset({"steer_left", "steer_right", "nudge_left", "nudge_right", "maintain"})
 STRAIGHTISH = frozenset({"maintain", "nudge_left", "nudge_right"})
+# Keeping to a lane that curves yaws steadily: steer, with neither a lane change nor a turn.
+ALONG_THE_LANE = FORWARD_LATERAL
 ANY_LON = MOVING | {"stop", "reverse"}
 ANY_LAT = FORWARD_LATERAL | {"reverse_left", "reverse_right"}
 
 # intent -> (compatible longitudinal actions, compatible lateral actions)
 COMPATIBLE: dict[str, tuple[frozenset[str], frozenset[str]]] = {
-    "cruising": (frozenset({"maintain_speed", "accelerate", "decelerate"}), STRAIGHTISH),
-    "lane_keeping": (frozenset({"maintain_speed", "accelerate", "decelerate"}), STRAIGHTISH),
-    "following": (MOVING, STRAIGHTISH),
+    "cruising": (frozenset({"maintain_speed", "accelerate", "decelerate"}), ALONG_THE_LANE),
+    "lane_keeping": (frozenset({"maintain_speed", "accelerate", "decelerate"}), ALONG_THE_LANE),
+    "following": (MOVING, ALONG_THE_LANE),
     "lane_change_left": (MOVING, frozenset({"nudge_left", "steer_left"})),
     "lane_change_right": (MOVING, frozenset({"nudge_right", "steer_right"})),
     "turning_left": (MOVING, frozenset({"steer_left"})),
@@ -37,10 +39,8 @@ COMPATIBLE: dict[str, tuple[frozenset[str], frozenset[str]]] = {
     "decelerating": (frozenset({"decelerate", "stopping"}), FORWARD_LATERAL),
     "braking": (frozenset({"decelerate", "stopping"}), FORWARD_LATERAL),
     "yielding": (frozenset({"decelerate", "stopping", "stop", "maintain_speed"}), FORWARD_LATERAL),
-    "overtaking": (
-        frozenset({"maintain_speed", "accelerate", "decelerate"}),
-        frozenset({"nudge_left", "nudge_right", "steer_left", "steer_right"}),
-    ),
+    # Passing alongside the overtaken car is straight driving: only the scene shows it.
+    "overtaking": (frozenset({"maintain_speed", "accelerate", "decelerate"}), FORWARD_LATERAL),
     "merging": (MOVING, frozenset({"nudge_left", "nudge_right", "steer_left", "steer_right"})),
     "avoiding_obstacle": (
         frozenset({"maintain_speed", "accelerate", "decelerate", "stopping"}),
@@ -68,16 +68,20 @@ def rule_intent(actions: MetaActions, route: str) -> RuleIntent:
     """Pre-classify from kinematics and the routing command (GO_STRAIGHT/GO_LEFT/GO_RIGHT)."""
     lon, lat, facts = actions.longitudinal, actions.lateral, actions.facts
     turn = abs(facts.heading_change_deg)
+    horizon_turn = abs(facts.horizon_heading_change_deg)
     if lon == "reverse":
         return RuleIntent("reversing", "backwards displacement over the window", True)
     if lon == "stop":
         return RuleIntent("waiting", "stationary for the whole window", True)
     if lat.startswith("steer_"):
         side = lat.removeprefix("steer_")
-        if turn >= U_TURN_HEADING:
-            return RuleIntent("u_turn", f"heading change {turn:.0f} deg", False)
+        if max(turn, horizon_turn) >= U_TURN_HEADING:
+            return RuleIntent("u_turn", f"heading change {horizon_turn:.0f} deg over 5 s", False)
         if turn >= TURN_HEADING or route == f"GO_{side.upper()}":
             return RuleIntent(f"turning_{side}", f"{lat}, heading {turn:.0f} deg, {route}", False)
+        if facts.sustained_yaw is not None:
+            # Steady yaw but no turn and no route turn: the lane itself curves.
+            return RuleIntent("lane_keeping", f"steady {lat} along a curving lane", True)
         return RuleIntent(f"lane_change_{side}", f"{lat} with a small heading change", True)
     if lat.startswith("nudge_"):
         side = lat.removeprefix("nudge_")

@@ -25,6 +25,7 @@ def clip_label_message(label: ClipLabel, t: int) -> object:
             heading_change_deg=0.0,
             distance=0.0,
             sustained_yaw="",
+            horizon_heading_change_deg=0.0,
         )
     else:
         f = actions.facts
@@ -37,6 +38,7 @@ def clip_label_message(label: ClipLabel, t: int) -> object:
             heading_change_deg=f.heading_change_deg,
             distance=f.distance,
             sustained_yaw=f.sustained_yaw or "",
+            horizon_heading_change_deg=f.horizon_heading_change_deg,
         )
     vqa_type = message_class("silog_msgs/msg/VqaPair")
     return message_class(CLIP_LABEL_TYPE)(

@@ -10,9 +10,10 @@ WOD-E2E does not populate future velocities, so kinematics come from the 4 Hz po
 - the start speed ``v_s`` is the same difference over the last two past points (t = -0.25 -> 0),
   since the current instant has no earlier future point; ``v_e`` is the speed at t = 3.0 s and
   ``v_max`` the largest of all 13 speeds;
-- a step's heading is the direction of its displacement, or of the opposite when the ego moves
-  backwards (x decreasing in the current frame) so reversing keeps the body heading; a step
-  shorter than ``MIN_HEADING_STEP_M`` keeps the previous heading (standing still has none);
+- a step's heading is the direction of its displacement, or of the opposite when that is more
+  than 90 degrees off the current heading (the ego moving backwards), so reversing keeps the
+  body heading; headings are unwrapped, and a step shorter than ``MIN_HEADING_STEP_M`` keeps the
+  previous heading (standing still has none);
 - a "frame" of the sustained-yaw rule is one 4 Hz step: the 12 per-step heading changes must
   share a sign in >= 80 % of steps and average more than 1 degree per step;
 - ``Delta x`` / ``Delta y`` are the position at t = 3.0 s in the current ego frame (left positive),
@@ -55,6 +56,9 @@ class KinematicFacts:
     heading_change_deg: float  # signed, left positive
     distance: float  # m travelled along the window
     sustained_yaw: str | None  # "left", "right" or None
+    # Beyond the paper's window: the heading after the whole 5 s future, which tells a U-turn
+    # from a turn while the ego is still in its first half.
+    horizon_heading_change_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -82,17 +86,8 @@ def kinematic_facts(
     )
     speeds = steps * STATE_RATE_HZ
 
-    headings = np.zeros(WINDOW_STEPS)
-    heading = 0.0
-    for k in range(WINDOW_STEPS):
-        if steps[k] >= MIN_HEADING_STEP_M:
-            direction = math.atan2(dy[k], dx[k])
-            if dx[k] < 0:  # moving backwards: the body faces away from the motion
-                direction = _wrap(direction + math.pi)
-            heading = direction
-        headings[k] = heading
+    headings = _step_headings(dx, dy)
     yaw_rates = np.degrees(np.diff(np.concatenate([[0.0], headings])))
-    yaw_rates = (yaw_rates + 180.0) % 360.0 - 180.0
     return KinematicFacts(
         start_speed=start_speed,
         end_speed=float(speeds[-1]),
@@ -102,7 +97,32 @@ def kinematic_facts(
         heading_change_deg=float(math.degrees(headings[-1])),
         distance=float(steps.sum()),
         sustained_yaw=_sustained_yaw(yaw_rates),
+        horizon_heading_change_deg=_horizon_heading_deg(future_x, future_y),
     )
+
+
+def _step_headings(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    """Body heading after each step, unwrapped (a U-turn ends near 180 degrees, not -180).
+
+    A step whose direction is more than 90 degrees off the current heading is the ego moving
+    backwards (no car turns that much in a quarter second), so the body faces the other way.
+    """
+    headings = np.zeros(len(dx))
+    heading = 0.0
+    for k in range(len(dx)):
+        if math.hypot(dx[k], dy[k]) >= MIN_HEADING_STEP_M:
+            turn = _wrap(math.atan2(dy[k], dx[k]) - heading)
+            if abs(turn) > math.pi / 2:
+                turn = _wrap(turn + math.pi)
+            heading += turn
+        headings[k] = heading
+    return headings
+
+
+def _horizon_heading_deg(future_x: np.ndarray, future_y: np.ndarray) -> float:
+    xs = np.concatenate([[0.0], np.asarray(future_x, dtype=np.float64)])
+    ys = np.concatenate([[0.0], np.asarray(future_y, dtype=np.float64)])
+    return float(math.degrees(_step_headings(np.diff(xs), np.diff(ys))[-1]))
 
 
 def _wrap(angle: float) -> float:

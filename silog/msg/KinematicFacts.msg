@@ -7,3 +7,4 @@ float32 lateral_displacement   # m, +y left
 float32 heading_change_deg     # degrees, left positive
 float32 distance               # m along the window
 string sustained_yaw           # "left", "right" or ""
+float32 horizon_heading_change_deg  # heading after the whole 5 s future (tells U-turns early)
