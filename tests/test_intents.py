@@ -84,7 +84,7 @@ def test_rule_intents_of_typical_trajectories() -> None:
     past_x, past_y = (np.arange(16) - 15) * 0.25 * 8.0, np.zeros(16)
     xs, ys, yaw, x, y = [], [], 0.0, 0.0, 0.0
     for _ in range(20):
-        yaw += math.radians(7.0)
+        yaw += math.radians(4.5)  # 90 degrees over the 5 s future
         x, y = x + 1.5 * math.cos(yaw), y + 1.5 * math.sin(yaw)
         xs.append(x)
         ys.append(y)
