@@ -36,12 +36,10 @@ _MOUNTS: dict[CameraName, tuple[float, float, float, float, float]] = {
     CameraName.REAR_RIGHT: (-140.0, -0.25, -0.42, 1.96, 2.5),
 }
 
-CAMERAS: tuple[CameraName, ...] = tuple(_MOUNTS)
-
 
 def camera_size(camera: CameraName, image_size: tuple[int, int]) -> tuple[int, int]:
     width, height = image_size
-    return width, max(int(round(height * _HEIGHT_RATIO.get(camera, 1.0))), 1)
+    return width, max(round(height * _HEIGHT_RATIO.get(camera, 1.0)), 1)
 
 
 def _rotation(yaw: float, pitch_down: float, roll: float) -> np.ndarray:

@@ -24,6 +24,7 @@ FUTURE_STEPS = 20
 RATED_STEPS = 21
 
 WHEELBASE_M = 2.9
+MAX_STEER_RAD = np.radians(35.0)  # front-wheel lock of a mid-size car
 MAX_JERK = 6.0  # m/s^3, comfortable longitudinal jerk limit of the ego controller
 EMERGENCY_JERK = 25.0  # when a plan asks for more than 4 m/s^2 of braking
 
@@ -36,7 +37,7 @@ class Timeline:
 
     @property
     def steps(self) -> int:
-        return int(round((LEAD_IN_S + (self.frames - 1) * 0.1 + TAIL_S) / DT)) + 1
+        return round((LEAD_IN_S + (self.frames - 1) * 0.1 + TAIL_S) / DT) + 1
 
     @property
     def times(self) -> np.ndarray:
@@ -47,15 +48,20 @@ class Timeline:
         return float(self.times[-1])
 
     def frame_step(self, frame: int) -> int:
-        return int(round(LEAD_IN_S / DT)) + STEPS_PER_FRAME * frame
+        return round(LEAD_IN_S / DT) + STEPS_PER_FRAME * frame
 
     def step_at(self, t: float) -> int:
-        return min(max(int(round((t + LEAD_IN_S) / DT)), 0), self.steps - 1)
+        return min(max(round((t + LEAD_IN_S) / DT), 0), self.steps - 1)
 
 
 @dataclass(frozen=True, eq=False)
 class Track:
-    """A moving body sampled on the timeline; ``v`` is signed (negative when reversing)."""
+    """A kinematic bicycle sampled on the timeline.
+
+    The reference point (the rear axle for the ego) stays on ``path``: with the front wheel at
+    ``steer``, the yaw rate is ``v tan(steer) / WHEELBASE_M``, which is the path's curvature
+    times ``v``. ``v`` is signed (negative when reversing).
+    """
 
     path: Path
     s: np.ndarray
@@ -64,12 +70,16 @@ class Track:
     x: np.ndarray
     y: np.ndarray
     heading: np.ndarray
-    curvature: np.ndarray
+    steer: np.ndarray  # front-wheel angle, radians, positive to the left
 
     @classmethod
     def on_path(cls, path: Path, s: np.ndarray, v: np.ndarray, a: np.ndarray) -> Track:
         x, y, heading = path.pose(s)
-        return cls(path, s, v, a, x, y, heading, path.curvature_at(s))
+        return cls(path, s, v, a, x, y, heading, np.arctan(WHEELBASE_M * path.curvature_at(s)))
+
+    @property
+    def yaw_rate(self) -> np.ndarray:
+        return self.v * np.tan(self.steer) / WHEELBASE_M
 
     def pose(self, step: int) -> tuple[float, float, float]:
         return float(self.x[step]), float(self.y[step]), float(self.heading[step])
@@ -83,7 +93,7 @@ class Track:
         h = self.heading[steps]
         tangent = np.stack([np.cos(h), np.sin(h)], axis=1)
         normal = np.stack([-np.sin(h), np.cos(h)], axis=1)
-        centripetal = self.v[steps] ** 2 * self.curvature[steps]
+        centripetal = self.v[steps] * self.yaw_rate[steps]
         return self.a[steps, None] * tangent + centripetal[:, None] * normal
 
     def to_local(self, step: int, points: np.ndarray) -> np.ndarray:
@@ -123,8 +133,11 @@ def simulate(path: Path, s0: float, v0: float, plan: Plan, timeline: Timeline) -
 
     The plan's command passes through a jerk limit (what a comfortable driver and the actuator
     allow); the vehicle comes to rest instead of rolling through zero speed in the wrong
-    direction, so a stop is a real stop.
+    direction, so a stop is a real stop. Raises ValueError for a path tighter than the steering
+    lock allows.
     """
+    if np.max(np.abs(np.arctan(WHEELBASE_M * path.curvature))) > MAX_STEER_RAD:
+        raise ValueError("ego path is tighter than the steering lock")
     n = timeline.steps
     times = timeline.times
     s = np.empty(n)
@@ -136,7 +149,7 @@ def simulate(path: Path, s0: float, v0: float, plan: Plan, timeline: Timeline) -
         jerk = EMERGENCY_JERK if command < -4.0 else MAX_JERK
         a_i += min(max(command - a_i, -jerk * DT), jerk * DT)
         v_next = v_i + a_i * DT
-        if direction > 0 and v_next < 0.0 <= v_i or direction < 0 and v_next > 0.0 >= v_i:
+        if (direction > 0 and v_next < 0.0 <= v_i) or (direction < 0 and v_next > 0.0 >= v_i):
             # Comes to rest within this step.
             s[i], v[i], a[i] = s_i, v_i, -v_i / DT
             s_i, v_i, a_i = s_i + 0.5 * v_i * DT, 0.0, 0.0
@@ -156,7 +169,6 @@ class EgoStates:
     past_acceleration: np.ndarray  # (16, 2)
     future_xy: np.ndarray  # (20, 2), t = 0.25 ... 5.0
     rated_xy: np.ndarray  # (21, 2), t = 0.25 ... 5.25
-    speed: float
 
 
 def ego_states(track: Track, step: int) -> EgoStates:
@@ -173,14 +185,13 @@ def ego_states(track: Track, step: int) -> EgoStates:
         past_acceleration=track.rotate_to_local(step, track.world_acceleration(past)),
         future_xy=rated[:FUTURE_STEPS],
         rated_xy=rated,
-        speed=abs(float(track.v[step])),
     )
 
 
 def idm_accel(
     v: float, gap: float, lead_v: float, desired_v: float, headway_s: float = 1.4
 ) -> float:
-    """Intelligent Driver Model: the car-following law of the ego and of scripted traffic."""
+    """Intelligent Driver Model: how the ego follows the vehicle ahead."""
     a_max, b_comf, s0 = 1.6, 2.0, 2.5
     desired_gap = s0 + max(v * headway_s + v * (v - lead_v) / (2.0 * np.sqrt(a_max * b_comf)), 0.0)
     free = 1.0 - (max(v, 0.0) / max(desired_v, 0.1)) ** 4
@@ -197,7 +208,7 @@ def stop_accel(distance: float, v: float, trigger: float) -> float | None:
 
     None while the stop is still far enough away to keep driving.
     """
-    if distance <= 0.3 or v <= 0.05 and distance < 8.0:
+    if distance <= 0.3 or (v <= 0.05 and distance < 8.0):
         return -3.0  # at the line, or already waiting before it: hold
     needed = v * v / (2.0 * max(distance - 0.3, 0.05))
     return -min(needed, 8.0) if needed >= trigger else None

@@ -7,6 +7,7 @@ per frame.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -23,6 +24,7 @@ from silog.synth.world import (
     Road,
     TrafficLight,
     World,
+    blend,
     rectangle,
 )
 
@@ -117,8 +119,9 @@ class FaceBuilder:
                 vertices, normal = _panel_face(part)
                 self._add(vertices, part.color, normal, UPRIGHT, group, order)
 
-    def _new_group(self, anchor: Iterable[float]) -> int:
-        self._anchors.append(tuple(float(a) for a in anchor))  # type: ignore[arg-type]
+    def _new_group(self, anchor: tuple[float, float, float] | np.ndarray) -> int:
+        x, y, z = anchor
+        self._anchors.append((float(x), float(y), float(z)))
         return len(self._anchors) - 1
 
     def _add(
@@ -252,7 +255,7 @@ def _chunks(
     for p, q in pieces:
         n = max(int(np.ceil((q - p) / CHUNK_M)), 1)
         edges = np.linspace(p, q, n + 1)
-        out.extend(zip(edges[:-1], edges[1:], strict=True))
+        out.extend(itertools.pairwise(edges.tolist()))
     return out
 
 
@@ -286,9 +289,6 @@ def _road_faces(
         builder.ground(
             _strip(path, a, b, road.left_edge, road.left_edge - LINE_W), marking, MARKING
         )
-        builder.ground(
-            _strip(path, a, b, road.right_edge + LINE_W, road.right_edge), marking, MARKING
-        )
         if road.median > 0:
             builder.ground(
                 _strip(path, a, b, road.median / 2, -road.median / 2), (128, 126, 118), SIDEWALK
@@ -296,6 +296,17 @@ def _road_faces(
         else:
             builder.ground(_strip(path, a, b, 0.22, 0.08), centre, MARKING)
             builder.ground(_strip(path, a, b, -0.08, -0.22), centre, MARKING)
+    # Solid right edge: outside the on-ramp lane while it lasts, none along its taper.
+    if ramp_end is None:
+        edges = [(s_start, s_end, road.right_edge)]
+    else:
+        edges = [
+            (s_start, ramp_end, road.outer_right),
+            (ramp_end + Road.RAMP_TAPER_M, s_end, road.right_edge),
+        ]
+    for first, last, offset in edges:
+        for a, b in _chunks(first, last, road.gaps):
+            builder.ground(_strip(path, a, b, offset + LINE_W, offset), marking, MARKING)
     if ramp_end is not None:
         for a, b in _chunks(s_start, min(ramp_end, s_end), ()):
             builder.ground(_strip(path, a, b, road.right_edge, road.outer_right), asphalt, ASPHALT)
@@ -315,7 +326,7 @@ def _road_faces(
         )
     # Dashed separators between lanes of one direction (and before the ramp lane).
     separators = [-(road.median / 2 + k * LANE_WIDTH_M) for k in range(1, road.lanes)]
-    separators += [road.median / 2 + k * LANE_WIDTH_M for k in range(1, road.n_opposing)]
+    separators += [road.median / 2 + k * LANE_WIDTH_M for k in range(1, road.lanes)]
     ramp_line = [road.right_edge] if ramp_end is not None else []
     for offset in separators + ramp_line:
         limit = ramp_end if offset in ramp_line and ramp_end is not None else s_end
@@ -532,7 +543,7 @@ def vehicle_parts(
         body_h = height * 0.55
         parts.append(Box(x, y, 0.22, heading, length, width, body_h, color))
         cx, cy = at(-0.08 * length, 0.0)
-        cabin = tuple(int(0.45 * v + 0.55 * g) for v, g in zip(color, GLASS, strict=True))
+        cabin = blend(color, GLASS, 0.55)  # tinted windows all round
         parts.append(
             Box(
                 cx,
@@ -544,7 +555,7 @@ def vehicle_parts(
                 height - 0.22 - body_h,
                 cabin,
             )
-        )  # type: ignore[arg-type]
+        )
         for side in (1, -1):
             hx, hy = at(length / 2 + 0.01, side * width * 0.34)
             parts.append(Panel(hx, hy, 0.62, heading, 0.3, 0.14, HEAD))

@@ -39,19 +39,21 @@ class Path:
         This is the kinematic bicycle model over distance: the rear axle follows the path while
         the front wheel holds ``atan(wheelbase * curvature)``.
         """
-        kappa_parts = []
+        kappa_parts, step_parts = [], []
         for length, k0, k1 in segments:
-            n = max(int(round(length / STEP_M)), 1)
+            n = max(int(np.ceil(length / STEP_M)), 1)
             kappa_parts.append(np.linspace(k0, k1, n, endpoint=False))
+            step_parts.append(np.full(n, length / n))  # exact segment lengths: exact headings
         kappa = np.concatenate([*kappa_parts, [segments[-1][2]]])
-        s = np.arange(len(kappa)) * STEP_M
+        steps = np.concatenate(step_parts)
+        s = np.concatenate([[0.0], np.cumsum(steps)])
         # Trapezoidal heading, midpoint position: exact for arcs up to O(step^3).
-        heading = (
-            heading0 + np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]))]) * STEP_M
+        heading = heading0 + np.concatenate(
+            [[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * steps)]
         )
         mid = 0.5 * (heading[1:] + heading[:-1])
-        x = x0 + np.concatenate([[0.0], np.cumsum(np.cos(mid))]) * STEP_M
-        y = y0 + np.concatenate([[0.0], np.cumsum(np.sin(mid))]) * STEP_M
+        x = x0 + np.concatenate([[0.0], np.cumsum(np.cos(mid) * steps)])
+        y = y0 + np.concatenate([[0.0], np.cumsum(np.sin(mid) * steps)])
         return cls(s, x, y, heading, kappa)
 
     @classmethod

@@ -8,15 +8,34 @@ from silog.synth.meshes import vehicle_parts
 from silog.synth.world import Box, Color, Panel, Prop
 
 FACADES: tuple[Color, ...] = (
-    (176, 164, 146), (150, 146, 140), (126, 132, 140), (148, 96, 74), (196, 186, 160),
-    (108, 116, 124), (170, 150, 120), (132, 150, 160),
+    (176, 164, 146),
+    (150, 146, 140),
+    (126, 132, 140),
+    (148, 96, 74),
+    (196, 186, 160),
+    (108, 116, 124),
+    (170, 150, 120),
+    (132, 150, 160),
 )
 CAR_COLORS: tuple[Color, ...] = (
-    (214, 214, 210), (30, 32, 36), (120, 124, 130), (160, 30, 34), (28, 60, 120),
-    (190, 190, 196), (60, 90, 70), (210, 170, 60), (90, 40, 30), (70, 74, 80),
+    (214, 214, 210),
+    (30, 32, 36),
+    (120, 124, 130),
+    (160, 30, 34),
+    (28, 60, 120),
+    (190, 190, 196),
+    (60, 90, 70),
+    (210, 170, 60),
+    (90, 40, 30),
+    (70, 74, 80),
 )
 SHIRTS: tuple[Color, ...] = (
-    (40, 110, 200), (220, 200, 40), (30, 160, 90), (240, 240, 236), (200, 90, 160), (255, 140, 20),
+    (40, 110, 200),
+    (220, 200, 40),
+    (30, 160, 90),
+    (240, 240, 236),
+    (200, 90, 160),
+    (255, 140, 20),
 )
 VEHICLE_SIZES: dict[str, tuple[float, float, float]] = {
     "car": (4.5, 1.85, 1.48),
@@ -32,7 +51,9 @@ def pick(rng: np.random.Generator, options: tuple[Color, ...]) -> Color:
     return options[int(rng.integers(len(options)))]
 
 
-def building(x: float, y: float, heading: float, length: float, depth: float, height: float, color: Color) -> Prop:
+def building(
+    x: float, y: float, heading: float, length: float, depth: float, height: float, color: Color
+) -> Prop:
     parts: list[Box | Panel] = [Box(x, y, 0.0, heading, length, depth, height, color)]
     return Prop("building", x, y, heading, length, depth, height, tuple(parts))
 
@@ -63,8 +84,17 @@ def sign(x: float, y: float, facing: float, color: Color, label: str, size: floa
 def parked_vehicle(x: float, y: float, heading: float, kind: str, color: Color) -> Prop:
     length, width, height = VEHICLE_SIZES[kind]
     parts = tuple(vehicle_parts(kind, x, y, heading, length, width, height, color))
-    return Prop("parked_car" if kind in ("car", "suv", "van") else "parked_truck",
-                x, y, heading, length, width, height, parts, kind)
+    return Prop(
+        "parked_car" if kind in ("car", "suv", "van") else "parked_truck",
+        x,
+        y,
+        heading,
+        length,
+        width,
+        height,
+        parts,
+        kind,
+    )
 
 
 def cone(x: float, y: float) -> Prop:
@@ -86,11 +116,19 @@ def barrier(x: float, y: float, heading: float) -> Prop:
 
 
 def debris(x: float, y: float, heading: float, rng: np.random.Generator) -> Prop:
-    length, width, height = float(rng.uniform(0.8, 1.3)), float(rng.uniform(0.5, 0.9)), float(rng.uniform(0.3, 0.5))
+    length, width, height = (
+        float(rng.uniform(0.7, 1.0)),
+        float(rng.uniform(0.5, 0.7)),
+        float(rng.uniform(0.3, 0.5)),
+    )
     color = ((120, 96, 70), (90, 90, 86), (150, 130, 100))[int(rng.integers(3))]
     parts = (
         Box(x, y, 0.0, heading, length, width, height, color),
-        Box(x + 0.2, y - 0.1, height, heading + 0.4, length * 0.5, width * 0.6, height * 0.5, color),
+        Box(
+            x + 0.2, y - 0.1, height, heading + 0.4, length * 0.5, width * 0.6, height * 0.5, color
+        ),
     )
-    label = ("a fallen cardboard box", "a tyre tread and scrap", "a wooden pallet")[int(rng.integers(3))]
+    label = ("a fallen cardboard box", "a tyre tread and scrap", "a wooden pallet")[
+        int(rng.integers(3))
+    ]
     return Prop("debris", x, y, heading, length, width, height * 1.5, parts, label)

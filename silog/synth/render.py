@@ -15,11 +15,11 @@ from PIL import Image, ImageDraw
 
 from silog.synth.cameras import Camera
 from silog.synth.meshes import UPRIGHT, Faces
-from silog.synth.world import Color, Palette
+from silog.synth.world import Palette, blend
 
 NEAR_M = 0.3
 JPEG_QUALITY = 87
-SKY_BANDS = 8
+SKY_BAND_PX = 8  # gradient step; invisible at any size
 
 
 def to_vehicle(points: np.ndarray, ego_x: float, ego_y: float, ego_heading: float) -> np.ndarray:
@@ -46,14 +46,36 @@ class FrameView:
         self.upright = faces.layer == UPRIGHT
 
 
-def render(view: FrameView, camera: Camera, palette: Palette) -> Image.Image:
+def sky_background(camera: Camera, palette: Palette) -> Image.Image:
+    """The camera's empty image: a gradient from the zenith colour down to the horizon.
+
+    It depends only on the calibration and the palette, so a sequence renders it once.
+    """
     width, height = camera.size
-    image = Image.new("RGB", (width, height), palette.sky_top)
+    image = Image.new("RGB", (width, height), palette.sky_horizon)
     draw = ImageDraw.Draw(image)
-    _sky(draw, camera, palette)
+    forward = camera.rotation[:, 0].copy()
+    forward[2] = 0.0
+    forward /= max(float(np.linalg.norm(forward)), 1e-9)
+    far = camera.to_camera(camera.position + 1000.0 * forward)[None, :]
+    horizon = float(camera.project(far)[0, 1]) if far[0, 0] > 0 else height / 2
+    bottom = int(min(max(horizon + 0.02 * height, 0), height))
+    bands = max(bottom // SKY_BAND_PX, 1)
+    edges = np.linspace(0, bottom, bands + 1).astype(int)
+    for band in range(bands):
+        mix = (band + 0.5) / bands
+        color = blend(palette.sky_top, palette.sky_horizon, mix)
+        draw.rectangle([0, int(edges[band]), width, int(edges[band + 1])], fill=color)
+    return image
+
+
+def render(view: FrameView, camera: Camera, background: Image.Image) -> Image.Image:
+    width, height = camera.size
+    image = background.copy()
     faces = view.faces
     if not len(faces.counts):
         return image
+    draw = ImageDraw.Draw(image)
     cam = camera.to_camera(view.vertices)
     first = view.starts[:-1]
     front = cam[:, 0] > NEAR_M
@@ -62,7 +84,7 @@ def render(view: FrameView, camera: Camera, palette: Palette) -> Image.Image:
     facing = np.einsum("ij,ij->i", view.normals, view.vertices[first] - camera.position) < 0
     visible = any_front & (~view.upright | facing)
     safe_x = np.where(front, cam[:, 0], 1.0)
-    f_u, f_v, c_u, c_v = camera.calibration.intrinsic[:4]
+    f_u, f_v, c_u, c_v = (float(v) for v in camera.calibration.intrinsic[:4])
     u = f_u * (-cam[:, 1] / safe_x) + c_u
     v = f_v * (-cam[:, 2] / safe_x) + c_v
     outside = all_front & (
@@ -80,50 +102,35 @@ def render(view: FrameView, camera: Camera, palette: Palette) -> Image.Image:
     for i in order[(visible & ~outside)[order]].tolist():
         a, b = starts[i], starts[i + 1]
         if all_front[i]:
-            points = uv[a:b]
+            points = uv[a:b].ravel().tolist()
         else:
-            clipped = _clip_near(cam[a:b])
-            if len(clipped) < 3:
+            points = _clip_and_project(cam[a:b].tolist(), f_u, f_v, c_u, c_v)
+            if len(points) < 6:
                 continue
-            points = camera.project(clipped)
-        draw.polygon(points.ravel().tolist(), fill=colors[i])
+        draw.polygon(points, fill=colors[i])
     return image
 
 
-def _sky(draw: ImageDraw.ImageDraw, camera: Camera, palette: Palette) -> None:
-    """Vertical gradient from the zenith colour to the horizon colour, down to the horizon."""
-    width, height = camera.size
-    forward = camera.rotation[:, 0].copy()
-    forward[2] = 0.0
-    forward /= max(float(np.linalg.norm(forward)), 1e-9)
-    far = camera.to_camera(camera.position + 1000.0 * forward)[None, :]
-    horizon = float(camera.project(far)[0, 1]) if far[0, 0] > 0 else height / 2
-    bottom = int(min(max(horizon + 0.02 * height, 0), height))
-    if bottom <= 0:
-        return
-    edges = np.linspace(0, bottom, SKY_BANDS + 1).astype(int)
-    for band in range(SKY_BANDS):
-        mix = (band + 0.5) / SKY_BANDS
-        color: Color = tuple(  # type: ignore[assignment]
-            int(a + (b - a) * mix)
-            for a, b in zip(palette.sky_top, palette.sky_horizon, strict=True)
-        )
-        draw.rectangle([0, int(edges[band]), width, int(edges[band + 1])], fill=color)
+def _clip_and_project(
+    points: list[list[float]], f_u: float, f_v: float, c_u: float, c_v: float
+) -> list[float]:
+    """Sutherland-Hodgman against the plane x = NEAR_M (camera frame), then the pinhole.
 
-
-def _clip_near(points: np.ndarray) -> np.ndarray:
-    """Sutherland-Hodgman against the plane x = NEAR_M (camera frame)."""
-    out = []
+    Plain floats: these polygons are few and small, and numpy's per-call cost would dominate.
+    """
+    out: list[float] = []
     n = len(points)
     for i in range(n):
         p, q = points[i], points[(i + 1) % n]
         p_in, q_in = p[0] > NEAR_M, q[0] > NEAR_M
         if p_in:
-            out.append(p)
+            out += (f_u * -p[1] / p[0] + c_u, f_v * -p[2] / p[0] + c_v)
         if p_in != q_in:
             t = (NEAR_M - p[0]) / (q[0] - p[0])
-            out.append(p + t * (q - p))
-    return np.array(out) if out else np.zeros((0, 3))
+            y = p[1] + t * (q[1] - p[1])
+            z = p[2] + t * (q[2] - p[2])
+            out += (f_u * -y / NEAR_M + c_u, f_v * -z / NEAR_M + c_v)
+    return out
 
 
 def encode_jpeg(image: Image.Image) -> bytes:

@@ -44,12 +44,13 @@ def palette(rng: np.random.Generator) -> Palette:
     sky_top, sky_horizon = skies[int(rng.integers(len(skies)))]
     terrains = ((86, 118, 66), (120, 128, 84), (132, 124, 104), (104, 108, 100))
     grey = int(rng.integers(58, 92))
+    paving = int(rng.integers(150, 176))
     return Palette(
         sky_top=sky_top,
         sky_horizon=sky_horizon,
         terrain=terrains[int(rng.integers(len(terrains)))],
         asphalt=(grey, grey + 2, grey + 6),
-        sidewalk=(int(rng.integers(150, 176)),) * 3,  # type: ignore[arg-type]
+        sidewalk=(paving, paving, paving),
         marking=(234, 234, 228),
         centre_line=(226, 186, 52),
     )
@@ -59,7 +60,6 @@ def palette(rng: np.random.Generator) -> Palette:
 class _RoadSpec:
     road: Road
     gaps: list[tuple[float, float]]
-    scenery: bool
 
 
 class SceneBuilder:
@@ -77,13 +77,22 @@ class SceneBuilder:
         self.agents: list[Agent] = []
 
     # ----------------------------------------------------------------------------- roads
-    def road(self, road: Road, scenery: bool = True) -> Road:
-        self._roads.append(_RoadSpec(road, [], scenery))
+    def road(self, road: Road) -> Road:
+        """Register a road; it gets sidewalks, buildings and trees, and junction gaps."""
+        self._roads.append(_RoadSpec(road, []))
         return road
 
-    def straight_road(self, lanes: int, x0: float = ROAD_START_X, **options: object) -> Road:
+    def straight_road(
+        self,
+        lanes: int,
+        x0: float = ROAD_START_X,
+        median: float = 0.0,
+        parking_right: bool = False,
+        ramp_end_s: float | None = None,
+    ) -> Road:
+        """The main road along +x, from ``x0`` to the builder's length."""
         center = Path.straight(x0, 0.0, 0.0, self.length - (x0 - ROAD_START_X))
-        return self.road(Road(center, lanes, **options))  # type: ignore[arg-type]
+        return self.road(Road(center, lanes, median, parking_right, ramp_end_s))
 
     def _spec(self, road: Road) -> _RoadSpec:
         return next(spec for spec in self._roads if spec.road is road)
@@ -95,7 +104,10 @@ class SceneBuilder:
         half_cross = cross_lanes * LANE_WIDTH_M
         cross_len = 2 * self.length
         cross_heading = heading + np.pi / 2
-        start = (x - np.cos(cross_heading) * cross_len / 2, y - np.sin(cross_heading) * cross_len / 2)
+        start = (
+            x - np.cos(cross_heading) * cross_len / 2,
+            y - np.sin(cross_heading) * cross_len / 2,
+        )
         cross = Road(Path.straight(start[0], start[1], cross_heading, cross_len), cross_lanes)
         self.road(cross)
         reach_main = half_cross + CHAMFER_M
@@ -110,7 +122,7 @@ class SceneBuilder:
         return junction, cross
 
     def crosswalk(self, road: Road, s: float, width: float = 3.2) -> Crosswalk:
-        x, y, heading = (float(v) for v in road.center.pose(s))
+        heading = float(road.center.pose(s)[2])
         lateral = (road.left_edge + road.right_edge) / 2
         cx, cy = road.center.point(s, lateral)
         corners = rectangle(cx, cy, heading, width, road.left_edge - road.right_edge)
@@ -156,18 +168,28 @@ class SceneBuilder:
         _, _, heading = road.center.pose(s)
         return self.prop(props.sign(x, y, float(heading) + np.pi, color, label))
 
-    def parked_cars(self, road: Road, s0: float, s1: float, skip: tuple[float, float] | None = None) -> None:
+    def parked_cars(
+        self, road: Road, s0: float, s1: float, skip: tuple[float, float] | None = None
+    ) -> None:
         """Cars along the parking lane over [s0, s1], leaving ``skip`` free."""
         lateral = road.right_edge + 1.2
         s = s0
         while s < s1:
-            kind = "van" if self.rng.random() < 0.15 else ("suv" if self.rng.random() < 0.3 else "car")
+            kind = (
+                "van" if self.rng.random() < 0.15 else ("suv" if self.rng.random() < 0.3 else "car")
+            )
             length = props.VEHICLE_SIZES[kind][0]
             centre = s + length / 2
-            if (skip is None or not skip[0] - length / 2 < centre < skip[1] + length / 2) and self.rng.random() < 0.85:
+            if (
+                skip is None or not skip[0] - length / 2 < centre < skip[1] + length / 2
+            ) and self.rng.random() < 0.85:
                 x, y = road.center.point(centre, lateral)
                 _, _, heading = road.center.pose(centre)
-                self.prop(props.parked_vehicle(x, y, float(heading), kind, props.pick(self.rng, props.CAR_COLORS)))
+                self.prop(
+                    props.parked_vehicle(
+                        x, y, float(heading), kind, props.pick(self.rng, props.CAR_COLORS)
+                    )
+                )
             s += length + float(self.rng.uniform(1.2, 3.0))
 
     def _scenery(self, road: Road, gaps: list[tuple[float, float]]) -> None:
@@ -184,15 +206,29 @@ class SceneBuilder:
                     setback = SIDEWALK_M + float(rng.uniform(1.5, 7.0)) + depth / 2
                     x, y = path.point(s, edge + side * setback)
                     _, _, heading = path.pose(s)
-                    height = float(rng.choice([6.0, 9.0, 12.0, 16.0, 24.0])) + float(rng.uniform(0, 3))
-                    self.prop(props.building(x, y, float(heading), length, depth, height, props.pick(rng, props.FACADES)))
+                    height = float(rng.choice([6.0, 9.0, 12.0, 16.0, 24.0])) + float(
+                        rng.uniform(0, 3)
+                    )
+                    self.prop(
+                        props.building(
+                            x,
+                            y,
+                            float(heading),
+                            length,
+                            depth,
+                            height,
+                            props.pick(rng, props.FACADES),
+                        )
+                    )
                     if rng.random() < 0.5 and not any(a - 6 < s < b + 6 for a, b in gaps):
                         tx, ty = path.point(s + length / 2 + 2, edge + side * 2.1)
                         self.prop(props.tree(tx, ty, rng))
                 s += length + float(rng.uniform(2, 14))
 
     # ----------------------------------------------------------------------------- traffic
-    def agent(self, kind: str, track: Track, role: str = "", color: tuple[int, int, int] | None = None) -> Agent:
+    def agent(
+        self, kind: str, track: Track, role: str = "", color: tuple[int, int, int] | None = None
+    ) -> Agent:
         rng = self.rng
         if kind == "pedestrian":
             size = (0.5, 0.5, float(rng.uniform(1.55, 1.9)))
@@ -211,31 +247,46 @@ class SceneBuilder:
         path = road.center.offset(lateral)
         if not reverse:
             return path
-        return Path(path.s, path.x[::-1].copy(), path.y[::-1].copy(), path.heading[::-1] + np.pi, -path.curvature[::-1])
+        return Path(
+            path.s,
+            path.x[::-1].copy(),
+            path.y[::-1].copy(),
+            path.heading[::-1] + np.pi,
+            -path.curvature[::-1],
+        )
 
-    def oncoming(self, road: Road, s_at_zero: float, count: int, spacing: tuple[float, float] = (45, 80)) -> None:
+    def oncoming(
+        self, road: Road, s_at_zero: float, count: int, spacing: tuple[float, float] = (45, 80)
+    ) -> None:
         """Cars in the opposing lanes, from 25 m ahead of road position ``s_at_zero`` at t = 0."""
-        if road.n_opposing == 0:
+        if road.lanes == 0:
             return
         rng = self.rng
-        lane_paths = [self.lane_path(road, road.opposing_offset(k), reverse=True) for k in range(road.n_opposing)]
+        lane_paths = [
+            self.lane_path(road, road.opposing_offset(k), reverse=True) for k in range(road.lanes)
+        ]
         t0, t1 = float(self.timeline.times[0]), self.timeline.end_time
         s_center = s_at_zero + 25.0
+        # One speed per lane: spaced cars never catch up with each other.
+        speeds = [float(rng.uniform(9.0, 14.0)) for _ in lane_paths]
         for _ in range(count):
-            lane = int(rng.integers(road.n_opposing))
+            lane = int(rng.integers(road.lanes))
             path = lane_paths[lane]
-            v = float(rng.uniform(9.0, 14.0))
+            v = speeds[lane]
             s_on_path, _ = path.project(*road.center.point(s_center, road.opposing_offset(lane)))
             kind = "bus" if rng.random() < 0.08 else ("truck" if rng.random() < 0.1 else "car")
-            self.agent(kind, profile_track(path, s_on_path + v * t0, [(t0, v), (t1, v)], self.timeline), "oncoming")
+            self.agent(
+                kind,
+                profile_track(path, s_on_path + v * t0, [(t0, v), (t1, v)], self.timeline),
+                "oncoming",
+            )
             s_center += float(rng.uniform(*spacing))
 
     def build(self) -> World:
         roads = []
         for spec in self._roads:
             road = dataclasses.replace(spec.road, gaps=tuple(sorted(spec.gaps)))
-            if spec.scenery:
-                self._scenery(road, spec.gaps)
+            self._scenery(road, spec.gaps)
             roads.append(road)
         return World(
             palette=self.palette,

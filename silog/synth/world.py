@@ -31,7 +31,6 @@ class Road:
     center: Path
     lanes: int = 1  # per direction
     median: float = 0.0
-    opposing_lanes: int | None = None  # defaults to ``lanes``
     parking_right: bool = False
     # Extra right lane (on-ramp) that ends at ramp_end_s, then tapers over RAMP_TAPER_M.
     ramp_end_s: float | None = None
@@ -39,10 +38,6 @@ class Road:
     gaps: tuple[tuple[float, float], ...] = ()
 
     RAMP_TAPER_M = 45.0
-
-    @property
-    def n_opposing(self) -> int:
-        return self.lanes if self.opposing_lanes is None else self.opposing_lanes
 
     def lane_offset(self, lane: int) -> float:
         """Lateral offset of lane ``lane`` of the path's direction (0 = next to the centre)."""
@@ -65,15 +60,15 @@ class Road:
 
     @property
     def left_edge(self) -> float:
-        return self.median / 2 + self.n_opposing * LANE_WIDTH_M
+        return self.median / 2 + self.lanes * LANE_WIDTH_M
 
     @property
     def outer_right(self) -> float:
         """Where the right sidewalk starts (beyond a ramp lane if there is one)."""
         return self.right_edge - (LANE_WIDTH_M if self.ramp_end_s is not None else 0.0)
 
-    def in_gap(self, s: float, margin: float = 0.0) -> bool:
-        return any(a - margin <= s <= b + margin for a, b in self.gaps)
+    def in_gap(self, s: float) -> bool:
+        return any(a <= s <= b for a, b in self.gaps)
 
 
 @dataclass(frozen=True)
@@ -211,6 +206,15 @@ class World:
     props: tuple[Prop, ...] = ()
     stop_lines: tuple[np.ndarray, ...] = ()  # painted polygons (4, 2)
     agents: tuple[Agent, ...] = field(default_factory=tuple)
+
+
+def blend(a: Color, b: Color, t: float) -> Color:
+    """``a`` moved a fraction ``t`` of the way towards ``b``."""
+    return (
+        int(a[0] + (b[0] - a[0]) * t),
+        int(a[1] + (b[1] - a[1]) * t),
+        int(a[2] + (b[2] - a[2]) * t),
+    )
 
 
 def _to_world(local: np.ndarray, x: float, y: float, heading: float) -> np.ndarray:
