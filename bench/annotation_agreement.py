@@ -41,8 +41,9 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
-        summary = generate_wod_split(SynthConfig(out_dir=work / "wod", split="val",
-                                                 sequences=args.sequences, seed=args.seed))
+        summary = generate_wod_split(
+            SynthConfig(out_dir=work / "wod", split="val", sequences=args.sequences, seed=args.seed)
+        )
         truth = {}
         for line in summary.ground_truth_path.read_text().splitlines():
             record = json.loads(line)
@@ -63,16 +64,20 @@ def main() -> None:
     clips = sum(sum(c.values()) for c in confusion.values())
     agree = sum(confusion[i][i] for i in confusion)
     kept = sum(sum(v) for v in consistent.values())
-    print(f"{args.sequences} sequences, {clips} clips; rule intent = ground truth on "
-          f"{agree} ({agree / clips:.0%}); ground truth consistent with the rule meta-actions on "
-          f"{kept} ({kept / clips:.0%})\n")
+    print(
+        f"{args.sequences} sequences, {clips} clips; rule intent = ground truth on "
+        f"{agree} ({agree / clips:.0%}); ground truth consistent with the rule meta-actions on "
+        f"{kept} ({kept / clips:.0%})\n"
+    )
     print("| ground truth | clips | rules agree | GT consistent with meta-actions |")
     print("|---|---|---|---|")
     for intent in INTENTS:
         if intent in confusion:
             n = sum(confusion[intent].values())
-            print(f"| {intent} | {n} | {confusion[intent][intent] / n:.0%} | "
-                  f"{sum(consistent[intent]) / n:.0%} |")
+            print(
+                f"| {intent} | {n} | {confusion[intent][intent] / n:.0%} | "
+                f"{sum(consistent[intent]) / n:.0%} |"
+            )
     columns = [i for i in INTENTS if any(confusion[r][i] for r in confusion)]
     print("\nconfusion (rows: ground truth, columns: rules)\n")
     print("| GT \\ rules | " + " | ".join(SHORT[c] for c in columns) + " |")

@@ -47,12 +47,18 @@ def test_compatibility_tables_use_only_known_actions() -> None:
         assert lon_ok <= set(LONGITUDINAL_ACTIONS) and lat_ok <= set(LATERAL_ACTIONS)
 
 
-@pytest.mark.parametrize("lon", LONGITUDINAL_ACTIONS)
-@pytest.mark.parametrize("lat", LATERAL_ACTIONS)
+# reverse_* lateral actions come only with the reverse longitudinal one, and vice versa.
+LABELER_PAIRS = [
+    (lon, lat)
+    for lon in LONGITUDINAL_ACTIONS
+    for lat in LATERAL_ACTIONS
+    if lat == "maintain" or (lon == "reverse") == lat.startswith("reverse_")
+]
+
+
+@pytest.mark.parametrize(("lon", "lat"), LABELER_PAIRS)
 @pytest.mark.parametrize("route", ["GO_STRAIGHT", "GO_LEFT", "GO_RIGHT", "UNKNOWN"])
 def test_rule_intent_never_contradicts_its_own_meta_actions(lon: str, lat: str, route: str) -> None:
-    if (lon == "reverse") != lat.startswith("reverse_") and lat != "maintain":
-        pytest.skip("the labeler never produces this pair")
     for heading in (0.0, 10.0, 60.0, 170.0):
         meta = actions(lon, lat, heading_change_deg=heading, start_speed=9.0, end_speed=1.0)
         assert contradiction(rule_intent(meta, route).intent, meta) is None
