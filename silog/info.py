@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from silog import topics
-from silog.log_reader import iter_raw_messages, read_summary
+from silog.log_reader import channel_time_ranges, iter_raw_messages, read_summary
 from silog.schema_decoder import SchemaDecoder
 
 
@@ -25,12 +25,14 @@ def log_info(path: str | os.PathLike[str]) -> dict[str, Any]:
     stats = summary.statistics
     start, end = stats.message_start_time, stats.message_end_time
     duration = (end - start) / 1e9 if stats.message_count else 0.0
+    ranges = channel_time_ranges(summary)
     topic_rows: list[TopicInfo] = []
     for channel_id, channel in sorted(summary.channels.items(), key=lambda c: c[1].topic):
         count = stats.channel_message_counts.get(channel_id, 0)
         schema = summary.schemas.get(channel.schema_id)
-        # n messages spread evenly over the duration are n - 1 periods apart.
-        rate = (count - 1) / duration if count > 1 and duration > 0 else 0.0
+        # n messages are n - 1 periods apart, over the channel's own time span.
+        first, last = ranges.get(channel_id, (0, 0))
+        rate = (count - 1) / ((last - first) / 1e9) if count > 1 and last > first else 0.0
         topic_rows.append(TopicInfo(channel.topic, schema.name if schema else "", count, rate))
     return {
         "path": str(summary.path),

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import os
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema, Statistics
+from mcap.records import Channel, ChunkIndex, Message, Schema, Statistics
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -40,6 +41,44 @@ class LogSummary:
     channels: dict[int, Channel]
     schemas: dict[int, Schema]
     metadata: dict[str, dict[str, str]]
+    chunk_indexes: list[ChunkIndex]
+
+
+def channel_time_ranges(summary: LogSummary) -> dict[int, tuple[int, int]]:
+    """First and last log time per channel, from the chunks' message indexes alone (no
+    message data is read or decompressed)."""
+    ranges: dict[int, tuple[int, int]] = {}
+    with open(summary.path, "rb") as stream:
+        for chunk in summary.chunk_indexes:
+            if not chunk.message_index_offsets:
+                continue
+            start = min(chunk.message_index_offsets.values())
+            stream.seek(start)
+            block = stream.read(chunk.message_index_length)
+            for channel_id, times in _message_index_times(block):
+                if times:
+                    first, last = ranges.get(channel_id, (times[0], times[0]))
+                    ranges[channel_id] = (min(first, *times), max(last, *times))
+    return ranges
+
+
+_MESSAGE_INDEX_OPCODE = 0x07
+
+
+def _message_index_times(block: bytes) -> list[tuple[int, list[int]]]:
+    """(channel id, log times) of each MessageIndex record in a chunk's index block:
+    opcode u8, length u64, channel id u16, records length u32, then (time u64, offset u64)*."""
+    found = []
+    position = 0
+    while position + 9 <= len(block):
+        opcode, length = struct.unpack_from("<BQ", block, position)
+        body = position + 9
+        if opcode == _MESSAGE_INDEX_OPCODE:
+            channel_id, size = struct.unpack_from("<HI", block, body)
+            pairs = struct.unpack_from(f"<{size // 8}Q", block, body + 6)
+            found.append((channel_id, list(pairs[0::2])))
+        position = body + length
+    return found
 
 
 def read_summary(path: str | os.PathLike[str]) -> LogSummary:
@@ -62,6 +101,7 @@ def read_summary(path: str | os.PathLike[str]) -> LogSummary:
         channels=dict(summary.channels),
         schemas=dict(summary.schemas),
         metadata=metadata,
+        chunk_indexes=list(summary.chunk_indexes),
     )
 
 

@@ -55,6 +55,9 @@ def test_info_json(converted_log: Path) -> None:
     assert topics["/camera/front/image"]["rate_hz"] == pytest.approx(10.0)
     assert topics["/camera/front/image"]["type"] == "sensor_msgs/msg/CompressedImage"
     assert topics["/tf_static"]["count"] == 1
+    # Rates over each topic's own span: 2 Hz clips between 1.0 s and 2.5 s, not the log's 2 s.
+    assert topics["/label/clip"]["count"] == 4
+    assert topics["/label/clip"]["rate_hz"] == pytest.approx(2.0)
     assert info["metadata"]["wod"]["split"] == "val"
 
 
