@@ -26,10 +26,14 @@ sys.path.insert(0, str(ROOT))
 
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 
+# Runs a command and reports its wall time, its JSON report and the peak RSS of the largest
+# process among it and its children (the conversion's workers included).
 _RUSAGE_WRAPPER = (
     "import json, resource, subprocess, sys, time\n"
-    "t = time.perf_counter(); r = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL)\n"
-    "print(json.dumps({'rc': r.returncode, 'seconds': time.perf_counter() - t,\n"
+    "t = time.perf_counter()\n"
+    "r = subprocess.run(sys.argv[1:], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)\n"
+    "print(json.dumps({'rc': r.returncode, 'wall': time.perf_counter() - t,\n"
+    "    'report': json.loads(r.stdout or 'null'),\n"
     "    'max_rss_kib': resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss}))\n"
 )
 
@@ -99,13 +103,14 @@ def convert(paths: list[Path], out: Path, workers: int) -> dict:
     )
     if result["rc"] != 0:
         raise SystemExit(f"conversion failed with exit code {result['rc']}")
+    result["seconds"] = result["report"]["seconds"]  # the conversion itself, without start-up
     return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sequences", type=int, default=3)
-    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--image-size", default="972x1079")
     parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "convert")
     args = parser.parse_args()
