@@ -92,6 +92,7 @@ def convert(paths: list[Path], out: Path, workers: int) -> dict:
         str(out),
         "--workers",
         str(workers),
+        "--json",
     ]
     result = json.loads(
         subprocess.run(
@@ -101,8 +102,8 @@ def convert(paths: list[Path], out: Path, workers: int) -> dict:
             text=True,
         ).stdout
     )
-    if result["rc"] != 0:
-        raise SystemExit(f"conversion failed with exit code {result['rc']}")
+    if result["rc"] != 0 or result["report"] is None:
+        raise SystemExit(f"conversion failed: {result}")
     result["seconds"] = result["report"]["seconds"]  # the conversion itself, without start-up
     return result
 

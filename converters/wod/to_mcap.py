@@ -28,7 +28,8 @@ from silog.annotate.clips import FRONT_CAMERAS, is_clip_anchor
 from silog.annotate.label import Annotator
 from silog.annotate.writer import ClipLabelWriter
 from silog.log_writer import LogWriter
-from silog.messages import message_class
+from silog.messages import message_class, serialize
+from silog.stamped_cdr import TrailingBytesTemplate, restamp
 from silog.trajectory import ego_trajectory
 
 FRAME_PERIOD_NS = int(1e9 / FRAME_RATE_HZ)
@@ -65,6 +66,10 @@ class SequenceLogBuilder:
     ) -> None:
         self.log = log
         self.labels = ClipLabelWriter(log, annotator) if annotator is not None else None
+        # Serialized once, re-stamped per frame (silog.stamped_cdr): the hot path of a split.
+        self._image_templates: dict[str, TrailingBytesTemplate] = {}
+        self._camera_infos: dict[CameraName, tuple[CameraCalibration, bytes]] = {}
+        self._marker_cdr = serialize(ego_marker(0), topics.TYPES[topics.EGO_MARKER])
         self.cameras = frozenset(cameras)
         self.report = report
         self.odometry = OdometryIntegrator()
@@ -131,22 +136,17 @@ class SequenceLogBuilder:
                 self._static_extrinsics[image.name] = calibration.extrinsic
                 changed.append(calibration)
             slug = image.name.slug
-            frame_id = topics.camera_frame(slug)
-            self.log.write(
+            self.log.write_raw(
                 topics.camera_image_topic(slug),
                 topics.IMAGE_TYPE,
                 t,
-                message_class(topics.IMAGE_TYPE)(
-                    header=ros.header(t, frame_id),
-                    format="jpeg",
-                    data=np.frombuffer(image.jpeg, dtype=np.uint8),
-                ),
+                self._image_template(slug).fill(t, image.jpeg),
             )
-            self.log.write(
+            self.log.write_raw(
                 topics.camera_info_topic(slug),
                 topics.CAMERA_INFO_TYPE,
                 t,
-                camera_info(calibration, t, frame_id),
+                restamp(self._camera_info_cdr(calibration), t),
             )
             self.images += 1
         if changed:
@@ -158,6 +158,26 @@ class SequenceLogBuilder:
             self.log.write(
                 topics.TF_STATIC, topics.TYPES[topics.TF_STATIC], t, ros.tf_message(all_cameras)
             )
+
+    def _image_template(self, slug: str) -> TrailingBytesTemplate:
+        template = self._image_templates.get(slug)
+        if template is None:
+            empty = message_class(topics.IMAGE_TYPE)(
+                header=ros.header(0, topics.camera_frame(slug)),
+                format="jpeg",
+                data=np.zeros(0, dtype=np.uint8),
+            )
+            template = TrailingBytesTemplate(serialize(empty, topics.IMAGE_TYPE))
+            self._image_templates[slug] = template
+        return template
+
+    def _camera_info_cdr(self, calibration: CameraCalibration) -> bytes:
+        cached = self._camera_infos.get(calibration.name)
+        if cached is None or cached[0] != calibration:
+            frame_id = topics.camera_frame(calibration.name.slug)
+            cdr = serialize(camera_info(calibration, 0, frame_id), topics.CAMERA_INFO_TYPE)
+            cached = self._camera_infos[calibration.name] = (calibration, cdr)
+        return cached[1]
 
     def _write_ego(self, frame: WodFrame, t: int) -> None:
         pose = self.odometry.update(frame.index, frame.past)
@@ -215,7 +235,9 @@ class SequenceLogBuilder:
                 topics.WOD_RATED, topics.TYPES[topics.WOD_RATED], t, rated_trajectories(rated, t)
             )
             self.rated_frames += 1
-        self.log.write(topics.EGO_MARKER, topics.TYPES[topics.EGO_MARKER], t, ego_marker(t))
+        self.log.write_raw(
+            topics.EGO_MARKER, topics.TYPES[topics.EGO_MARKER], t, restamp(self._marker_cdr, t)
+        )
 
 
 def camera_info(calibration: CameraCalibration, t: int, frame_id: str) -> object:
