@@ -1,7 +1,7 @@
 """Conversion benchmark: `silog convert wod` on real-size synthetic shards, side by side with a
 plain copy of the same shards in the same run.
 
-    .venv/bin/python bench/convert.py [--sequences 3] [--frames 60] [--image-size 972x1079]
+    .venv/bin/python bench/convert.py [--sequences 4] [--frames 150] [--image-size 972x1079]
 
 Prints throughput (MB/s of shard bytes) for a copy, for conversion with 1 and 2 workers, their
 ratios, and peak RSS of the conversion for a split and for one twice its size.
@@ -80,7 +80,7 @@ def copy_seconds(paths: list[Path], target: Path) -> float:
     return time.perf_counter() - started
 
 
-def convert(paths: list[Path], out: Path, workers: int) -> dict:
+def convert(paths: list[Path], out: Path, workers: int, *extra: str) -> dict:
     command = [
         sys.executable,
         "-m",
@@ -93,6 +93,7 @@ def convert(paths: list[Path], out: Path, workers: int) -> dict:
         "--workers",
         str(workers),
         "--json",
+        *extra,
     ]
     result = json.loads(
         subprocess.run(
@@ -110,7 +111,7 @@ def convert(paths: list[Path], out: Path, workers: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sequences", type=int, default=3)
+    parser.add_argument("--sequences", type=int, default=4)
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--image-size", default="972x1079")
     parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "convert")
@@ -123,32 +124,42 @@ def main() -> None:
     )
     small = make_split(args.work, args.sequences, args.frames, size)
     large = make_split(args.work, 2 * args.sequences, args.frames, size)
-    size_bytes = warm(small)
-    warm(large)
-    mb = size_bytes / 1e6
+    small_mb, large_mb = warm(small) / 1e6, warm(large) / 1e6
 
     with tempfile.TemporaryDirectory(dir=args.work) as scratch:
         scratch_path = Path(scratch)
-        copy_s = copy_seconds(small, scratch_path / "copy")
-        one = convert(small, scratch_path / "w1", 1)
-        two = convert(small, scratch_path / "w2", 2)
-        big = convert(large, scratch_path / "big", 1)
+        copy_s = copy_seconds(large, scratch_path / "copy")
+        one = convert(large, scratch_path / "w1", 1)
+        two = convert(large, scratch_path / "w2", 2)
+        raw = convert(
+            large, scratch_path / "raw", 1, "--compression", "none", "--annotator", "none"
+        )
+        small_one = convert(small, scratch_path / "small", 1)
 
-    copy_rate, one_rate, two_rate = mb / copy_s, mb / one["seconds"], mb / two["seconds"]
-    print(f"\nshards: {len(small)} files, {mb:.1f} MB")
-    print(f"{'':28}{'MB/s':>10}{'ratio':>10}")
-    print(f"{'plain copy (+fsync)':28}{copy_rate:10.1f}{1.0:10.2f}")
-    print(f"{'convert, 1 worker':28}{one_rate:10.1f}{one_rate / copy_rate:10.2f}   (target >= 0.5)")
-    print(f"{'convert, 2 workers':28}{two_rate:10.1f}{two_rate / copy_rate:10.2f}")
+    copy_rate = large_mb / copy_s
+    frames = one["report"]["frames"]
+    print(f"\nshards of the larger split: {len(large)} files, {large_mb:.1f} MB, {frames} frames")
+    print(f"{'':44}{'MB/s':>8}{'frames/s':>10}{'ratio':>8}")
+    rows = [
+        ("plain copy (+fsync)", copy_s),
+        ("convert, 1 worker (defaults)", one["seconds"]),
+        ("convert, 2 workers", two["seconds"]),
+        ("convert, 1 worker, no compression or labels", raw["seconds"]),
+    ]
+    for label, seconds in rows:
+        rate = large_mb / seconds
+        print(f"{label:44}{rate:8.1f}{frames / seconds:10.0f}{rate / copy_rate:8.2f}")
+    print("(target: convert >= 0.5x copy on one worker)")
     print(
-        f"scaling 1 -> 2 workers: {two_rate / one_rate:.2f}x (ideal 2.00x; {os.cpu_count()} cores, "
-        "whole-process time incl. start-up)"
+        f"scaling 1 -> 2 workers: {one['seconds'] / two['seconds']:.2f}x "
+        f"(ideal 2.00x on {os.cpu_count()} cores)"
     )
     print(
-        f"peak RSS, 1 worker: {one['max_rss_kib'] / 1024:.0f} MiB for {args.sequences} sequences, "
-        f"{big['max_rss_kib'] / 1024:.0f} MiB for {2 * args.sequences} (target < 1024, flat)"
+        f"peak RSS (largest process), 1 worker: {small_one['max_rss_kib'] / 1024:.0f} MiB for "
+        f"{args.sequences} sequences ({small_mb:.0f} MB), {one['max_rss_kib'] / 1024:.0f} MiB for "
+        f"{2 * args.sequences} ({large_mb:.0f} MB); 2 workers: "
+        f"{two['max_rss_kib'] / 1024:.0f} MiB (target < 1024, independent of the split's size)"
     )
-    print(f"peak RSS per process, 2 workers: {two['max_rss_kib'] / 1024:.0f} MiB")
 
 
 if __name__ == "__main__":
