@@ -137,8 +137,35 @@ def synth_wod(
         )
 
 
+def _annotation_options(names: tuple[str, ...]) -> Any:
+    """--annotator, --labels and the VLM client settings, shared by convert and annotate
+    (VLM defaults come from the environment)."""
+
+    def decorate(command: Any) -> Any:
+        return _labels_options(names)(_vlm_options(command))
+
+    return decorate
+
+
+def _labels_options(names: tuple[str, ...]) -> Any:
+    def decorate(command: Any) -> Any:
+        command = click.option(
+            "--labels",
+            type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            help="JSONL of labels keyed by frame name, for --annotator import.",
+        )(command)
+        return click.option(
+            "--annotator",
+            type=click.Choice(list(names)),
+            default="rules",
+            show_default=True,
+            help="Who labels the 2 Hz clips on /label/clip.",
+        )(command)
+
+    return decorate
+
+
 def _vlm_options(command: Any) -> Any:
-    """The VLM client settings shared by convert and annotate (defaults from the environment)."""
     options = [
         click.option(
             "--vlm-base-url",
@@ -262,19 +289,7 @@ def _parse_cameras(_ctx: click.Context, _param: click.Parameter, values: tuple[s
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="test_sequence_frames_for_submission.json (default: found beside the shards).",
 )
-@click.option(
-    "--annotator",
-    type=click.Choice(["rules", "import", "vlm", "none"]),
-    default="rules",
-    show_default=True,
-    help="Who labels the 2 Hz clips on /label/clip.",
-)
-@click.option(
-    "--labels",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="JSONL of labels keyed by frame name, for --annotator import.",
-)
-@_vlm_options
+@_annotation_options(("rules", "import", "vlm", "none"))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def convert_wod_command(
     sources: tuple[Path, ...],
@@ -391,15 +406,7 @@ def _print_convert_report(report: Any) -> None:
     required=True,
     help="Directory for the relabelled logs (same file names).",
 )
-@click.option(
-    "--annotator", type=click.Choice(["rules", "import", "vlm"]), default="rules", show_default=True
-)
-@click.option(
-    "--labels",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="JSONL of labels keyed by frame name, for --annotator import.",
-)
-@_vlm_options
+@_annotation_options(("rules", "import", "vlm"))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 def annotate(
     logs: tuple[Path, ...],

@@ -40,7 +40,3 @@ def schema_text(typename: str) -> str:
 
 def serialize(message: object, typename: str) -> bytes:
     return bytes(typestore().serialize_cdr(message, typename))
-
-
-def deserialize(data: bytes, typename: str) -> Any:
-    return typestore().deserialize_cdr(data, typename)

@@ -41,9 +41,3 @@ def camera_info_topic(camera: str) -> str:
 def camera_frame(camera: str) -> str:
     """The ROS optical frame of a camera (z forward, x right, y down)."""
     return f"camera_{camera}_optical"
-
-
-def topic_type(topic: str) -> str:
-    if topic.startswith("/camera/"):
-        return IMAGE_TYPE if topic.endswith("/image") else CAMERA_INFO_TYPE
-    return TYPES[topic]

@@ -15,8 +15,6 @@ import numpy as np
 from silog.trajectory import STATE_RATE_HZ, TrajectoryStates
 
 FRAME_RATE_HZ = 10.0
-PAST_STEPS = 16
-FUTURE_STEPS = 20
 
 __all__ = ["STATE_RATE_HZ", "TrajectoryStates"]  # re-exported: part of a frame's vocabulary
 

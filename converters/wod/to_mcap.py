@@ -50,10 +50,6 @@ def frame_time_ns(index: int) -> int:
     return index * FRAME_PERIOD_NS
 
 
-def optical_extrinsic(calibration: CameraCalibration) -> np.ndarray:
-    return calibration.extrinsic @ OPTICAL_IN_WAYMO_CAMERA
-
-
 class SequenceLogBuilder:
     """Writes the frames of one sequence, in index order, into a :class:`LogWriter`."""
 
