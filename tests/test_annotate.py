@@ -249,3 +249,23 @@ def test_info_counts_labels(tmp_path: Path, shards) -> None:
     assert labels["lon_action"] == {"maintain_speed": 4}
     assert labels["lat_action"] == {"maintain": 4}
     assert labels["validator"] == {"overridden": 0}
+
+
+def test_test_split_clips_have_no_kinematics_and_keep_imported_intents(tmp_path: Path) -> None:
+    frames = sequence_frames(SEQ, 11)
+    for frame in frames:
+        frame.future = type(frame.future)()  # the test split carries no future
+    shards = write_shards(tmp_path / "in", frames, shards=1, split="test")
+    convert_wod(shards, ConvertOptions(out_dir=tmp_path / "rules"))
+    rules = [m for _, m in read_log(log_path(tmp_path / "rules", SEQ))["/label/clip"]]
+    assert [c.frame_index for c in rules] == [0, 5, 10]
+    assert all(not c.has_kinematics and c.intent == "" and c.intent_index == -1 for c in rules)
+    assert all(c.lon_action == "" and len(c.future.pos_x) == 0 for c in rules)
+    labels = _labels_file(tmp_path / "l.jsonl", [_label(5, "yielding")])
+    convert_wod(
+        shards,
+        ConvertOptions(out_dir=tmp_path / "import", annotator=AnnotatorChoice("import", labels)),
+    )
+    imported = [m for _, m in read_log(log_path(tmp_path / "import", SEQ))["/label/clip"]]
+    assert imported[1].intent == "yielding" and not imported[1].validator_overrode
+    assert imported[1].intent_source == "import" and imported[0].intent == ""
