@@ -31,7 +31,7 @@ from silog.log_reader import iter_raw_messages  # noqa: E402
 from silog.schema_decoder import SchemaDecoder  # noqa: E402
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 
-SHORT = {name: "".join(part[:2] for part in name.split("_"))[:5] for name in INTENTS}
+SHORT = {name: str(index) for index, name in enumerate(INTENTS)}  # columns: taxonomy index
 
 
 def main() -> None:
@@ -79,7 +79,7 @@ def main() -> None:
                 f"{sum(consistent[intent]) / n:.0%} |"
             )
     columns = [i for i in INTENTS if any(confusion[r][i] for r in confusion)]
-    print("\nconfusion (rows: ground truth, columns: rules)\n")
+    print("\nconfusion (rows: ground truth, columns: rules, by taxonomy index)\n")
     print("| GT \\ rules | " + " | ".join(SHORT[c] for c in columns) + " |")
     print("|---|" + "---|" * len(columns))
     for intent in INTENTS:
