@@ -1,7 +1,7 @@
 """Conversion benchmark: `silog convert wod` on real-size synthetic shards, side by side with a
 plain copy of the same shards in the same run.
 
-    .venv/bin/python bench/convert.py [--sequences 4] [--frames 150] [--image-size 972x1079]
+    .venv/bin/python bench/convert.py [--sequences 4] [--frames 100] [--image-size 972x1079]
 
 Prints throughput (MB/s of shard bytes) for a copy, for conversion with 1 and 2 workers, their
 ratios, and peak RSS of the conversion for a split and for one twice its size.
@@ -28,6 +28,10 @@ from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 
 # Runs a command and reports its wall time, its JSON report and the peak RSS of the largest
 # process among it and its children (the conversion's workers included).
+# Camera noise that makes the synthetic JPEGs as large as real WOD-E2E frames (~330 KB front):
+# clean renders compress several times better, which would make MB/s meaningless.
+SENSOR_NOISE = 12.0
+
 _RUSAGE_WRAPPER = (
     "import json, resource, subprocess, sys, time\n"
     "t = time.perf_counter()\n"
@@ -39,7 +43,7 @@ _RUSAGE_WRAPPER = (
 
 
 def make_split(work: Path, sequences: int, frames: int, size: tuple[int, int]) -> list[Path]:
-    folder = work / f"val_{sequences}x{frames}_{size[0]}x{size[1]}"
+    folder = work / f"val_{sequences}x{frames}_{size[0]}x{size[1]}_noise{SENSOR_NOISE:g}"
     done = folder / ".complete"
     if not done.exists():
         shutil.rmtree(folder, ignore_errors=True)
@@ -53,6 +57,7 @@ def make_split(work: Path, sequences: int, frames: int, size: tuple[int, int]) -
                 shards=4,
                 image_size=size,
                 frames_per_sequence=frames,
+                sensor_noise=SENSOR_NOISE,
             )
         )
         print(f"  generated {folder.name} in {time.perf_counter() - started:.1f} s", flush=True)
@@ -112,7 +117,7 @@ def convert(paths: list[Path], out: Path, workers: int, *extra: str) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sequences", type=int, default=4)
-    parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--image-size", default="972x1079")
     parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "convert")
     args = parser.parse_args()

@@ -85,6 +85,13 @@ def _parse_size(_ctx: click.Context, _param: click.Parameter, value: str | None)
     default=None,
     help="FRONT camera size WxH; 972x1079 is the real size.",
 )
+@click.option(
+    "--sensor-noise",
+    type=click.FloatRange(0, 64),
+    default=0.0,
+    show_default=True,
+    help="Camera noise sigma in 8-bit levels; about 12 gives JPEGs as large as real ones.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 def synth_wod(
     out_dir: Path,
@@ -94,6 +101,7 @@ def synth_wod(
     shards: int,
     frames_per_sequence: int | None,
     image_size: tuple[int, int] | None,
+    sensor_noise: float,
     as_json: bool,
 ) -> None:
     """Write WOD-E2E shards of procedural driving scenes, in the exact released format."""
@@ -106,7 +114,13 @@ def synth_wod(
         overrides["image_size"] = image_size
     try:
         config = SynthConfig(
-            out_dir=out_dir, split=split, sequences=sequences, seed=seed, shards=shards, **overrides
+            out_dir=out_dir,
+            split=split,
+            sequences=sequences,
+            seed=seed,
+            shards=shards,
+            sensor_noise=sensor_noise,
+            **overrides,
         )
     except ValueError as exc:
         _fail(str(exc), EXIT_USAGE)

@@ -547,3 +547,31 @@ def test_scenario_registry() -> None:
         long_tail = set(spec.key_intents) & LONG_TAIL_INTENTS
         assert (spec.weight == 1) == bool(long_tail), spec.name
     assert {i for s in SCENARIOS for i in s.key_intents} == set(INTENTS)
+
+
+def test_sensor_noise_makes_jpegs_larger_and_stays_deterministic(tmp_path: Path) -> None:
+    def front_bytes(out: Path, noise: float) -> list[bytes]:
+        summary = generate_wod_split(
+            SynthConfig(
+                out_dir=out,
+                split="training",
+                sequences=1,
+                frames_per_sequence=3,
+                sensor_noise=noise,
+            )
+        )
+        frames = [decode_frame(p) for s in summary.shard_paths for p in iter_payloads(s)]
+        return [
+            i.jpeg
+            for f in sorted(frames, key=lambda f: f.name)
+            for i in f.images
+            if i.name == CameraName.FRONT
+        ]
+
+    clean = front_bytes(tmp_path / "clean", 0.0)
+    noisy = front_bytes(tmp_path / "noisy", 8.0)
+    assert all(len(n) > 1.5 * len(c) for n, c in zip(noisy, clean, strict=True))
+    assert len(set(noisy)) == len(noisy)  # the noise moves from frame to frame
+    assert front_bytes(tmp_path / "again", 8.0) == noisy
+    with pytest.raises(ValueError, match="sensor_noise"):
+        SynthConfig(out_dir=tmp_path, split="val", sensor_noise=-1.0)

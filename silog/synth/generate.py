@@ -27,6 +27,7 @@ from silog.synth.ground_truth import GroundTruthWriter, write_side_files
 from silog.synth.intents import frame_intent
 from silog.synth.kinematics import STEPS_PER_STATE, EgoStates, Timeline, ego_states
 from silog.synth.meshes import frame_faces, static_faces
+from silog.synth.noise import SensorNoise
 from silog.synth.preferences import placeholders, rated
 from silog.synth.render import FrameView, encode_jpeg, render, sky_background
 from silog.synth.scenarios import ScenarioSpec
@@ -51,6 +52,7 @@ class SynthConfig:
     shards: int = 2
     image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE  # of the FRONT camera, (width, height)
     frames_per_sequence: int = 60  # 6 s at 10 Hz
+    sensor_noise: float = 0.0  # sigma in 8-bit levels; ~12 gives real WOD-E2E JPEG sizes
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out_dir", Path(self.out_dir))
@@ -60,6 +62,8 @@ class SynthConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool):
                 raise ValueError(f"{name} must be an integer, got {value!r}")
+        if not 0.0 <= self.sensor_noise <= 64.0:
+            raise ValueError(f"sensor_noise must be between 0 and 64, got {self.sensor_noise}")
         if self.sequences < 1:
             raise ValueError(f"sequences must be at least 1, got {self.sequences}")
         if not 1 <= self.shards <= 99999:
@@ -142,7 +146,8 @@ def _sequence_frames(
     config: SynthConfig, spec: ScenarioSpec, sequence_id: str, rng: np.random.Generator
 ) -> Iterator[tuple[dict[str, object], bytes]]:
     """Simulate one sequence, then yield (ground-truth record, encoded frame) frame by frame."""
-    scene_rng, rig_rng, text_rng, rater_rng = rng.spawn(4)
+    scene_rng, rig_rng, text_rng, rater_rng, noise_rng = rng.spawn(5)
+    noise = SensorNoise(config.sensor_noise, noise_rng)
     timeline = Timeline(config.frames_per_sequence)
     scenario = spec.build(scene_rng, timeline)
     world, ego = scenario.world, scenario.ego
@@ -174,7 +179,7 @@ def _sequence_frames(
         ex, ey, eh = ego.pose(step)
         view = FrameView(frame_faces(world, statics, step, t, ex, ey, RENDER_RADIUS_M), ex, ey, eh)
         images = [
-            CameraImage(camera.name, encode_jpeg(render(view, camera, background)))
+            CameraImage(camera.name, encode_jpeg(noise.apply(render(view, camera, background))))
             for camera, background in zip(rig, backgrounds, strict=True)
         ]
         future = TrajectoryStates() if config.split == "test" else _future_states(future32)
