@@ -74,14 +74,22 @@ def warm(paths: list[Path]) -> int:
     return total
 
 
-def copy_seconds(paths: list[Path], target: Path) -> float:
+def copy_seconds(paths: list[Path], target: Path, *, kernel: bool) -> float:
+    """A plain copy, fsynced like the converter's logs: through user space (read + write, what
+    any program that transforms the bytes must at least do) or by the kernel (copy_file_range,
+    which on some filesystems shares blocks instead of moving them)."""
     target.mkdir(parents=True)
     started = time.perf_counter()
     for path in paths:
         destination = target / path.name
-        shutil.copyfile(path, destination)
+        if kernel:
+            shutil.copyfile(path, destination)
+        else:
+            with open(path, "rb") as source, open(destination, "wb") as sink:
+                while block := source.read(4 << 20):
+                    sink.write(block)
         with open(destination, "rb+") as stream:
-            os.fsync(stream.fileno())  # the converter fsyncs each log before its rename
+            os.fsync(stream.fileno())
     return time.perf_counter() - started
 
 
@@ -133,7 +141,8 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory(dir=args.work) as scratch:
         scratch_path = Path(scratch)
-        copy_s = copy_seconds(large, scratch_path / "copy")
+        copy_s = copy_seconds(large, scratch_path / "copy", kernel=False)
+        kernel_copy_s = copy_seconds(large, scratch_path / "kernel_copy", kernel=True)
         one = convert(large, scratch_path / "w1", 1)
         two = convert(large, scratch_path / "w2", 2)
         raw = convert(
@@ -146,7 +155,8 @@ def main() -> None:
     print(f"\nshards of the larger split: {len(large)} files, {large_mb:.1f} MB, {frames} frames")
     print(f"{'':44}{'MB/s':>8}{'frames/s':>10}{'ratio':>8}")
     rows = [
-        ("plain copy (+fsync)", copy_s),
+        ("plain copy, read + write (+fsync)", copy_s),
+        ("kernel copy, shutil.copyfile (+fsync)", kernel_copy_s),
         ("convert, 1 worker (defaults)", one["seconds"]),
         ("convert, 2 workers", two["seconds"]),
         ("convert, 1 worker, no compression or labels", raw["seconds"]),
@@ -154,7 +164,7 @@ def main() -> None:
     for label, seconds in rows:
         rate = large_mb / seconds
         print(f"{label:44}{rate:8.1f}{frames / seconds:10.0f}{rate / copy_rate:8.2f}")
-    print("(target: convert >= 0.5x copy on one worker)")
+    print("(ratios against the read + write copy; target: convert >= 0.5x on one worker)")
     print(
         f"scaling 1 -> 2 workers: {one['seconds'] / two['seconds']:.2f}x "
         f"(ideal 2.00x on {os.cpu_count()} cores)"
