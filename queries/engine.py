@@ -1,0 +1,153 @@
+"""Running user queries on an index, safely.
+
+User text is SQL, so the connection is what keeps it harmless: the index database is opened
+read-only, with external access (files, network, extensions) disabled and the configuration
+locked before any user text runs, and only a single SELECT statement is accepted. A filter
+cannot read ``/etc/passwd``, ``COPY`` anywhere, ``ATTACH`` a database, or ``INSTALL``/``LOAD``
+an extension; each attempt gets a clear error.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import duckdb
+
+from queries.build import DATABASE
+
+_SAFE_CONFIG = {
+    "enable_external_access": "false",
+    "autoinstall_known_extensions": "false",
+    "autoload_known_extensions": "false",
+    "allow_unsigned_extensions": "false",
+    "lock_configuration": "true",
+}
+_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+WINDOW_COLUMNS = ("log", "t_start", "t_end")
+
+
+class QueryError(ValueError):
+    """A query that was refused or failed; the message says why."""
+
+
+@dataclass(frozen=True)
+class QueryResult:
+    columns: list[str]
+    rows: list[tuple[Any, ...]]
+
+    def records(self) -> list[dict[str, Any]]:
+        return [dict(zip(self.columns, row, strict=True)) for row in self.rows]
+
+    def windows(self) -> list[dict[str, Any]]:
+        """The clip windows (log, t_start, t_end, ...) of the rows, for export, replay, diff."""
+        missing = [c for c in WINDOW_COLUMNS if c not in self.columns]
+        if missing:
+            raise QueryError(
+                f"the result has no {', '.join(missing)} column: select log, t_start and t_end "
+                "to get clip windows"
+            )
+        extra = [
+            c for c in ("sequence_id", "clip_index", "frame_name", "intent") if c in self.columns
+        ]
+        return [{k: r[k] for k in (*WINDOW_COLUMNS, *extra)} for r in self.records()]
+
+
+class IndexQuery:
+    """A read-only, sandboxed connection to an index built by ``silog index build``."""
+
+    def __init__(self, index_dir: Path) -> None:
+        database = index_dir / DATABASE
+        if not database.is_file():
+            raise QueryError(
+                f"no index at {index_dir} (missing {DATABASE}); run `silog index build` first"
+            )
+        try:
+            self._con = duckdb.connect(str(database), read_only=True, config=_SAFE_CONFIG)
+        except duckdb.Error as exc:
+            raise QueryError(f"cannot open the index {database}: {exc}") from exc
+
+    def close(self) -> None:
+        self._con.close()
+
+    def __enter__(self) -> IndexQuery:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def columns(self, table: str = "clips") -> list[str]:
+        rows = self._con.execute(
+            "SELECT column_name FROM information_schema.columns WHERE table_name = ? "
+            "ORDER BY ordinal_position",
+            [table],
+        ).fetchall()
+        return [r[0] for r in rows]
+
+    def tables(self) -> list[str]:
+        return [r[0] for r in self._con.execute("SHOW TABLES").fetchall()]
+
+    def filter(
+        self,
+        expression: str,
+        *,
+        order_by: list[str] | None = None,
+        limit: int | None = None,
+        count: bool = False,
+    ) -> QueryResult:
+        """Clips matching a SQL boolean expression over the ``clips`` table."""
+        if not expression.strip():
+            raise QueryError("empty filter expression")
+        order = _order_clause(order_by or ["log", "t_anchor"], self.columns())
+        if count:
+            sql = f"SELECT count(*) AS clips FROM clips WHERE ({expression})"
+        else:
+            sql = f"SELECT * FROM clips WHERE ({expression}) ORDER BY {order}"
+            if limit is not None:
+                sql += f" LIMIT {int(limit)}"
+        return self._run(sql, what=f"filter {expression!r}")
+
+    def select(self, sql: str, *, limit: int | None = None) -> QueryResult:
+        """A full SELECT over the documented tables (``clips``, ``logs``, ``predictions``)."""
+        if limit is not None:
+            sql = f"SELECT * FROM ({sql.strip().rstrip(';')}) LIMIT {int(limit)}"
+        return self._run(sql, what="query")
+
+    def _run(self, sql: str, *, what: str) -> QueryResult:
+        try:
+            statements = self._con.extract_statements(sql)
+        except duckdb.Error as exc:
+            raise QueryError(self._explain(what, exc)) from None
+        if len(statements) != 1:
+            raise QueryError(
+                f"{what}: exactly one SELECT statement is allowed, got {len(statements)}"
+            )
+        if statements[0].type != duckdb.StatementType.SELECT:
+            raise QueryError(f"{what}: only SELECT is allowed, got {statements[0].type.name}")
+        try:
+            cursor = self._con.execute(sql)
+            columns = [d[0] for d in cursor.description or []]
+            return QueryResult(columns, cursor.fetchall())
+        except duckdb.Error as exc:
+            raise QueryError(self._explain(what, exc)) from None
+
+    def _explain(self, what: str, exc: duckdb.Error) -> str:
+        message = str(exc).strip()
+        tables = ", ".join(f"{t} ({', '.join(self.columns(t))})" for t in self.tables())
+        return f"{what} failed: {message}\navailable tables and columns: {tables}"
+
+
+def _order_clause(order_by: list[str], columns: list[str]) -> str:
+    """``["intent", "-speed_start"]`` -> ``intent ASC, speed_start DESC``, known columns only."""
+    parts = []
+    for item in order_by:
+        descending = item.startswith("-")
+        name = item.lstrip("-+")
+        if not _IDENTIFIER.match(name) or name not in columns:
+            raise QueryError(
+                f"cannot order by {item!r}: not a column of clips ({', '.join(columns)})"
+            )
+        parts.append(f'"{name}" {"DESC" if descending else "ASC"}')
+    return ", ".join(parts)

@@ -1,0 +1,2 @@
+-- U-turns.
+intent = 'u_turn'
