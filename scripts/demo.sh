@@ -18,6 +18,22 @@ echo "== 3. inspect the first log"
 first=$(ls "$out"/logs/*.mcap | head -n 1)
 silog info "$first"
 
+echo "== 4. relabel with the scene script's ground truth (intents, CoT, VQA), originals untouched"
+silog annotate "$out/logs" --out "$out/logs-gt" --annotator import \
+    --labels "$out/wod/val_silog_ground_truth.jsonl"
+
+echo "== 5. index the relabelled logs and find long-tail clips"
+silog index build "$out/logs-gt" --index "$out/index"
+silog query --sql "SELECT intent, count(*) AS clips FROM clips GROUP BY intent ORDER BY clips DESC" \
+    --index "$out/index"
+silog query "lat_action LIKE 'steer_%' OR intent IN ('yielding', 'avoiding_obstacle')" \
+    --index "$out/index" --limit 8 --windows-out "$out/windows.jsonl"
+
+echo "== 6. cut those clips into their own logs"
+silog export --windows "$out/windows.jsonl" --out "$out/cuts" --pre-roll 1.0
+ls "$out/cuts"
+
 echo
-echo "Logs are in $out/logs/: open one in Foxglove or Lichtblick (Image panel: /camera/front/image;"
+echo "Logs are in $out/logs/ (rules labels) and $out/logs-gt/ (ground truth), cuts in $out/cuts/."
+echo "Open one in Foxglove or Lichtblick (Image panel: /camera/front/image;"
 echo "3D panel: frames odom/base_link, /ego/future_path, /ego/marker)."
