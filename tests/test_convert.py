@@ -281,3 +281,70 @@ def test_strict_with_workers_stops_and_reports_the_issue(tmp_path: Path) -> None
         convert_wod(shards, ConvertOptions(out_dir=tmp_path / "out", strict=True, workers=2))
     assert info.value.issue.kind is IssueKind.CORRUPT_DATA  # the typed issue crossed processes
     assert all(is_complete_mcap(p) for p in (tmp_path / "out").iterdir())
+
+
+def test_synth_to_logs_round_trip_is_exact(tmp_path: Path) -> None:
+    """synth -> convert -> read back: every image byte, calibration and trajectory value."""
+    from converters.wod.codec import decode_frame
+    from converters.wod.tfrecord import iter_payloads
+    from silog.synth import SynthConfig, generate_wod_split
+
+    summary = generate_wod_split(
+        SynthConfig(
+            out_dir=tmp_path / "wod",
+            split="val",
+            sequences=3,
+            shards=3,
+            frames_per_sequence=12,
+            seed=5,
+        )
+    )
+    report = convert_wod(summary.shard_paths, ConvertOptions(out_dir=tmp_path / "logs"))
+    assert report.sequences_written == 3 and not report.issues
+    source: dict[str, list[WodFrame]] = {}
+    for shard in summary.shard_paths:
+        for payload in iter_payloads(shard):
+            frame = decode_frame(payload)
+            source.setdefault(frame.sequence_id, []).append(frame)
+    clusters = json.loads(
+        next(p for p in summary.side_files if p.name.startswith("val_sequence")).read_text()
+    )
+    for sequence_id, frames in source.items():
+        frames.sort(key=lambda f: f.index)
+        path = log_path(tmp_path / "logs", sequence_id)
+        log = read_log(path)
+        assert (
+            read_metadata(path)["wod"]["scenario_cluster"]
+            == clusters[sequence_id]["scenario_cluster"]
+        )
+        for k, frame in enumerate(frames):
+            for image in frame.images:
+                slug = image.name.slug
+                assert bytes(log[f"/camera/{slug}/image"][k][1].data) == image.jpeg
+                info = log[f"/camera/{slug}/camera_info"][k][1]
+                f_u, f_v, c_u, c_v, k1, k2, p1, p2, k3 = frame.calibration_for(image.name).intrinsic
+                assert info.k.tolist() == [f_u, 0, c_u, 0, f_v, c_v, 0, 0, 1]
+                assert info.d.tolist() == [k1, k2, p1, p2, k3]
+            state, future = log["/ego/state"][k][1], log["/ego/future"][k][1]
+            for field in TrajectoryStates.ARRAY_FIELDS:
+                assert np.array_equal(getattr(state.past, field), getattr(frame.past, field))
+                assert np.array_equal(getattr(future, field), getattr(frame.future, field))
+        (static,) = [m for _, m in log["/tf_static"]]
+        for transform in static.transforms:
+            camera = next(
+                c for c in CAMERAS if transform.child_frame_id == f"camera_{c.slug}_optical"
+            )
+            expected = frames[0].calibration_for(camera).extrinsic @ OPTICAL_IN_WAYMO_CAMERA
+            assert np.allclose(_quat_matrix(transform.transform.rotation), expected[:3, :3])
+            t = transform.transform.translation
+            assert [t.x, t.y, t.z] == expected[:3, 3].tolist()
+        rated_frames = [f for f in frames if f.rated_trajectories]
+        assert len(rated_frames) == 1  # one rated frame per validation sequence
+        ((t_rated, rated),) = log["/wod/rated_trajectories"]
+        assert t_rated == rated_frames[0].index * 100_000_000
+        for stored, original in zip(
+            rated.trajectories, rated_frames[0].rated_trajectories, strict=True
+        ):
+            assert stored.score == original.preference_score
+            assert np.array_equal(stored.pos_x, original.pos_x)
+            assert np.array_equal(stored.pos_y, original.pos_y)
