@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -79,6 +80,8 @@ def build_index(
     manifest = _read_manifest(index_dir)
     report = BuildReport(logs=len(logs))
     current: dict[str, dict[str, object]] = {}
+    changed: set[str] = set()
+    removed: set[str] = set()
     for path in logs:
         stat = path.stat()
         entry = manifest.get(str(path))
@@ -99,6 +102,7 @@ def build_index(
         except (LogError, OSError, ValueError) as exc:
             report.errors.append(str(exc))
             _remove_fragments(index_dir, key)
+            removed.add(key)
             if on_log:
                 on_log(path, True)
             continue
@@ -111,33 +115,65 @@ def build_index(
             "content_hash": log_row.column("content_hash")[0].as_py(),
         }
         report.indexed += 1
+        changed.add(key)
         if on_log:
             on_log(path, True)
     for gone, entry in manifest.items():
         if gone not in current:
             _remove_fragments(index_dir, str(entry.get("key", "")))
+            removed.add(str(entry.get("key", "")))
             report.removed += 1
     _write_manifest(index_dir, current)
-    report.clips = build_database(index_dir)
+    # A first build, or one after the manifest was lost, starts the database afresh.
+    report.clips = (
+        build_database(index_dir, changed, removed) if manifest else build_database(index_dir)
+    )
     report.seconds = time.monotonic() - started
     return report
 
 
-def build_database(index_dir: Path) -> int:
-    """Materialise the fragments into ``index.duckdb`` (atomically); returns the clip count."""
+def build_database(
+    index_dir: Path, changed: set[str] | None = None, removed: set[str] | None = None
+) -> int:
+    """Bring ``index.duckdb`` up to date with the fragments (atomically); returns the clip count.
+
+    With ``changed``/``removed`` fragment keys and a database of the current schema, only those
+    logs' rows are replaced (in a copy that then takes the database's place); otherwise the
+    database is rebuilt from every fragment.
+    """
     target = index_dir / DATABASE
+    if changed is not None and not changed and not removed and target.exists():
+        with duckdb.connect(str(target), read_only=True) as con:
+            if _has_current_schema(con):
+                row = con.execute("SELECT count(*) FROM clips").fetchone()
+                return int(row[0]) if row else 0
     tmp = index_dir / f".{DATABASE}.partial"
     tmp.unlink(missing_ok=True)
+    incremental = changed is not None and target.exists()
+    if incremental:
+        shutil.copyfile(target, tmp)
     con = duckdb.connect(str(tmp))
     try:
+        if incremental and not _has_current_schema(con):
+            con.close()
+            tmp.unlink()
+            con = duckdb.connect(str(tmp))
+            incremental = False
         for table, schema in TABLES.items():
+            if incremental:
+                keys = sorted((changed or set()) | (removed or set()))
+                if keys:
+                    con.execute(f"DELETE FROM {table} WHERE log_key IN ?", [keys])
+                fragments = [index_dir / table / f"{k}.parquet" for k in sorted(changed or ())]
+                fragments = [f for f in fragments if f.exists()]
+                if fragments:
+                    con.execute(
+                        f"INSERT INTO {table} BY NAME SELECT * FROM {_parquet_scan(fragments)}"
+                    )
+                continue
             fragments = sorted((index_dir / table).glob("*.parquet"))
             if fragments:
-                files = ", ".join(f"'{_sql_string(p)}'" for p in fragments)
-                con.execute(
-                    f"CREATE TABLE {table} AS SELECT * FROM read_parquet([{files}], "
-                    "union_by_name = true)"
-                )
+                con.execute(f"CREATE TABLE {table} AS SELECT * FROM {_parquet_scan(fragments)}")
             else:
                 empty = schema.empty_table()  # noqa: F841 - read by DuckDB's replacement scan
                 con.execute(f"CREATE TABLE {table} AS SELECT * FROM empty")
@@ -147,6 +183,23 @@ def build_database(index_dir: Path) -> int:
         con.close()
     os.replace(tmp, target)
     return int(clips[0]) if clips else 0
+
+
+def _parquet_scan(fragments: list[Path]) -> str:
+    files = ", ".join(f"'{_sql_string(p)}'" for p in fragments)
+    return f"read_parquet([{files}], union_by_name = true)"
+
+
+def _has_current_schema(con: duckdb.DuckDBPyConnection) -> bool:
+    for table, schema in TABLES.items():
+        rows = con.execute(
+            "SELECT column_name FROM information_schema.columns WHERE table_name = ? "
+            "ORDER BY ordinal_position",
+            [table],
+        ).fetchall()
+        if [r[0] for r in rows] != schema.names:
+            return False
+    return True
 
 
 def _sql_string(path: Path) -> str:

@@ -68,6 +68,7 @@ class IndexQuery:
             self._con = duckdb.connect(str(database), read_only=True, config=_SAFE_CONFIG)
         except duckdb.Error as exc:
             raise QueryError(f"cannot open the index {database}: {exc}") from exc
+        self._columns: dict[str, list[str]] = {}
 
     def close(self) -> None:
         self._con.close()
@@ -79,12 +80,16 @@ class IndexQuery:
         self.close()
 
     def columns(self, table: str = "clips") -> list[str]:
+        cached = self._columns.get(table)
+        if cached is not None:
+            return cached
         rows = self._con.execute(
             "SELECT column_name FROM information_schema.columns WHERE table_name = ? "
             "ORDER BY ordinal_position",
             [table],
         ).fetchall()
-        return [r[0] for r in rows]
+        self._columns[table] = [r[0] for r in rows]
+        return self._columns[table]
 
     def tables(self) -> list[str]:
         return [r[0] for r in self._con.execute("SHOW TABLES").fetchall()]
@@ -96,17 +101,34 @@ class IndexQuery:
         order_by: list[str] | None = None,
         limit: int | None = None,
         count: bool = False,
+        columns: list[str] | None = None,
     ) -> QueryResult:
-        """Clips matching a SQL boolean expression over the ``clips`` table."""
+        """Clips matching a SQL boolean expression over the ``clips`` table (``columns``: only
+        those, which is much faster than all of them when ``cot_text`` is not needed)."""
         if not expression.strip():
             raise QueryError("empty filter expression")
-        order = _order_clause(order_by or ["log", "t_anchor"], self.columns())
+        known = self.columns()
         if count:
-            sql = f"SELECT count(*) AS clips FROM clips WHERE ({expression})"
+            return self._run(
+                f"SELECT count(*) AS clips FROM clips WHERE ({expression})",
+                what=f"filter {expression!r}",
+            )
+        wanted = ", ".join(_quoted(c, known) for c in columns) if columns else "*"
+        order = _order_clause(order_by or ["log", "t_anchor"], known)
+        if limit is None:
+            sql = f"SELECT {wanted} FROM clips WHERE ({expression}) ORDER BY {order}"
         else:
-            sql = f"SELECT * FROM clips WHERE ({expression}) ORDER BY {order}"
-            if limit is not None:
-                sql += f" LIMIT {int(limit)}"
+            # Sort row ids, not whole rows: carrying every column (CoT text included) through
+            # the sort of all candidates costs more than fetching the few rows kept.
+            order_cols = ", ".join(
+                _quoted(o.lstrip("-+"), known) for o in order_by or ["log", "t_anchor"]
+            )
+            sql = (
+                f"WITH picked AS (SELECT rowid AS picked_row, {order_cols} FROM clips "
+                f"WHERE ({expression}) ORDER BY {order} LIMIT {int(limit)}) "
+                f"SELECT {_prefixed(wanted)} FROM picked JOIN clips c ON c.rowid = picked_row "
+                f"ORDER BY {_prefixed_order(order)}"
+            )
         return self._run(sql, what=f"filter {expression!r}")
 
     def select(self, sql: str, *, limit: int | None = None) -> QueryResult:
@@ -137,6 +159,21 @@ class IndexQuery:
         message = str(exc).strip()
         tables = ", ".join(f"{t} ({', '.join(self.columns(t))})" for t in self.tables())
         return f"{what} failed: {message}\navailable tables and columns: {tables}"
+
+
+def _quoted(name: str, columns: list[str]) -> str:
+    if not _IDENTIFIER.match(name) or name not in columns:
+        raise QueryError(f"no column {name!r} in clips ({', '.join(columns)})")
+    return f'"{name}"'
+
+
+def _prefixed(wanted: str) -> str:
+    return "c.*" if wanted == "*" else ", ".join(f"c.{c.strip()}" for c in wanted.split(","))
+
+
+def _prefixed_order(order: str) -> str:
+    # The sort keys were carried along in `picked`: order by those, not by the joined copy.
+    return ", ".join(f"picked.{part.strip()}" for part in order.split(","))
 
 
 def _order_clause(order_by: list[str], columns: list[str]) -> str:

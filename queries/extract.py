@@ -19,6 +19,8 @@ from silog.log_reader import iter_raw_messages, read_summary
 from silog.schema_decoder import SchemaDecoder
 
 _HASH_BLOCK = 1 << 20
+# Shared by every log of a build: decoders are built once per distinct schema text.
+_DECODER = SchemaDecoder()
 _CLIP_SLOT_NS = int(CLIP_PERIOD_FRAMES * 1e8)  # a clip owns the 0.5 s that follow its anchor
 
 
@@ -51,7 +53,7 @@ def extract_log(path: Path) -> tuple[pa.Table, pa.Table]:
     rated_times: list[int] = []
     labels: list[tuple[int, Any]] = []
     wanted = [t for t in (topics.LABEL_CLIP, topics.WOD_RATED) if t in present]
-    decoder = SchemaDecoder()
+    decoder = _DECODER
     if wanted:
         for schema, channel, message in iter_raw_messages(path, topics=wanted):
             if channel.topic == topics.WOD_RATED:

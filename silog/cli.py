@@ -477,6 +477,16 @@ _INDEX_OPTION = click.option(
     envvar="SILOG_INDEX",
     help="Index directory (or $SILOG_INDEX).",
 )
+TABLE_ROWS = 100  # the table view's default; json and csv give every row
+WINDOW_QUERY_COLUMNS = [
+    "log",
+    "t_start",
+    "t_end",
+    "sequence_id",
+    "clip_index",
+    "frame_name",
+    "intent",
+]
 # Shown in the table view of clip results; --format json/csv give every column.
 _CLIP_TABLE_COLUMNS = (
     "sequence_id",
@@ -569,7 +579,7 @@ def query(
 ) -> None:
     """Find clips: EXPRESSION is a SQL condition over the clips table, e.g.
     "intent='yielding' AND lon_action='decelerate'". Exit code 1 when nothing matches."""
-    from queries.engine import IndexQuery, QueryError
+    from queries.engine import IndexQuery, QueryError, QueryResult
     from queries.presets import load_presets
     from silog.windows import write_windows
 
@@ -585,19 +595,44 @@ def query(
         _fail(f"no preset {preset!r}; see --list-presets", EXIT_USAGE)
     try:
         with IndexQuery(index_dir) as engine:
+            shown = None  # rows matched, when the table shows only the first TABLE_ROWS
             if sql:
                 result = engine.select(sql, limit=limit)
+                windows = result.windows() if windows_out else None
             else:
                 text = presets[preset].expression if preset else str(expression)
                 orders = [o.strip() for o in order_by.split(",")] if order_by else None
-                result = engine.filter(text, order_by=orders, limit=limit, count=count)
-            windows = result.windows() if windows_out and not count else None
+                if count:
+                    result, windows = engine.filter(text, count=True), None
+                else:
+                    table_view = output_format == "table"
+                    result = engine.filter(
+                        text,
+                        order_by=orders,
+                        limit=limit if limit is not None or not table_view else TABLE_ROWS + 1,
+                        columns=list(_CLIP_TABLE_COLUMNS) if table_view else None,
+                    )
+                    if table_view and limit is None and len(result.rows) > TABLE_ROWS:
+                        shown = engine.filter(text, count=True).rows[0][0]
+                        result = QueryResult(result.columns, result.rows[:TABLE_ROWS])
+                    windows = (
+                        engine.filter(
+                            text, order_by=orders, limit=limit, columns=WINDOW_QUERY_COLUMNS
+                        ).windows()
+                        if windows_out
+                        else None
+                    )
     except QueryError as exc:
         _fail(str(exc))
     if windows is not None and windows_out is not None:
         write_windows(windows_out, windows)
         err.print(f"{len(windows)} windows written to {windows_out}")
     _print_result(result, output_format, clip_view=not sql and not count)
+    if shown is not None:
+        err.print(
+            f"showing {TABLE_ROWS} of {shown} clips: --limit N for more, --format json or "
+            "csv for all"
+        )
     if not count and not result.rows:
         sys.exit(EXIT_FAILURE)
 

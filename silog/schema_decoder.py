@@ -37,19 +37,23 @@ def types_from_schema_text(schema_name: str, text: str) -> dict[str, Any]:
 
 
 class SchemaDecoder:
-    """Deserializes CDR bytes for schemas registered by their text; one fresh type store."""
+    """Deserializes CDR bytes given the schema name and text they were written with.
+
+    Each distinct schema text gets a type store of its own, built once: two logs may carry
+    different definitions under one type name (a field added between versions), and each must
+    decode with its own. Building a store is the expensive part (rosbags generates code), so
+    one decoder is meant to be shared across many logs.
+    """
 
     def __init__(self) -> None:
-        self._store: Typestore = get_typestore(Stores.EMPTY)
-        self._known: set[str] = set()
-
-    def register(self, schema_name: str, text: str) -> str:
-        typename = _ros2_name(schema_name)
-        if typename not in self._known:
-            types = types_from_schema_text(schema_name, text)
-            self._store.register({k: v for k, v in types.items() if k not in self._store.types})
-            self._known.add(typename)
-        return typename
+        self._stores: dict[tuple[str, str], tuple[Typestore, str]] = {}
 
     def decode(self, schema_name: str, text: str, data: bytes) -> Any:
-        return self._store.deserialize_cdr(data, self.register(schema_name, text))
+        key = (schema_name, text)
+        entry = self._stores.get(key)
+        if entry is None:
+            store = get_typestore(Stores.EMPTY)
+            store.register(types_from_schema_text(schema_name, text))
+            entry = self._stores[key] = (store, _ros2_name(schema_name))
+        store, typename = entry
+        return store.deserialize_cdr(data, typename)
