@@ -49,6 +49,7 @@ from queries.tables import CLIPS, LOGS, TABLES, WINDOW_FUTURE_S, WINDOW_PAST_S  
 from silog import topics  # noqa: E402
 from silog.annotate.choice import AnnotatorChoice  # noqa: E402
 from silog.annotate.taxonomy import INTENTS, LATERAL_ACTIONS, LONGITUDINAL_ACTIONS  # noqa: E402
+from silog.cli import CLIP_TABLE_COLUMNS, TABLE_ROWS  # noqa: E402
 from silog.log_reader import iter_raw_messages  # noqa: E402
 from silog.schema_decoder import SchemaDecoder  # noqa: E402
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
@@ -396,23 +397,31 @@ def ms(seconds: float) -> str:
 
 
 def typical_queries() -> list[tuple[str, Callable[[IndexQuery], object]]]:
+    """The calls `silog query` makes: the table view fetches its columns and first rows."""
     braking = load_presets()["hard_braking"].expression
+    table = list(CLIP_TABLE_COLUMNS)
+
+    def shown(expression: str) -> Callable[[IndexQuery], object]:
+        return lambda q: q.filter(expression, columns=table, limit=TABLE_ROWS + 1)
+
     return [
-        ("filter intent='yielding'", lambda q: q.filter("intent = 'yielding'")),
-        (f"filter {QUESTION_SQL}", lambda q: q.filter(QUESTION_SQL)),
-        ("filter --preset hard_braking", lambda q: q.filter(braking)),
-        ("filter --count intent='yielding'", lambda q: q.filter("intent = 'yielding'", count=True)),
+        ("query intent='yielding' (table view)", shown("intent = 'yielding'")),
+        (f"query {QUESTION_SQL}", shown(QUESTION_SQL)),
+        ("query --preset hard_braking", shown(braking)),
+        ("query --count intent='yielding'", lambda q: q.filter("intent = 'yielding'", count=True)),
         (
-            "filter intent='yielding' --limit 100",
-            lambda q: q.filter("intent = 'yielding'", limit=100),
+            "query validator_overrode --order-by -speed_start --limit 20",
+            lambda q: q.filter(
+                "validator_overrode", order_by=["-speed_start"], limit=20, columns=table
+            ),
         ),
         (
-            "filter validator_overrode, -speed_start, limit 20",
-            lambda q: q.filter("validator_overrode", order_by=["-speed_start"], limit=20),
-        ),
-        (
-            "select intent, count(*) group by intent",
+            "query --sql: intent, count(*) group by intent",
             lambda q: q.select("SELECT intent, count(*) AS clips FROM clips GROUP BY intent"),
+        ),
+        (
+            "query intent='yielding' --format json (every row and column)",
+            lambda q: q.filter("intent = 'yielding'"),
         ),
     ]
 
@@ -513,18 +522,25 @@ def main() -> None:
     started = time.perf_counter()
     clip_count = build_database(rows_dir)
     database_s = time.perf_counter() - started
+    touched = sorted((rows_dir / "clips").glob("*.parquet"))[0]
+    os.utime(touched)
+    started = time.perf_counter()
+    build_database(rows_dir, changed={touched.stem}, removed=set())
+    incremental_1m_s = time.perf_counter() - started
     print(
         f"\n1. index of {clip_count:,} clips: build_database {database_s:.1f} s "
         f"(fragments {disk_mb(rows_dir / 'clips'):.0f} MB, "
-        f"index.duckdb {(rows_dir / 'index.duckdb').stat().st_size / 1e6:.0f} MB)"
+        f"index.duckdb {(rows_dir / 'index.duckdb').stat().st_size / 1e6:.0f} MB); "
+        f"replacing one log's rows: {incremental_1m_s:.2f} s"
     )
     print(f"{'query':58}{'rows':>8}{'warm p50':>9}{'p95':>9}{'call p50':>9}{'p95':>9}  runs")
     worst_warm = worst_call = 0.0
     question_call = 0.0
     for label, query in typical_queries():
         warm, call, returned = query_latency(rows_dir, query, args.runs)
-        worst_warm = max(worst_warm, pct(warm, 50))
-        worst_call = max(worst_call, pct(call, 50))
+        if "--format json" not in label:  # a bulk export, not an interactive question
+            worst_warm = max(worst_warm, pct(warm, 50))
+            worst_call = max(worst_call, pct(call, 50))
         if label.endswith(QUESTION_SQL):
             question_call = pct(call, 50)
         print(

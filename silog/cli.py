@@ -488,7 +488,7 @@ WINDOW_QUERY_COLUMNS = [
     "intent",
 ]
 # Shown in the table view of clip results; --format json/csv give every column.
-_CLIP_TABLE_COLUMNS = (
+CLIP_TABLE_COLUMNS = (
     "sequence_id",
     "clip_index",
     "t_anchor",
@@ -610,7 +610,7 @@ def query(
                         text,
                         order_by=orders,
                         limit=limit if limit is not None or not table_view else TABLE_ROWS + 1,
-                        columns=list(_CLIP_TABLE_COLUMNS) if table_view else None,
+                        columns=list(CLIP_TABLE_COLUMNS) if table_view else None,
                     )
                     if table_view and limit is None and len(result.rows) > TABLE_ROWS:
                         shown = engine.filter(text, count=True).rows[0][0]
@@ -648,7 +648,7 @@ def _print_result(result: Any, output_format: str, *, clip_view: bool) -> None:
         writer.writerows(result.rows)
     else:
         columns = (
-            [c for c in _CLIP_TABLE_COLUMNS if c in result.columns] if clip_view else result.columns
+            [c for c in CLIP_TABLE_COLUMNS if c in result.columns] if clip_view else result.columns
         )
         table = Table(*columns, box=None, pad_edge=False)
         for record in result.records():
