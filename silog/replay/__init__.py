@@ -1,0 +1,1 @@
+"""Replaying logs in real time: ordered reading, scheduling, Zenoh publishing, recording."""

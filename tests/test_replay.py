@@ -1,0 +1,325 @@
+"""Replay over Zenoh between OS processes on loopback: exactness, timing, control, late joiners."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.replay.clock import ReplayClock
+from silog.replay.player import ReplayOptions, replay
+from silog.replay.source import LogMessage
+from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, build_config, open_session
+from silog.schema_decoder import SchemaDecoder
+from tests.wod_builders import sequence_frames, write_shards
+
+SILOG = [sys.executable, "-m", "silog"]
+SEQ = "e" * 32
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def make_log(tmp: Path, frames: int) -> Path:
+    convert_wod(
+        write_shards(tmp / "in", sequence_frames(SEQ, frames), shards=2),
+        ConvertOptions(out_dir=tmp / "logs"),
+    )
+    return log_path(tmp / "logs", SEQ)
+
+
+@pytest.fixture(scope="module")
+def big_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_log(tmp_path_factory.mktemp("big"), 460)  # > 10,000 messages
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_log(tmp_path_factory.mktemp("short"), 21)  # 2.0 s
+
+
+def messages(path: Path) -> list[tuple[str, int, int, bytes]]:
+    with open(path, "rb") as stream:
+        return [
+            (c.topic, m.log_time, m.sequence, m.data)
+            for _, c, m in make_reader(stream).iter_messages(log_time_order=True)
+        ]
+
+
+def test_replay_to_a_recorder_process_reproduces_every_message(
+    tmp_path: Path, big_log: Path
+) -> None:
+    port = free_port()
+    recorded = tmp_path / "rec.mcap"
+    recorder = subprocess.Popen(
+        [
+            *SILOG,
+            "record",
+            "silog/exact/**",
+            "--out",
+            str(recorded),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--idle",
+            "2",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(0.5)
+    played = subprocess.run(
+        [
+            *SILOG,
+            "replay",
+            str(big_log),
+            "--publish",
+            "zenoh",
+            "--key-prefix",
+            "silog/exact",
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+            "--rate",
+            "1000",
+            "--wait-subscribers",
+            "10",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert played.returncode == 0, played.stderr
+    assert recorder.wait(timeout=60) == 0, recorder.stderr.read()
+    original, copy = messages(big_log), messages(recorded)
+    assert len(original) >= 10_000
+    assert json.loads(played.stdout)["messages"] == len(original)
+    by_topic = lambda rows: {t: [r for r in rows if r[0] == t] for t in {r[0] for r in rows}}  # noqa: E731
+    assert by_topic(copy) == by_topic(original)  # every message, in order, bytes and times
+    images = [r for r in copy if r[0].endswith("/image")]
+    assert len(images) == 460 * 8 and all(r[3][:4] == b"\x00\x01\x00\x00" for r in images)
+    with open(recorded, "rb") as stream:  # schemas came across from @schemas
+        schemas = {s.name for s in make_reader(stream).get_summary().schemas.values()}
+    assert "silog_msgs/msg/EgoState" in schemas
+
+
+class Collect:
+    def __init__(self) -> None:
+        self.times: list[int] = []
+
+    def publish(self, item: LogMessage) -> bool:
+        self.times.append(item.log_time)
+        return True
+
+
+@pytest.mark.parametrize("rate", [1.0, 2.0])
+def test_replay_keeps_the_real_clock(short_log: Path, rate: float) -> None:
+    sink = Collect()
+    started = time.monotonic()
+    report = replay([short_log], sink, ReplayClock(rate), ReplayOptions(rate=rate))
+    elapsed = time.monotonic() - started
+    span = (sink.times[-1] - sink.times[0]) / 1e9
+    assert span == pytest.approx(2.0)
+    assert elapsed >= span / rate  # never early, as rosbag2's timing tests check
+    assert elapsed < span / rate + 1.0
+    assert sink.times == sorted(sink.times)
+    assert report.to_json()["lag_p99_ms"] < 50
+
+
+def _control(session: zenoh.Session, command: object) -> tuple[bool, dict]:
+    payload = command if isinstance(command, bytes) else json.dumps(command).encode()
+    for reply in session.get("silog/ctl/@control", payload=payload, timeout=5.0):
+        if reply.ok is not None:
+            return True, json.loads(reply.ok.payload.to_bytes())
+        return False, json.loads(reply.err.payload.to_bytes())
+    raise AssertionError("no reply from the control queryable")
+
+
+def test_pause_step_seek_rate_and_malformed_control(tmp_path: Path, short_log: Path) -> None:
+    port = free_port()
+    player = subprocess.Popen(
+        [
+            *SILOG,
+            "replay",
+            str(short_log),
+            "--publish",
+            "zenoh",
+            "--key-prefix",
+            "silog/ctl",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--paused",
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    session = open_session(ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"]))
+    try:
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                ok, status = _control(session, {"cmd": "status"})
+                break
+            except AssertionError:
+                assert time.monotonic() < deadline, "the replay never answered"
+                time.sleep(0.2)
+        assert ok and status["paused"] and status["t"] is None
+        time.sleep(0.3)
+        assert _control(session, {"cmd": "status"})[1]["t"] is None  # paused: nothing played
+        _control(session, {"cmd": "step"})
+        time.sleep(0.3)
+        assert _control(session, {"cmd": "status"})[1]["t"] == 0.0  # one message released
+        _control(session, {"cmd": "seek", "t": 1.5})
+        _control(session, {"cmd": "step"})
+        time.sleep(0.3)
+        assert _control(session, {"cmd": "status"})[1]["t"] == 1.5
+        assert _control(session, {"cmd": "rate", "rate": 4})[1]["rate"] == 4.0
+        for bad in (b"not json", {"cmd": "fly"}, {"cmd": "seek"}, {"cmd": "rate", "rate": -1}):
+            ok, error = _control(session, bad)
+            assert not ok and error["error"]
+        _control(session, {"cmd": "resume"})
+        out, err = player.communicate(timeout=30)
+    finally:
+        session.close()
+    assert player.returncode == 0, err
+    report = json.loads(out)
+    # Seeking to 1.5 s skipped the first 15 frames: fewer messages than the log has.
+    assert 0 < report["messages"] < len(messages(short_log))
+
+
+def test_a_late_subscriber_still_gets_schemas_and_static_topics(
+    tmp_path: Path, short_log: Path
+) -> None:
+    port = free_port()
+    player = subprocess.Popen(
+        [
+            *SILOG,
+            "replay",
+            str(short_log),
+            "--publish",
+            "zenoh",
+            "--key-prefix",
+            "silog/late",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--rate",
+            "0.5",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(2.0)  # /tf_static (sent at t=0) is long gone when the recorder joins
+    recorded = tmp_path / "late.mcap"
+    subprocess.run(
+        [
+            *SILOG,
+            "record",
+            "silog/late/**",
+            "--out",
+            str(recorded),
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+            "--count",
+            "40",
+        ],
+        check=True,
+        timeout=60,
+        capture_output=True,
+    )
+    player.send_signal(signal.SIGINT)
+    assert player.wait(timeout=20) == 0, player.stderr.read()
+    decoder = SchemaDecoder()
+    with open(recorded, "rb") as stream:
+        reader = make_reader(stream)
+        decoded = {
+            c.topic: decoder.decode(s.name, s.data.decode(), m.data)
+            for s, c, m in reader.iter_messages()
+        }
+    assert "/tf_static" in decoded and len(decoded["/tf_static"].transforms) == 8
+    assert "/camera/front/camera_info" in decoded
+
+
+def test_a_killed_subscriber_does_not_stop_the_publisher(tmp_path: Path, short_log: Path) -> None:
+    port = free_port()
+    recorder = subprocess.Popen(
+        [
+            *SILOG,
+            "record",
+            "silog/kill/**",
+            "--out",
+            str(tmp_path / "k.mcap"),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+        ],
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(0.5)
+    player = subprocess.Popen(
+        [
+            *SILOG,
+            "replay",
+            str(short_log),
+            "--publish",
+            "zenoh",
+            "--key-prefix",
+            "silog/kill",
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+            "--rate",
+            "2",
+            "--wait-subscribers",
+            "10",
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(0.6)
+    os.kill(recorder.pid, signal.SIGKILL)
+    recorder.wait()
+    out, err = player.communicate(timeout=30)
+    assert player.returncode == 0, err
+    assert json.loads(out)["messages"] == len(messages(short_log))
+
+
+def test_non_loopback_endpoints_are_refused(short_log: Path) -> None:
+    wildcard = "tcp/0.0.0.0:7447"  # refused without --allow-network
+    with pytest.raises(ZenohConfigError, match="not on loopback"):
+        build_config(ZenohSettings(listen=[wildcard]))
+    with pytest.raises(ZenohConfigError, match="not on loopback"):
+        build_config(ZenohSettings(connect=["tcp/192.168.1.20:7447"]))  # refused
+    with pytest.raises(ZenohConfigError, match="only tcp"):
+        build_config(ZenohSettings(listen=["udp/127.0.0.1:7447"]))  # refused
+    result = subprocess.run(
+        [*SILOG, "replay", str(short_log), "--publish", "zenoh", "--listen", wildcard],
+        capture_output=True,
+        text=True,
+    )  # refused
+    assert result.returncode == 2 and "not on loopback" in result.stderr
+    config = build_config(ZenohSettings(listen=["tcp/127.0.0.1:7447"]))
+    assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+
+
+def test_zenoh_doctor_self_check() -> None:
+    result = subprocess.run(
+        [*SILOG, "zenoh", "doctor", "--json"], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["self_check"]["ok"] and report["self_check"]["endpoint"].startswith(
+        "tcp/127.0.0.1:"
+    )
+    assert report["effective"]["scouting/multicast/enabled"] is False
