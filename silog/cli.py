@@ -781,6 +781,15 @@ def _stop_on_signals() -> Any:
 )
 @click.option("--paused", is_flag=True, help="Start paused (resume, step or seek to go on).")
 @click.option(
+    "--clock",
+    "clock_hz",
+    type=click.FloatRange(min=0.1, max=1000),
+    is_flag=False,
+    flag_value=100.0,
+    default=None,
+    help="Publish /clock (rosgraph_msgs/Clock) in log time, at HZ (default 100).",
+)
+@click.option(
     "--publish",
     type=click.Choice(["none", "zenoh"]),
     default="none",
@@ -807,6 +816,7 @@ def replay(
     exclude: str | None,
     windows_file: Path | None,
     paused: bool,
+    clock_hz: float | None,
     publish: str,
     key_prefix: str | None,
     best_effort: bool,
@@ -849,7 +859,14 @@ def replay(
 
         session = _zenoh_session(zenoh_config, listen, connect, allow_network)
         prefix = key_prefix or f"silog/{logs[0].stem}"
-        sink = ZenohSink(session, prefix, clock, best_effort=best_effort, start_ns=first_ns)
+        sink = ZenohSink(
+            session,
+            prefix,
+            clock,
+            best_effort=best_effort,
+            start_ns=first_ns,
+            clock_period_ns=round(1e9 / clock_hz) if clock_hz else None,
+        )
         for log in logs:
             summary = read_summary(log)
             for channel in summary.channels.values():
@@ -874,13 +891,24 @@ def replay(
                 rate=f"x{clock.status().rate:g} lag {lag_ms:5.1f} ms",
             )
 
-        with _keyboard_controls(clock):
-            report = run_replay(
-                list(logs), sink, clock, options, on_progress=on_progress, should_stop=stop.is_set
-            )
-    if session is not None:
-        sink.close()
-        session.close()
+        try:
+            with _keyboard_controls(clock):
+                report = run_replay(
+                    list(logs),
+                    sink,
+                    clock,
+                    options,
+                    on_progress=on_progress,
+                    should_stop=stop.is_set,
+                )
+        finally:
+            # An open session with callback queryables would keep the process from exiting.
+            if session is not None:
+                import time
+
+                time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
+                sink.close()
+                session.close()
     summary_json = report.to_json()
     if as_json:
         click.echo(json.dumps(summary_json, indent=2))
@@ -892,6 +920,9 @@ def replay(
             f"max {summary_json['lag_max_ms']} ms; drops {summary_json['drops']}, "
             f"blocked puts {summary_json['blocked_puts']}"
         )
+
+
+LINGER_S = 0.5
 
 
 class _NullSink:

@@ -323,3 +323,57 @@ def test_zenoh_doctor_self_check() -> None:
         "tcp/127.0.0.1:"
     )
     assert report["effective"]["scouting/multicast/enabled"] is False
+
+
+def test_clock_topic_in_log_time(tmp_path: Path, short_log: Path) -> None:
+    port = free_port()
+    recorded = tmp_path / "clock.mcap"
+    recorder = subprocess.Popen(
+        [
+            *SILOG,
+            "record",
+            "silog/clk/**",
+            "--out",
+            str(recorded),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--idle",
+            "1.5",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(0.5)
+    subprocess.run(
+        [
+            *SILOG,
+            "replay",
+            str(short_log),
+            "--publish",
+            "zenoh",
+            "--key-prefix",
+            "silog/clk",
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+            "--rate",
+            "100",
+            "--clock",
+            "20",
+            "--wait-subscribers",
+            "10",
+        ],
+        check=True,
+        timeout=60,
+        capture_output=True,
+    )
+    assert recorder.wait(timeout=30) == 0, recorder.stderr.read()
+    decoder = SchemaDecoder()
+    with open(recorded, "rb") as stream:
+        clocks = [
+            decoder.decode(s.name, s.data.decode(), m.data).clock
+            for s, c, m in make_reader(stream).iter_messages(topics=["/clock"])
+        ]
+    seconds = [c.sec + c.nanosec / 1e9 for c in clocks]
+    assert seconds[0] == 0.0 and seconds[-1] == pytest.approx(2.0)
+    # At most 20 Hz of log time, at message times: the log has a frame every 100 ms.
+    assert len(seconds) == 21 and seconds == sorted(seconds)

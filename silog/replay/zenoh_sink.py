@@ -21,10 +21,14 @@ from typing import Any
 import zenoh
 from mcap.records import Schema
 
+from silog.messages import message_class, schema_text, serialize
 from silog.replay.clock import ReplayClock
 from silog.replay.source import LogMessage
+from silog.ros_builders import stamp
 
 LATCHED_SUFFIXES = ("/tf_static", "/camera_info")
+CLOCK_TOPIC = "/clock"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 
 
 def topic_key(prefix: str, topic: str) -> str:
@@ -50,6 +54,7 @@ class ZenohSink:
         *,
         best_effort: bool = False,
         start_ns: int = 0,
+        clock_period_ns: int | None = None,
     ) -> None:
         self.session = session
         self.prefix = prefix.strip("/")
@@ -59,6 +64,10 @@ class ZenohSink:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._schemas: dict[str, dict[str, str]] = {}
         self._latched: dict[str, tuple[bytes, bytes]] = {}
+        # /clock (rosgraph_msgs/Clock) every clock_period_ns of log time, for ROS-style nodes.
+        self.clock_period_ns = clock_period_ns
+        self._last_clock: int | None = None
+        self._clock_sequence = 0
         self._lock = threading.Lock()
         self._queryables = [
             session.declare_queryable(f"{self.prefix}/@schemas", self._on_schemas),
@@ -71,6 +80,8 @@ class ZenohSink:
         publisher = self._publishers.get(topic)
         if publisher is None:
             publisher = self.declare(topic, item.schema, item.channel.message_encoding)
+        if self.clock_period_ns is not None:
+            self._publish_clock(item.log_time)
         data = item.message.data
         meta = attachment(item)
         if topic.endswith(LATCHED_SUFFIXES):
@@ -80,6 +91,21 @@ class ZenohSink:
         # Zenoh does not tell a publisher what it dropped; in best-effort mode a put that
         # found the queue full returns at once, so delivery is only guaranteed with BLOCK.
         return True
+
+    def _publish_clock(self, log_time: int) -> None:
+        if self._last_clock is not None and log_time - self._last_clock < self.clock_period_ns:
+            return
+        self._last_clock = log_time
+        publisher = self._publishers.get(CLOCK_TOPIC)
+        if publisher is None:
+            schema = Schema(
+                id=0, name=CLOCK_TYPE, encoding="ros2msg", data=schema_text(CLOCK_TYPE).encode()
+            )
+            publisher = self.declare(CLOCK_TOPIC, schema, "cdr")
+        data = serialize(message_class(CLOCK_TYPE)(clock=stamp(log_time)), CLOCK_TYPE)
+        meta = json.dumps({"t": log_time, "seq": self._clock_sequence, "schema": CLOCK_TYPE})
+        self._clock_sequence += 1
+        publisher.put(data, attachment=meta.encode())
 
     def declare(self, topic: str, schema: Schema | None, message_encoding: str) -> zenoh.Publisher:
         existing = self._publishers.get(topic)
