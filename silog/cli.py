@@ -787,7 +787,8 @@ def _stop_on_signals() -> Any:
     is_flag=False,
     flag_value=100.0,
     default=None,
-    help="Publish /clock (rosgraph_msgs/Clock) in log time, at HZ (default 100).",
+    help="Publish /clock (rosgraph_msgs/Clock): log time at message times, at most HZ per "
+    "second of log time (default 100).",
 )
 @click.option(
     "--publish",
