@@ -1012,12 +1012,13 @@ def record(
     session = _zenoh_session(zenoh_config, listen, connect, allow_network)
     stop = _stop_on_signals()
     try:
-        count = run_record(
+        count, missing = run_record(
             session, key_expr, out, idle_s=idle_s, max_messages=max_messages, stop=stop.is_set
         )
     finally:
         session.close()
-    err.print(f"{count} messages recorded into {out}")
+    gaps = f"; {missing} missing (gaps in sequence numbers)" if missing else ""
+    err.print(f"{count} messages recorded into {out}{gaps}")
 
 
 @main.command()

@@ -377,3 +377,55 @@ def test_clock_topic_in_log_time(tmp_path: Path, short_log: Path) -> None:
     assert seconds[0] == 0.0 and seconds[-1] == pytest.approx(2.0)
     # At most 20 Hz of log time, at message times: the log has a frame every 100 ms.
     assert len(seconds) == 21 and seconds == sorted(seconds)
+
+
+def test_best_effort_replay_and_receiver_side_gap_count(tmp_path: Path, short_log: Path) -> None:
+    port = free_port()
+    recorded = tmp_path / "be.mcap"
+    recorder = subprocess.Popen(
+        [
+            *SILOG,
+            "record",
+            "silog/be/**",
+            "--out",
+            str(recorded),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--idle",
+            "1.5",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(0.5)
+    played = subprocess.run(
+        [
+            *SILOG,
+            "replay",
+            str(short_log),
+            "--publish",
+            "zenoh",
+            "--key-prefix",
+            "silog/be",
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+            "--rate",
+            "50",
+            "--best-effort",
+            "--wait-subscribers",
+            "10",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert played.returncode == 0, played.stderr
+    assert json.loads(played.stdout)["drops"] is None  # unknowable at the sender
+    assert recorder.wait(timeout=30) == 0
+    with open(recorded, "rb") as stream:
+        reader = make_reader(stream)
+        record_meta = next(m for m in reader.iter_metadata() if m.name == "record").metadata
+        received = sum(1 for _ in reader.iter_messages())
+    assert received + int(record_meta["missing_by_sequence"]) <= len(messages(short_log))
+    assert received > 0

@@ -61,7 +61,7 @@ def replay(
     on_progress: Progress | None = None,
     should_stop: Callable[[], bool] = lambda: False,
 ) -> TimingReport:
-    report = TimingReport()
+    report = TimingReport(drops_known=not getattr(sink, "best_effort", False))
     started = time.monotonic()
     segments = plan_segments(paths, options)
     while True:

@@ -74,6 +74,8 @@ class Receiver:
         self.prefix = prefix_of(key_expr)
         self._queue: queue.Queue[Received] = queue.Queue()
         self._seen: set[tuple[str, int, int]] = set()
+        self._last_sequence: dict[str, int] = {}
+        self.missing = 0  # sequence numbers skipped: what a best-effort replay dropped
         self._lock = threading.Lock()
         self._subscriber = session.declare_subscriber(key_expr, self._on_sample)
         self.schemas = wait_for_schemas(session, self.prefix, join_timeout_s)
@@ -106,6 +108,10 @@ class Receiver:
             if identity in self._seen:
                 return
             self._seen.add(identity)
+            last = self._last_sequence.get(item.topic)
+            if last is not None and item.sequence > last + 1:
+                self.missing += item.sequence - last - 1
+            self._last_sequence[item.topic] = max(item.sequence, last if last is not None else -1)
         self._queue.put(item)
 
     def messages(self, *, idle_s: float | None, stop: Callable[[], bool]) -> Iterator[Received]:
@@ -135,8 +141,9 @@ def record(
     max_messages: int | None = None,
     stop: Callable[[], bool] = lambda: False,
     on_message: Callable[[Received], None] | None = None,
-) -> int:
-    """Record until stopped; the file appears complete under ``out``. Returns the count."""
+) -> tuple[int, int]:
+    """Record until stopped; the file appears complete under ``out``. Returns the count of
+    messages and of those missing (gaps in a topic's sequence numbers)."""
     receiver = Receiver(session, key_expr)
     schemas = dict(receiver.schemas)
     count = 0
@@ -156,10 +163,17 @@ def record(
                     on_message(item)
                 if max_messages is not None and count >= max_messages:
                     break
-            log.add_metadata("record", {"key_expr": key_expr, "messages": str(count)})
+            log.add_metadata(
+                "record",
+                {
+                    "key_expr": key_expr,
+                    "messages": str(count),
+                    "missing_by_sequence": str(receiver.missing),
+                },
+            )
     finally:
         receiver.close()
-    return count
+    return count, receiver.missing
 
 
 def describe(item: Received, decoded: Any | None) -> dict[str, Any]:

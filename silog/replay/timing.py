@@ -23,6 +23,9 @@ class TopicTiming:
 class TimingReport:
     topics: dict[str, TopicTiming] = field(default_factory=lambda: defaultdict(TopicTiming))
     wall_s: float = 0.0
+    # Zenoh does not tell a best-effort publisher what it dropped: the receiver counts the gaps
+    # in sequence numbers instead (silog record), and the report says null here.
+    drops_known: bool = True
 
     def record(self, topic: str, lag_ns: int, put_ns: int, size: int, dropped: bool) -> None:
         timing = self.topics[topic]
@@ -52,7 +55,7 @@ class TimingReport:
             "msgs_per_s": round(messages / self.wall_s, 1) if self.wall_s else 0.0,
             "mb_per_s": round(total_bytes / 1e6 / self.wall_s, 2) if self.wall_s else 0.0,
             **_lag_stats(every),
-            "drops": sum(t.drops for t in self.topics.values()),
+            "drops": sum(t.drops for t in self.topics.values()) if self.drops_known else None,
             "blocked_puts": sum(t.blocked for t in self.topics.values()),
             "topics": rows,
         }

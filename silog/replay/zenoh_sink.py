@@ -88,9 +88,7 @@ class ZenohSink:
             with self._lock:
                 self._latched[topic] = (data, meta)
         publisher.put(data, attachment=meta)
-        # Zenoh does not tell a publisher what it dropped; in best-effort mode a put that
-        # found the queue full returns at once, so delivery is only guaranteed with BLOCK.
-        return True
+        return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
 
     def _publish_clock(self, log_time: int) -> None:
         if self._last_clock is not None and log_time - self._last_clock < self.clock_period_ns:
