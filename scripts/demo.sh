@@ -33,6 +33,15 @@ echo "== 6. cut those clips into their own logs"
 silog export --windows "$out/windows.jsonl" --out "$out/cuts" --pre-roll 1.0
 ls "$out/cuts"
 
+echo "== 7. replay a log over Zenoh (loopback only) to a recorder in a second process"
+port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+silog record "silog/demo/**" --out "$out/recorded.mcap" --listen "tcp/127.0.0.1:$port" --idle 2 &
+recorder=$!
+silog replay "$first" --publish zenoh --key-prefix silog/demo --connect "tcp/127.0.0.1:$port" \
+    --rate 4 --wait-subscribers 10
+wait "$recorder"
+silog info "$out/recorded.mcap" | head -n 4
+
 echo
 echo "Logs are in $out/logs/ (rules labels) and $out/logs-gt/ (ground truth), cuts in $out/cuts/."
 echo "Open one in Foxglove or Lichtblick (Image panel: /camera/front/image;"
