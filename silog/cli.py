@@ -994,12 +994,14 @@ def _keyboard_controls(clock: Any) -> Any:
     help="Stop after this many seconds without a message (once the first has arrived).",
 )
 @click.option("--count", "max_messages", type=click.IntRange(min=1), help="Stop after N.")
+@click.option("--prefix", help="The replay's key prefix (default: the first two chunks).")
 @_zenoh_options
 def record(
     key_expr: str,
     out: Path,
     idle_s: float | None,
     max_messages: int | None,
+    prefix: str | None,
     zenoh_config: Path | None,
     listen: tuple[str, ...],
     connect: tuple[str, ...],
@@ -1013,7 +1015,13 @@ def record(
     stop = _stop_on_signals()
     try:
         count, missing = run_record(
-            session, key_expr, out, idle_s=idle_s, max_messages=max_messages, stop=stop.is_set
+            session,
+            key_expr,
+            out,
+            idle_s=idle_s,
+            max_messages=max_messages,
+            stop=stop.is_set,
+            prefix=prefix,
         )
     finally:
         session.close()
@@ -1026,12 +1034,14 @@ def record(
 @click.option("--decode", is_flag=True, help="Decode with the schemas the replay serves.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per message.")
 @click.option("--count", "max_messages", type=click.IntRange(min=1), help="Stop after N.")
+@click.option("--prefix", help="The replay's key prefix (default: the first two chunks).")
 @_zenoh_options
 def echo(
     key_expr: str,
     decode: bool,
     as_json: bool,
     max_messages: int | None,
+    prefix: str | None,
     zenoh_config: Path | None,
     listen: tuple[str, ...],
     connect: tuple[str, ...],
@@ -1043,7 +1053,7 @@ def echo(
 
     session = _zenoh_session(zenoh_config, listen, connect, allow_network)
     stop = _stop_on_signals()
-    receiver = Receiver(session, key_expr)
+    receiver = Receiver(session, key_expr, prefix=prefix)
     schemas = dict(receiver.schemas)
     decoder = SchemaDecoder()
     shown = 0

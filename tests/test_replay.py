@@ -429,3 +429,48 @@ def test_best_effort_replay_and_receiver_side_gap_count(tmp_path: Path, short_lo
         received = sum(1 for _ in reader.iter_messages())
     assert received + int(record_meta["missing_by_sequence"]) <= len(messages(short_log))
     assert received > 0
+
+
+def test_echo_decodes_through_the_served_schemas(short_log: Path) -> None:
+    port = free_port()
+    player = subprocess.Popen(
+        [
+            *SILOG,
+            "replay",
+            str(short_log),
+            "--publish",
+            "zenoh",
+            "--key-prefix",
+            "silog/echo",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--rate",
+            "0.5",
+            "--loop",
+        ],
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        echoed = subprocess.run(
+            [
+                *SILOG,
+                "echo",
+                "silog/echo/ego/state",
+                "--connect",
+                f"tcp/127.0.0.1:{port}",
+                "--decode",
+                "--json",
+                "--count",
+                "2",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        player.send_signal(signal.SIGINT)
+        player.wait(timeout=20)
+    assert echoed.returncode == 0, echoed.stderr
+    lines = [json.loads(line) for line in echoed.stdout.splitlines()]
+    assert [line["topic"] for line in lines] == ["/ego/state", "/ego/state"]
+    assert lines[0]["message"]["frame_name"].startswith(SEQ)  # decoded, not just bytes

@@ -33,9 +33,10 @@ class Received:
 
 
 def prefix_of(key_expr: str) -> str:
-    """``silog/demo/**`` -> ``silog/demo``: where the replay's @schemas and @latched live."""
+    """``silog/demo/**`` or ``silog/demo/ego/state`` -> ``silog/demo``: the replay's prefix
+    (its @schemas and @latched live there) under the default ``silog/<name>`` layout."""
     chunks = []
-    for chunk in key_expr.split("/"):
+    for chunk in key_expr.split("/")[:2]:
         if any(c in chunk for c in "*$?#"):
             break
         chunks.append(chunk)
@@ -68,10 +69,16 @@ def wait_for_schemas(
 class Receiver:
     """Subscribes and hands received messages to the caller's thread through a queue."""
 
-    def __init__(self, session: zenoh.Session, key_expr: str, join_timeout_s: float = 5.0) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key_expr: str,
+        join_timeout_s: float = 5.0,
+        prefix: str | None = None,
+    ) -> None:
         self.session = session
         self.key_expr = key_expr
-        self.prefix = prefix_of(key_expr)
+        self.prefix = (prefix or prefix_of(key_expr)).strip("/")
         self._queue: queue.Queue[Received] = queue.Queue()
         self._seen: set[tuple[str, int, int]] = set()
         self._last_sequence: dict[str, int] = {}
@@ -80,11 +87,12 @@ class Receiver:
         self._subscriber = session.declare_subscriber(key_expr, self._on_sample)
         self.schemas = wait_for_schemas(session, self.prefix, join_timeout_s)
         # Static topics sent before we joined; duplicates of live ones are dropped below.
+        wanted = zenoh.KeyExpr(key_expr)
         # Replies come on the topics' own keys, so the query must accept keys besides its own.
         for reply in session.get(
             f"{self.prefix}/@latched", timeout=2.0, accept_replies=zenoh.ReplyKeyExpr.ANY
         ):
-            if reply.ok is not None:
+            if reply.ok is not None and wanted.intersects(reply.ok.key_expr):
                 self._on_sample(reply.ok)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -141,10 +149,11 @@ def record(
     max_messages: int | None = None,
     stop: Callable[[], bool] = lambda: False,
     on_message: Callable[[Received], None] | None = None,
+    prefix: str | None = None,
 ) -> tuple[int, int]:
     """Record until stopped; the file appears complete under ``out``. Returns the count of
     messages and of those missing (gaps in a topic's sequence numbers)."""
-    receiver = Receiver(session, key_expr)
+    receiver = Receiver(session, key_expr, prefix=prefix)
     schemas = dict(receiver.schemas)
     count = 0
     try:
