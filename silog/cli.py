@@ -831,6 +831,7 @@ def replay(
     """Replay logs in log-time order on a monotonic schedule, optionally onto Zenoh, and
     report the timing fidelity. Control it live through <prefix>/@control."""
     import re
+    import time
 
     from silog.log_reader import LogError, read_summary
     from silog.replay.clock import ReplayClock
@@ -885,7 +886,13 @@ def replay(
     with _progress() as bar:
         task = bar.add_task("replay", total=round(total / 1e9, 1), rate="")
 
+        last_update = [0.0]
+
         def on_progress(t: int, _start: int, _end: int, lag_ms: float) -> None:
+            now = time.monotonic()
+            if now - last_update[0] < 0.1:  # a bar update per message would cost ~10 %
+                return
+            last_update[0] = now
             bar.update(
                 task,
                 completed=round((t - first_ns) / 1e9, 1),
@@ -905,8 +912,6 @@ def replay(
         finally:
             # An open session with callback queryables would keep the process from exiting.
             if session is not None:
-                import time
-
                 time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
                 sink.close()
                 session.close()

@@ -1,0 +1,398 @@
+"""Replay benchmark: `silog replay --publish zenoh` to a subscriber in another process, side by
+side with a bare Zenoh put loop of the same payloads in the same run, and its schedule error.
+
+    .venv/bin/python bench/replay.py [--small-frames 999] [--real-frames 200] [--repeats 3]
+
+Prints, for a log of many small messages with default-size synthetic images and for one with
+real-size images (~2 MB a frame, like WOD-E2E), the throughput (msgs/s, MB/s) a subscriber
+process receives from `silog replay --rate 1000`, from the in-process `replay()` + `ZenohSink`
+and from a bare loop of `put`s (BLOCK, reliable) of exactly the same payloads in the same order
+to the same keys; then the lag (actual publish - scheduled) of a ~10 s replay at rate 1.0, to a
+subscriber and with `--publish none`. Everything runs on loopback (tcp/127.0.0.1, no scouting).
+Targets (issue): replay >= 0.8x the bare put loop; lag p99 < 2 ms at rate 1.0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import zenoh  # noqa: E402
+
+from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
+from silog.replay.clock import ReplayClock  # noqa: E402
+from silog.replay.player import ReplayOptions, replay  # noqa: E402
+from silog.replay.source import merged_messages, time_range  # noqa: E402
+from silog.replay.zenoh_config import ZenohSettings, open_session  # noqa: E402
+from silog.replay.zenoh_sink import ZenohSink, topic_key  # noqa: E402
+from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
+
+PREFIX = "silog/bench"
+SENSOR_NOISE = 12.0  # makes synthetic JPEGs as large as real WOD-E2E frames (see bench/convert)
+RATE_TARGET = 0.8
+LAG_P99_TARGET_MS = 2.0
+
+# The subscriber process: counts the messages and payload bytes under a key expression and
+# prints JSON once it has the expected count (or after `idle` seconds without a message).
+_SUBSCRIBER = (
+    "import json, sys, threading, time\n"
+    "sys.path.insert(0, sys.argv[1])\n"
+    "from silog.replay.zenoh_config import ZenohSettings, open_session\n"
+    "endpoint, key, expected, idle = sys.argv[2], sys.argv[3], int(sys.argv[4]), "
+    "float(sys.argv[5])\n"
+    "s = {'n': 0, 'bytes': 0, 'first': None, 'last': None}\n"
+    "lock, done = threading.Lock(), threading.Event()\n"
+    "def on_sample(sample):\n"
+    "    now = time.monotonic()\n"
+    "    with lock:\n"
+    "        if s['first'] is None:\n"
+    "            s['first'] = now\n"
+    "        s['n'] += 1\n"
+    "        s['bytes'] += len(sample.payload)\n"
+    "        s['last'] = now\n"
+    "        if s['n'] >= expected:\n"
+    "            done.set()\n"
+    "session = open_session(ZenohSettings(listen=[endpoint]))\n"
+    "subscriber = session.declare_subscriber(key, on_sample)\n"
+    "print('ready', flush=True)\n"
+    "started = time.monotonic()\n"
+    "while not done.wait(0.05):\n"
+    "    last = s['last']\n"
+    "    if last is None and time.monotonic() - started > 120:\n"
+    "        break\n"
+    "    if last is not None and time.monotonic() - last > idle:\n"
+    "        break\n"
+    "with lock:\n"
+    "    result = dict(s)\n"
+    "subscriber.undeclare()\n"
+    "session.close()\n"
+    "print(json.dumps(result), flush=True)\n"
+)
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class Subscriber:
+    """The receiving process; listens on a fresh loopback port that publishers connect to."""
+
+    def __init__(self, expected: int, idle_s: float = 3.0) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.process = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                _SUBSCRIBER,
+                str(ROOT),
+                self.endpoint,
+                f"{PREFIX}/**",
+                str(expected),
+                str(idle_s),
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert self.process.stdout is not None
+        if self.process.stdout.readline().strip() != "ready":
+            raise SystemExit("the subscriber process did not start")
+
+    def result(self) -> dict:
+        out, _ = self.process.communicate(timeout=180)
+        if self.process.returncode != 0:
+            raise SystemExit(f"the subscriber process failed ({self.process.returncode})")
+        got = json.loads(out.strip().splitlines()[-1])
+        span = (got["last"] - got["first"]) if got["n"] > 1 else 0.0
+        got["span_s"] = span
+        # From the first message's arrival to the last's: n - 1 intervals.
+        got["msgs_per_s"] = (got["n"] - 1) / span if span else 0.0
+        got["mb_per_s"] = got["bytes"] * (got["n"] - 1) / got["n"] / 1e6 / span if span else 0.0
+        return got
+
+
+# ------------------------------------------------------------------------------------ data
+def make_log(work: Path, name: str, frames: int, size: tuple[int, int], noise: float) -> Path:
+    folder = work / f"{name}_{frames}f_{size[0]}x{size[1]}_noise{noise:g}"
+    done = folder / ".complete"
+    if not done.exists():
+        shutil.rmtree(folder, ignore_errors=True)
+        started = time.perf_counter()
+        generate_wod_split(
+            SynthConfig(
+                out_dir=folder / "shards",
+                split="val",
+                sequences=1,
+                seed=7,
+                shards=1,
+                image_size=size,
+                frames_per_sequence=frames,
+                sensor_noise=noise,
+            )
+        )
+        convert_wod(
+            sorted((folder / "shards").glob("*.tfrecord-*")), ConvertOptions(out_dir=folder)
+        )
+        shutil.rmtree(folder / "shards")
+        print(f"  generated {folder.name} in {time.perf_counter() - started:.1f} s", flush=True)
+        done.touch()
+    (log,) = folder.glob("*.mcap")
+    return log
+
+
+def payloads(log: Path, end_s: float | None = None) -> list[tuple[str, bytes]]:
+    """(key, payload) of every message the replay sends, in the replay's order."""
+    first, last = time_range([log])
+    end = last if end_s is None else first + round(end_s * 1e9)
+    return [
+        (topic_key(PREFIX, item.channel.topic), item.message.data)
+        for item in merged_messages([log], start_ns=first, end_ns=end)
+    ]
+
+
+# ----------------------------------------------------------------------------- the runs
+def wait_matching(publishers: list[zenoh.Publisher], timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not all(p.matching_status.matching for p in publishers):
+        if time.monotonic() > deadline:
+            raise SystemExit("no subscriber matched the bare publishers")
+        time.sleep(0.02)
+
+
+def bare_loop(items: list[tuple[str, bytes]]) -> dict:
+    """Declared publishers, then nothing but put() of the stored bytes."""
+    subscriber = Subscriber(len(items))
+    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
+    publishers = {
+        key: session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        for key in dict.fromkeys(key for key, _ in items)
+    }
+    wait_matching(list(publishers.values()))
+    started = time.monotonic()
+    for key, data in items:
+        publishers[key].put(data)
+    put_s = time.monotonic() - started
+    got = subscriber.result()
+    for publisher in publishers.values():
+        publisher.undeclare()
+    session.close()
+    got["publisher_s"] = put_s
+    return got
+
+
+def replay_in_process(log: Path, rate: float, expected: int) -> dict:
+    """`replay()` + `ZenohSink` in this process, publishers declared and matched first."""
+    subscriber = Subscriber(expected)
+    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
+    clock = ReplayClock(rate)
+    first, _ = time_range([log])
+    sink = ZenohSink(session, PREFIX, clock, start_ns=first)
+    from silog.log_reader import read_summary
+
+    summary = read_summary(log)
+    for channel in summary.channels.values():
+        sink.declare(
+            channel.topic, summary.schemas.get(channel.schema_id), channel.message_encoding
+        )
+    sink.wait_for_subscribers(10.0)
+    report = replay([log], sink, clock, ReplayOptions(rate=rate)).to_json()
+    got = subscriber.result()
+    sink.close()
+    session.close()
+    got["publisher_s"] = report["wall_s"]
+    got["report"] = report
+    return got
+
+
+def replay_cli(log: Path, rate: float, expected: int, *extra: str, publish: bool = True) -> dict:
+    """`silog replay` as a user runs it (progress bar and all), to a subscriber process."""
+    command = [sys.executable, "-m", "silog", "replay", str(log), "--rate", f"{rate:g}", "--json"]
+    subscriber = None
+    if publish:
+        subscriber = Subscriber(expected)
+        command += [
+            "--publish",
+            "zenoh",
+            "--key-prefix",
+            PREFIX,
+            "--connect",
+            subscriber.endpoint,
+            "--wait-subscribers",
+            "10",
+        ]
+    else:
+        command += ["--publish", "none"]
+    played = subprocess.run(
+        [*command, *extra],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    if played.returncode != 0:
+        raise SystemExit(f"silog replay failed: {played.stderr[-2000:]}")
+    report = json.loads(played.stdout)
+    got = subscriber.result() if subscriber else {}
+    got["publisher_s"] = report["wall_s"]
+    got["report"] = report
+    return got
+
+
+def read_only(log: Path) -> dict:
+    """Only the replay's reading (merged_messages), no clock, no publish: its ceiling."""
+    started = time.monotonic()
+    n = size = 0
+    for item in merged_messages([log]):
+        n += 1
+        size += len(item.message.data)
+    seconds = time.monotonic() - started
+    return {
+        "n": n,
+        "bytes": size,
+        "msgs_per_s": n / seconds,
+        "mb_per_s": size / 1e6 / seconds,
+        "publisher_s": seconds,
+    }
+
+
+def median_run(runs: list[dict], key: str) -> dict:
+    """The run with the median ``key`` (so its other figures stay consistent)."""
+    ordered = sorted(runs, key=lambda r: r[key])
+    return ordered[len(ordered) // 2]
+
+
+def met(ok: bool) -> str:
+    return "met" if ok else "MISSED"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--small-frames", type=int, default=999, help="default-size images")
+    parser.add_argument("--real-frames", type=int, default=200, help="972x1079 images")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--schedule-s", type=float, default=10.0, help="length of the 1.0 runs")
+    parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "replay")
+    args = parser.parse_args()
+
+    small = make_log(args.work, "small", args.small_frames, (160, 178), 0.0)
+    real = make_log(args.work, "real", args.real_frames, (972, 1079), SENSOR_NOISE)
+    cases = [("small msgs + 160x178 images", small), ("real-size 972x1079 images", real)]
+
+    # -------------------------------------------------------------- max-rate throughput
+    rows = []
+    for label, log in cases:
+        items = payloads(log)
+        total_bytes = sum(len(d) for _, d in items)
+        total_mb = total_bytes / 1e6
+        print(
+            f"\n{label}: {log.name}, {len(items)} messages, {total_mb:.1f} MB, "
+            f"{len({k for k, _ in items})} keys",
+            flush=True,
+        )
+        runs: dict[str, list[dict]] = {"bare": [], "cli": [], "inproc": [], "read": []}
+        for _ in range(args.repeats):  # interleaved, so drift in the machine hits all alike
+            runs["bare"].append(bare_loop(items))
+            runs["cli"].append(replay_cli(log, 1000, len(items)))
+            runs["inproc"].append(replay_in_process(log, 1000, len(items)))
+            runs["read"].append(read_only(log))
+        for name, group in runs.items():
+            for run in group:
+                if run["n"] != len(items) or run["bytes"] != total_bytes:
+                    print(f"  [{name}] subscriber got {run['n']} of {len(items)} messages!")
+        bare = median_run(runs["bare"], "msgs_per_s")
+        for name, group in runs.items():
+            rows.append((label, bare, median_run(group, "msgs_per_s"), name))
+        print(
+            "  msgs/s per run: "
+            + "; ".join(
+                f"{n} " + ", ".join(f"{r['msgs_per_s']:.0f}" for r in g) for n, g in runs.items()
+            ),
+            flush=True,
+        )
+
+    # -------------------------------------------------------------- schedule at rate 1.0
+    end = ("--end", f"{args.schedule_s:g}")
+    lag_rows = []
+    for label, log in cases:
+        window = len(payloads(log, args.schedule_s))
+        lag_rows.append((label, "zenoh", replay_cli(log, 1.0, window, *end)))
+        lag_rows.append((label, "none", replay_cli(log, 1.0, 0, *end, publish=False)))
+
+    # -------------------------------------------------------------------------- the table
+    names = {
+        "bare": "bare put loop (BLOCK, reliable)",
+        "cli": "silog replay --rate 1000",
+        "inproc": "replay() + ZenohSink, in-process",
+        "read": "(log read alone, no publish)",
+    }
+    print(f"\nmax-rate throughput at the subscriber process (median of {args.repeats} runs)")
+    print(f"{'':34}{'msgs/s':>9}{'MB/s':>9}{'pub s':>7}{'ratio':>7}  target >= {RATE_TARGET}")
+    current = None
+    for label, bare, run, name in rows:
+        if label != current:
+            print(label)
+            current = label
+        ratio = run["msgs_per_s"] / bare["msgs_per_s"]
+        verdict = met(ratio >= RATE_TARGET) if name in ("cli", "inproc") else ""
+        print(
+            f"  {names[name]:32}{run['msgs_per_s']:9.0f}{run['mb_per_s']:9.1f}"
+            f"{run['publisher_s']:7.2f}{ratio:7.2f}  {verdict}"
+        )
+    print(
+        "(msgs/s and MB/s as the subscriber process received them, first to last message;\n"
+        " pub s: the publisher's own time for the whole log, the bare loop's puts only;\n"
+        " the log read alone is timed in this process: the most a replay of it could reach)"
+    )
+    print(
+        f"\nschedule error at rate 1.0 over the first {args.schedule_s:g} s "
+        f"(actual publish - scheduled), target p99 < {LAG_P99_TARGET_MS:g} ms"
+    )
+    print(f"{'':36}{'msgs':>7}{'p50 ms':>8}{'p99 ms':>8}{'max ms':>8}{'blocked':>8}")
+    current = None
+    for label, publish, run in lag_rows:
+        if label != current:
+            print(label)
+            current = label
+        report = run["report"]
+        print(
+            f"  {'silog replay --publish ' + publish:34}{report['messages']:7d}"
+            f"{report['lag_p50_ms']:8.3f}{report['lag_p99_ms']:8.3f}{report['lag_max_ms']:8.3f}"
+            f"{report['blocked_puts']:8d}  {met(report['lag_p99_ms'] < LAG_P99_TARGET_MS)}"
+        )
+        # A frame's messages share one log time and go out back to back, so a message's lag
+        # includes the reads and puts of those before it at that instant: the first topic of
+        # each instant shows the clock's own error, the latest the whole burst's.
+        topics = report["topics"]
+        lead = min(topics, key=lambda t: (topics[t]["lag_p50_ms"], t))
+        tail = max(topics, key=lambda t: (topics[t]["lag_p99_ms"], t))
+        for role, topic in (("first:", lead), ("latest:", tail)):
+            row = topics[topic]
+            print(
+                f"    {role + ' ' + topic:32}{row['messages']:7d}{row['lag_p50_ms']:8.3f}"
+                f"{row['lag_p99_ms']:8.3f}{row['lag_max_ms']:8.3f}{row['blocked_puts']:8d}"
+            )
+    print(
+        "(first: the first topic at each log time, the clock's own error; latest: the topic\n"
+        " with the highest p99, which waits for the reads and puts before it at that time;\n"
+        f" {os.cpu_count()} cores, shared by publisher, subscriber and Zenoh's threads)"
+    )
+
+
+if __name__ == "__main__":
+    main()
