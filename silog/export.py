@@ -49,18 +49,7 @@ def export_window(window: Window, out_dir: Path, pre_roll_s: float) -> ExportedW
     before: dict[int, tuple[Schema | None, Channel, Message]] = {}
     count = 0
     with LogWriter(target) as log:
-
-        def copy(schema: Schema | None, channel: Channel, message: Message) -> None:
-            name = schema.name if schema else ""
-            log.channel(channel.topic, name, schema.data if schema else b"")
-            log.write_raw(
-                channel.topic,
-                name,
-                message.log_time,
-                message.data,
-                publish_time_ns=message.publish_time,
-                sequence=message.sequence,
-            )
+        copy = log.copy_message
 
         for schema, channel, message in iter_raw_messages(source):
             if message.log_time < start_ns:

@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 from types import TracebackType
 
+from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
 
 from silog import __version__
@@ -86,6 +87,19 @@ class LogWriter:
         )
         self._sequence[channel_id] += 1
         self.message_count += 1
+
+    def copy_message(self, schema: Schema | None, channel: Channel, message: Message) -> None:
+        """A message of another log, with its schema, bytes, times and sequence unchanged."""
+        name = schema.name if schema else ""
+        self.channel(channel.topic, name, schema.data if schema else b"")
+        self.write_raw(
+            channel.topic,
+            name,
+            message.log_time,
+            message.data,
+            publish_time_ns=message.publish_time,
+            sequence=message.sequence,
+        )
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, data)

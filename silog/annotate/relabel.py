@@ -48,16 +48,7 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
         def flush() -> None:
             nonlocal copied
             for schema, channel, message in group:
-                name = schema.name if schema else ""
-                log.channel(channel.topic, name, schema.data if schema else b"")
-                log.write_raw(
-                    channel.topic,
-                    name,
-                    message.log_time,
-                    message.data,
-                    publish_time_ns=message.publish_time,
-                    sequence=message.sequence,
-                )
+                log.copy_message(schema, channel, message)
                 copied += 1
             _add_clip(group, decoder, labels)
             group.clear()
