@@ -40,7 +40,7 @@ recorder=$!
 silog replay "$first" --publish zenoh --key-prefix silog/demo --connect "tcp/127.0.0.1:$port" \
     --rate 4 --wait-subscribers 10
 wait "$recorder"
-silog info "$out/recorded.mcap" | head -n 4
+silog info "$out/recorded.mcap"
 
 echo
 echo "Logs are in $out/logs/ (rules labels) and $out/logs-gt/ (ground truth), cuts in $out/cuts/."
