@@ -216,6 +216,7 @@ def test_a_late_subscriber_still_gets_schemas_and_static_topics(
             f"tcp/127.0.0.1:{port}",
             "--rate",
             "0.5",
+            "--loop",
         ],
         stderr=subprocess.PIPE,
         text=True,
