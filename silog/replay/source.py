@@ -12,9 +12,12 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
+from mcap.stream_reader import breakup_chunk
 
 from silog.log_reader import LogError, read_summary
 
@@ -63,25 +66,69 @@ def merged_messages(
     topics = topics or TopicFilter()
     streams = [open(p, "rb") for p in paths]  # noqa: SIM115 - closed below
     try:
-        iterators = []
-        for number, stream in enumerate(streams):
-            reader = make_reader(stream)
-            iterators.append(
-                _tagged(
-                    number,
-                    reader.iter_messages(
-                        start_time=start_ns,
-                        end_time=None if end_ns is None else end_ns + 1,
-                        log_time_order=True,
-                    ),
-                    topics,
-                )
-            )
+        iterators = [
+            _tagged(number, _ordered_messages(stream, start_ns, end_ns), topics)
+            for number, stream in enumerate(streams)
+        ]
         for _, _, _, item in heapq.merge(*iterators):
             yield item
     finally:
         for stream in streams:
             stream.close()
+
+
+def _ordered_messages(
+    stream: BinaryIO, start_ns: int | None, end_ns: int | None
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """One file's messages in log-time order, ties in file order.
+
+    Chunks are opened lazily in order of their first message time and their messages merged on
+    a heap of plain tuples (compared in C, several times faster than the mcap reader's ordered
+    queue), so only the chunks that overlap the current time are in memory. Files without a
+    chunk index go through the mcap reader instead.
+    """
+    reader = make_reader(stream)
+    summary = reader.get_summary()
+    if summary is None or not summary.chunk_indexes:
+        yield from reader.iter_messages(starting_at=start_ns, ending_at=end_ns, log_time_order=True)
+        return
+    lo = start_ns if start_ns is not None else -1
+    hi = end_ns if end_ns is not None else 1 << 63
+    chunks = sorted(
+        (
+            c
+            for c in summary.chunk_indexes
+            if c.message_end_time >= lo and c.message_start_time <= hi
+        ),
+        key=lambda c: (c.message_start_time, c.chunk_start_offset),
+    )
+    pending: list[tuple[int, int, int, Message]] = []
+    opened = 0
+    while pending or opened < len(chunks):
+        while opened < len(chunks) and (
+            not pending or chunks[opened].message_start_time <= pending[0][0]
+        ):
+            _load_chunk(stream, chunks[opened], lo, hi, pending)
+            opened += 1
+        if not pending:
+            continue
+        message = heapq.heappop(pending)[3]
+        channel = summary.channels[message.channel_id]
+        yield summary.schemas.get(channel.schema_id), channel, message
+
+
+def _load_chunk(
+    stream: BinaryIO,
+    index: ChunkIndex,
+    lo: int,
+    hi: int,
+    pending: list[tuple[int, int, int, Message]],
+) -> None:
+    stream.seek(index.chunk_start_offset + 1 + 8)  # past the record's opcode and length
+    chunk = Chunk.read(ReadDataStream(stream))
+    for position, record in enumerate(breakup_chunk(chunk)):
+        if isinstance(record, Message) and lo <= record.log_time <= hi:
+            heapq.heappush(pending, (record.log_time, index.chunk_start_offset, position, record))
 
 
 def _tagged(
