@@ -145,9 +145,8 @@ def main() -> None:
         kernel_copy_s = copy_seconds(large, scratch_path / "kernel_copy", kernel=True)
         one = convert(large, scratch_path / "w1", 1)
         two = convert(large, scratch_path / "w2", 2)
-        raw = convert(
-            large, scratch_path / "raw", 1, "--compression", "none", "--annotator", "none"
-        )
+        lz4 = convert(large, scratch_path / "lz4", 1, "--compression", "lz4")
+        raw = convert(large, scratch_path / "raw", 1, "--annotator", "none")
         small_one = convert(small, scratch_path / "small", 1)
 
     copy_rate = large_mb / copy_s
@@ -157,9 +156,10 @@ def main() -> None:
     rows = [
         ("plain copy, read + write (+fsync)", copy_s),
         ("kernel copy, shutil.copyfile (+fsync)", kernel_copy_s),
-        ("convert, 1 worker (defaults)", one["seconds"]),
+        ("convert, 1 worker (defaults: no compression)", one["seconds"]),
         ("convert, 2 workers", two["seconds"]),
-        ("convert, 1 worker, no compression or labels", raw["seconds"]),
+        ("convert, 1 worker, LZ4 chunks", lz4["seconds"]),
+        ("convert, 1 worker, no labels", raw["seconds"]),
     ]
     for label, seconds in rows:
         rate = large_mb / seconds

@@ -284,7 +284,7 @@ def _parse_cameras(_ctx: click.Context, _param: click.Parameter, values: tuple[s
 @click.option(
     "--compression",
     type=click.Choice(["none", "lz4", "zstd"]),
-    default="lz4",
+    default="none",
     show_default=True,
     help="MCAP chunk compression.",
 )

@@ -35,7 +35,7 @@ class LogWriter:
     """
 
     def __init__(
-        self, path: str | os.PathLike[str], *, compression: str = "lz4", chunk_size: int = 4 << 20
+        self, path: str | os.PathLike[str], *, compression: str = "none", chunk_size: int = 4 << 20
     ) -> None:
         self.path = Path(path)
         self._tmp = partial_path(self.path)

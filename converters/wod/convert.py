@@ -41,7 +41,7 @@ class ConvertOptions:
     workers: int = 1
     resume: bool = False
     strict: bool = False
-    compression: str = "lz4"
+    compression: str = "none"
     split: str | None = None  # inferred from shard names when None
     scenario_clusters: Path | None = None
     submission_frames: Path | None = None
