@@ -49,7 +49,7 @@ from queries.tables import CLIPS, LOGS, TABLES, WINDOW_FUTURE_S, WINDOW_PAST_S  
 from silog import topics  # noqa: E402
 from silog.annotate.choice import AnnotatorChoice  # noqa: E402
 from silog.annotate.taxonomy import INTENTS, LATERAL_ACTIONS, LONGITUDINAL_ACTIONS  # noqa: E402
-from silog.cli import CLIP_TABLE_COLUMNS, TABLE_ROWS  # noqa: E402
+from silog.cli.index import CLIP_TABLE_COLUMNS, TABLE_ROWS  # noqa: E402
 from silog.log_reader import iter_raw_messages  # noqa: E402
 from silog.schema_decoder import SchemaDecoder  # noqa: E402
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402

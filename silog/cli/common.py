@@ -1,0 +1,185 @@
+"""Shared pieces of the command line: consoles, exit codes, progress bars, option groups."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from silog import __version__
+
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_SKIPPED_INPUT = 0, 1, 2, 3
+
+# Off a terminal rich would wrap at 80 columns; logs and pipes get wide lines instead.
+err = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
+
+out = Console(width=None if sys.stdout.isatty() else 160)
+
+
+def fail(message: str, code: int = EXIT_FAILURE) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False)
+    sys.exit(code)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="silog")
+def main() -> None:
+    """silog: WOD-E2E driving logs as MCAP, with SI annotations, index, planner and replay."""
+
+
+def annotation_options(names: tuple[str, ...]) -> Any:
+    """--annotator, --labels and the VLM client settings, shared by convert and annotate
+    (VLM defaults come from the environment)."""
+
+    def decorate(command: Any) -> Any:
+        return labels_options(names)(vlm_options(command))
+
+    return decorate
+
+
+def labels_options(names: tuple[str, ...]) -> Any:
+    def decorate(command: Any) -> Any:
+        command = click.option(
+            "--labels",
+            type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            help="JSONL of labels keyed by frame name, for --annotator import.",
+        )(command)
+        return click.option(
+            "--annotator",
+            type=click.Choice(list(names)),
+            default="rules",
+            show_default=True,
+            help="Who labels the 2 Hz clips on /label/clip.",
+        )(command)
+
+    return decorate
+
+
+def vlm_options(command: Any) -> Any:
+    options = [
+        click.option(
+            "--vlm-base-url",
+            help="OpenAI-compatible API base URL "
+            "(default: $SILOG_VLM_BASE_URL or $OPENAI_BASE_URL).",
+        ),
+        click.option("--vlm-model", help="Model name (default: $SILOG_VLM_MODEL)."),
+        click.option(
+            "--vlm-concurrency",
+            type=click.IntRange(min=1),
+            default=4,
+            show_default=True,
+            help="Requests in flight at once.",
+        ),
+        click.option(
+            "--vlm-timeout",
+            type=click.FloatRange(min=0.1),
+            default=60.0,
+            show_default=True,
+            help="Seconds per request.",
+        ),
+        click.option("--vlm-retries", type=click.IntRange(min=0), default=3, show_default=True),
+        click.option(
+            "--vlm-cache",
+            type=click.Path(file_okay=False, path_type=Path),
+            help="Directory caching answers by frame, so a rerun does not pay twice.",
+        ),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def annotator_choice(name: str, labels: Path | None, vlm: dict[str, Any]) -> Any:
+    from silog.annotate.choice import AnnotatorChoice
+    from silog.annotate.vlm import VlmConfig
+
+    try:
+        config = None
+        if name == "vlm":
+            overrides = {
+                "base_url": vlm["vlm_base_url"],
+                "model": vlm["vlm_model"],
+                "concurrency": vlm["vlm_concurrency"],
+                "timeout_s": vlm["vlm_timeout"],
+                "retries": vlm["vlm_retries"],
+                "cache_dir": vlm["vlm_cache"],
+            }
+            config = VlmConfig.from_env(**{k: v for k, v in overrides.items() if v is not None})
+        return AnnotatorChoice(name, labels, config)
+    except ValueError as exc:  # LabelFileError included: it names file and line
+        fail(
+            str(exc),
+            EXIT_USAGE if "needs --labels" in str(exc) or "only used" in str(exc) else EXIT_FAILURE,
+        )
+
+
+def zenoh_options(command: Any) -> Any:
+    options = [
+        click.option(
+            "--zenoh-config",
+            type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            help="A Zenoh JSON5 config file (endpoints are checked).",
+        ),
+        click.option(
+            "--listen",
+            multiple=True,
+            help="Endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable).",
+        ),
+        click.option("--connect", multiple=True, help="Endpoint to connect to (repeatable)."),
+        click.option("--allow-network", is_flag=True, help="Allow endpoints off loopback."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def zenoh_session(
+    zenoh_config: Path | None,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    allow_network: bool,
+) -> Any:
+    from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, open_session
+
+    settings = ZenohSettings(list(listen), list(connect), zenoh_config, allow_network)
+    try:
+        return open_session(settings)
+    except ZenohConfigError as exc:
+        fail(str(exc), EXIT_USAGE)
+    except Exception as exc:  # zenoh's own errors: a port in use, a bad config file
+        fail(f"cannot open a Zenoh session: {exc}")
+
+
+def stop_on_signals() -> Any:
+    """A stop flag set by SIGINT/SIGTERM, so files are finished instead of cut off."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    return stop
+
+
+def progress_bar() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=err,
+        transient=False,
+    )

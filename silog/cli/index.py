@@ -1,0 +1,271 @@
+"""`silog index build`, `silog query`, `silog export`."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+from rich.table import Table
+
+from silog.cli.common import (
+    EXIT_FAILURE,
+    EXIT_SKIPPED_INPUT,
+    EXIT_USAGE,
+    err,
+    fail,
+    main,
+    out,
+    progress_bar,
+)
+
+DEFAULT_INDEX = Path("silog-index")
+
+_INDEX_OPTION = click.option(
+    "--index",
+    "index_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=DEFAULT_INDEX,
+    show_default=True,
+    envvar="SILOG_INDEX",
+    help="Index directory (or $SILOG_INDEX).",
+)
+
+TABLE_ROWS = 100  # the table view's default; json and csv give every row
+
+WINDOW_QUERY_COLUMNS = [
+    "log",
+    "t_start",
+    "t_end",
+    "sequence_id",
+    "clip_index",
+    "frame_name",
+    "intent",
+]
+
+# Shown in the table view of clip results; --format json/csv give every column.
+CLIP_TABLE_COLUMNS = (
+    "sequence_id",
+    "clip_index",
+    "t_anchor",
+    "route_command",
+    "lon_action",
+    "lat_action",
+    "intent",
+    "intent_source",
+    "speed_start",
+    "speed_end",
+)
+
+
+@main.group()
+def index() -> None:
+    """Build and maintain the DuckDB index over logs."""
+
+
+@index.command("build")
+@click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@_INDEX_OPTION
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+def index_build(sources: tuple[Path, ...], index_dir: Path, as_json: bool) -> None:
+    """Index logs (files or directories, searched recursively): only new or changed logs are
+    read again, and logs no longer under SOURCES leave the index."""
+    from queries.build import build_index, find_logs
+
+    try:
+        total = len(find_logs(sources))
+    except FileNotFoundError as exc:
+        fail(str(exc), EXIT_USAGE)
+    with progress_bar() as bar:
+        task = bar.add_task("index logs", total=total, rate="")
+        read = 0
+
+        def on_log(_path: Path, was_read: bool) -> None:
+            nonlocal read
+            read += int(was_read)
+            bar.update(task, advance=1, rate=f"{read} read")
+
+        report = build_index(sources, index_dir, on_log)
+    if as_json:
+        click.echo(json.dumps(report.to_json(), indent=2))
+    else:
+        err.print(
+            f"{report.logs} logs: {report.indexed} indexed, {report.unchanged} unchanged, "
+            f"{report.removed} removed; {report.clips} clips in {index_dir} "
+            f"({report.seconds:.2f} s)"
+        )
+    for error in report.errors:
+        err.print(f"[yellow]skipped[/] {error}", highlight=False)
+    if report.errors:
+        sys.exit(EXIT_SKIPPED_INPUT)
+
+
+@main.command()
+@click.argument("expression", required=False)
+@_INDEX_OPTION
+@click.option("--sql", help="A full SELECT over the clips, logs and predictions tables.")
+@click.option("--preset", help="A saved query (see --list-presets).")
+@click.option("--list-presets", is_flag=True, help="List the saved queries and exit.")
+@click.option("--limit", type=click.IntRange(min=0), help="At most this many rows.")
+@click.option("--order-by", help="Comma-separated columns, '-' for descending (-speed_start).")
+@click.option(
+    "--format",
+    "output_format",
+    type=click.Choice(["table", "json", "csv"]),
+    default="table",
+    show_default=True,
+)
+@click.option("--count", is_flag=True, help="Only count the matching clips.")
+@click.option(
+    "--windows-out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the clip windows (log, t_start, t_end) as JSONL for export/replay.",
+)
+def query(
+    expression: str | None,
+    index_dir: Path,
+    sql: str | None,
+    preset: str | None,
+    list_presets: bool,
+    limit: int | None,
+    order_by: str | None,
+    output_format: str,
+    count: bool,
+    windows_out: Path | None,
+) -> None:
+    """Find clips: EXPRESSION is a SQL condition over the clips table, e.g.
+    "intent='yielding' AND lon_action='decelerate'". Exit code 1 when nothing matches."""
+    from queries.engine import IndexQuery, QueryError, QueryResult
+    from queries.presets import load_presets
+    from silog.windows import write_windows
+
+    presets = load_presets()
+    if list_presets:
+        for item in presets.values():
+            click.echo(f"{item.name:28} {item.description}")
+        return
+    given = [x for x in (expression, sql, preset) if x]
+    if len(given) != 1:
+        fail("give exactly one of EXPRESSION, --sql or --preset", EXIT_USAGE)
+    if preset and preset not in presets:
+        fail(f"no preset {preset!r}; see --list-presets", EXIT_USAGE)
+    try:
+        with IndexQuery(index_dir) as engine:
+            shown = None  # rows matched, when the table shows only the first TABLE_ROWS
+            if sql:
+                result = engine.select(sql, limit=limit)
+                windows = result.windows() if windows_out else None
+            else:
+                text = presets[preset].expression if preset else str(expression)
+                orders = [o.strip() for o in order_by.split(",")] if order_by else None
+                if count:
+                    result, windows = engine.filter(text, count=True), None
+                else:
+                    table_view = output_format == "table"
+                    result = engine.filter(
+                        text,
+                        order_by=orders,
+                        limit=limit if limit is not None or not table_view else TABLE_ROWS + 1,
+                        columns=list(CLIP_TABLE_COLUMNS) if table_view else None,
+                    )
+                    if table_view and limit is None and len(result.rows) > TABLE_ROWS:
+                        shown = engine.filter(text, count=True).rows[0][0]
+                        result = QueryResult(result.columns, result.rows[:TABLE_ROWS])
+                    windows = (
+                        engine.filter(
+                            text, order_by=orders, limit=limit, columns=WINDOW_QUERY_COLUMNS
+                        ).windows()
+                        if windows_out
+                        else None
+                    )
+    except QueryError as exc:
+        fail(str(exc))
+    if windows is not None and windows_out is not None:
+        write_windows(windows_out, windows)
+        err.print(f"{len(windows)} windows written to {windows_out}")
+    _print_result(result, output_format, clip_view=not sql and not count)
+    if shown is not None:
+        err.print(
+            f"showing {TABLE_ROWS} of {shown} clips: --limit N for more, --format json or "
+            "csv for all"
+        )
+    if not count and not result.rows:
+        sys.exit(EXIT_FAILURE)
+
+
+def _print_result(result: Any, output_format: str, *, clip_view: bool) -> None:
+    import csv
+
+    if output_format == "json":
+        click.echo(json.dumps(result.records(), indent=2, default=str))
+    elif output_format == "csv":
+        writer = csv.writer(sys.stdout)
+        writer.writerow(result.columns)
+        writer.writerows(result.rows)
+    else:
+        columns = (
+            [c for c in CLIP_TABLE_COLUMNS if c in result.columns] if clip_view else result.columns
+        )
+        table = Table(*columns, box=None, pad_edge=False)
+        for record in result.records():
+            table.add_row(*(_cell(record[c]) for c in columns))
+        out.print(table)
+        err.print(f"{len(result.rows)} rows")
+
+
+def _cell(value: Any) -> str:
+    return f"{value:.2f}" if isinstance(value, float) else str(value)
+
+
+@main.command()
+@click.option(
+    "--windows",
+    "windows_file",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    required=True,
+    help="JSONL of clip windows (silog query --windows-out).",
+)
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option(
+    "--pre-roll",
+    type=click.FloatRange(min=0),
+    default=0.0,
+    show_default=True,
+    help="Seconds of extra context before each window.",
+)
+@click.option("--no-merge", is_flag=True, help="One file per window even where windows overlap.")
+@click.option("--json", "as_json", is_flag=True, help="Print the exported files as JSON.")
+def export(
+    windows_file: Path, out_dir: Path, pre_roll: float, no_merge: bool, as_json: bool
+) -> None:
+    """Cut clip windows out of logs into new MCAP files (with the last message before each
+    window on every channel, so static transforms and camera infos are present)."""
+    from silog.export import export_windows
+    from silog.log_reader import LogError
+    from silog.windows import WindowFileError, read_windows
+
+    try:
+        windows = read_windows(windows_file)
+        exported = export_windows(windows, out_dir, pre_roll_s=pre_roll, merge=not no_merge)
+    except (WindowFileError, LogError, ValueError, OSError) as exc:
+        fail(str(exc))
+    if as_json:
+        click.echo(
+            json.dumps(
+                [
+                    {
+                        "path": str(e.path),
+                        "log": e.window.log,
+                        "t_start": e.window.t_start,
+                        "t_end": e.window.t_end,
+                        "messages": e.messages,
+                    }
+                    for e in exported
+                ],
+                indent=2,
+            )
+        )
+    else:
+        err.print(f"{len(windows)} windows -> {len(exported)} files in {out_dir}")

@@ -1,0 +1,406 @@
+"""`silog replay`, `silog record`, `silog echo`, `silog zenoh doctor`."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from silog.cli.common import (
+    EXIT_FAILURE,
+    EXIT_USAGE,
+    err,
+    fail,
+    main,
+    out,
+    progress_bar,
+    stop_on_signals,
+    zenoh_options,
+    zenoh_session,
+)
+
+
+@main.command()
+@click.argument(
+    "logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path)
+)
+@click.option("--rate", type=click.FloatRange(min=0.001, max=1000), default=1.0, show_default=True)
+@click.option("--loop", is_flag=True, help="Start over at the end.")
+@click.option("--start", "start_s", type=float, help="Seconds after the first message.")
+@click.option("--end", "end_s", type=float, help="Seconds after the first message.")
+@click.option("--topics", help="Only topics matching this regex.")
+@click.option("--exclude", help="Leave out topics matching this regex.")
+@click.option(
+    "--windows",
+    "windows_file",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="Play only these clip windows (silog query --windows-out).",
+)
+@click.option("--paused", is_flag=True, help="Start paused (resume, step or seek to go on).")
+@click.option(
+    "--clock",
+    "clock_hz",
+    type=click.FloatRange(min=0.1, max=1000),
+    is_flag=False,
+    flag_value=100.0,
+    default=None,
+    help="Publish /clock (rosgraph_msgs/Clock): log time at message times, at most HZ per "
+    "second of log time (default 100).",
+)
+@click.option(
+    "--publish",
+    type=click.Choice(["none", "zenoh"]),
+    default="none",
+    show_default=True,
+    help="Where messages go; none only schedules them.",
+)
+@click.option("--key-prefix", help="Zenoh key prefix (default silog/<first log's name>).")
+@click.option("--best-effort", is_flag=True, help="Drop instead of blocking when congested.")
+@click.option(
+    "--wait-subscribers",
+    type=click.FloatRange(min=0),
+    default=0.0,
+    help="Seconds to wait for a subscriber on every topic before playing.",
+)
+@zenoh_options
+@click.option("--json", "as_json", is_flag=True, help="Print the timing report as JSON.")
+def replay(
+    logs: tuple[Path, ...],
+    rate: float,
+    loop: bool,
+    start_s: float | None,
+    end_s: float | None,
+    topics: str | None,
+    exclude: str | None,
+    windows_file: Path | None,
+    paused: bool,
+    clock_hz: float | None,
+    publish: str,
+    key_prefix: str | None,
+    best_effort: bool,
+    wait_subscribers: float,
+    zenoh_config: Path | None,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    allow_network: bool,
+    as_json: bool,
+) -> None:
+    """Replay logs in log-time order on a monotonic schedule, optionally onto Zenoh, and
+    report the timing fidelity. Control it live through <prefix>/@control."""
+    import re
+    import time
+
+    from silog.log_reader import LogError, read_summary
+    from silog.replay.clock import ReplayClock
+    from silog.replay.player import ReplayOptions
+    from silog.replay.player import replay as run_replay
+    from silog.replay.source import TopicFilter, time_range
+    from silog.windows import WindowFileError, read_windows
+
+    try:
+        topic_filter = TopicFilter(
+            re.compile(topics) if topics else None, re.compile(exclude) if exclude else None
+        )
+        windows = read_windows(windows_file) if windows_file else None
+        first_ns, last_ns = time_range(list(logs))
+    except re.error as exc:
+        fail(f"bad topic regex: {exc}", EXIT_USAGE)
+    except (WindowFileError, LogError) as exc:
+        fail(str(exc))
+    clock = ReplayClock(rate, paused=paused)
+    options = ReplayOptions(
+        rate=rate, loop=loop, start_s=start_s, end_s=end_s, topics=topic_filter, windows=windows
+    )
+    sink: Any = _NullSink()
+    session = None
+    if publish == "zenoh":
+        from silog.replay.zenoh_sink import ZenohSink
+
+        session = zenoh_session(zenoh_config, listen, connect, allow_network)
+        prefix = key_prefix or f"silog/{logs[0].stem}"
+        sink = ZenohSink(
+            session,
+            prefix,
+            clock,
+            best_effort=best_effort,
+            start_ns=first_ns,
+            clock_period_ns=round(1e9 / clock_hz) if clock_hz else None,
+        )
+        for log in logs:
+            summary = read_summary(log)
+            for channel in summary.channels.values():
+                if topic_filter(channel.topic):
+                    sink.declare(
+                        channel.topic,
+                        summary.schemas.get(channel.schema_id),
+                        channel.message_encoding,
+                    )
+        err.print(f"publishing on {prefix}/** (control: {prefix}/@control)")
+        if wait_subscribers and not sink.wait_for_subscribers(wait_subscribers):
+            err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
+    stop = stop_on_signals()
+    total = max(last_ns - first_ns, 1)
+    with progress_bar() as bar:
+        task = bar.add_task("replay", total=round(total / 1e9, 1), rate="")
+
+        last_update = [0.0]
+
+        def on_progress(t: int, _start: int, _end: int, lag_ms: float) -> None:
+            now = time.monotonic()
+            if now - last_update[0] < 0.1:  # a bar update per message would cost ~10 %
+                return
+            last_update[0] = now
+            bar.update(
+                task,
+                completed=round((t - first_ns) / 1e9, 1),
+                rate=f"x{clock.status().rate:g} lag {lag_ms:5.1f} ms",
+            )
+
+        try:
+            with _keyboard_controls(clock):
+                report = run_replay(
+                    list(logs),
+                    sink,
+                    clock,
+                    options,
+                    on_progress=on_progress,
+                    should_stop=stop.is_set,
+                )
+        finally:
+            # An open session with callback queryables would keep the process from exiting.
+            if session is not None:
+                time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
+                sink.close()
+                session.close()
+    summary_json = report.to_json()
+    if as_json:
+        click.echo(json.dumps(summary_json, indent=2))
+    else:
+        err.print(
+            f"{summary_json['messages']} messages in {summary_json['wall_s']} s "
+            f"({summary_json['msgs_per_s']} msg/s, {summary_json['mb_per_s']} MB/s); "
+            f"lag p50 {summary_json['lag_p50_ms']} ms, p99 {summary_json['lag_p99_ms']} ms, "
+            f"max {summary_json['lag_max_ms']} ms; drops {summary_json['drops']}, "
+            f"blocked puts {summary_json['blocked_puts']}"
+        )
+
+
+LINGER_S = 0.5
+
+
+class _NullSink:
+    def publish(self, item: Any) -> bool:
+        return True
+
+
+def _keyboard_controls(clock: Any) -> Any:
+    """Space pauses/resumes, right arrow steps, up/down double/halve the rate (on a tty)."""
+    import contextlib
+    import threading
+
+    if not sys.stdin.isatty():
+        return contextlib.nullcontext()
+
+    @contextlib.contextmanager
+    def controls() -> Any:
+        import select
+        import termios
+        import tty
+
+        fd = sys.stdin.fileno()
+        saved = termios.tcgetattr(fd)
+        done = threading.Event()
+
+        def read_keys() -> None:
+            buffer = ""
+            while not done.is_set():
+                if not select.select([fd], [], [], 0.1)[0]:
+                    continue
+                buffer += os.read(fd, 8).decode(errors="ignore")
+                while buffer:
+                    if buffer.startswith(" "):
+                        clock.toggle()
+                        buffer = buffer[1:]
+                    elif buffer.startswith("\x1b[C"):
+                        clock.step()
+                        buffer = buffer[3:]
+                    elif buffer.startswith(("\x1b[A", "\x1b[B")):
+                        factor = 2.0 if buffer.startswith("\x1b[A") else 0.5
+                        clock.set_rate(min(max(clock.status().rate * factor, 0.01), 1000))
+                        buffer = buffer[3:]
+                    elif buffer.startswith("\x1b") and len(buffer) < 3:
+                        break
+                    else:
+                        buffer = buffer[1:]
+
+        tty.setcbreak(fd)
+        thread = threading.Thread(target=read_keys, daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            done.set()
+            thread.join()
+            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+    return controls()
+
+
+@main.command()
+@click.argument("key_expr")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "--idle",
+    "idle_s",
+    type=click.FloatRange(min=0),
+    help="Stop after this many seconds without a message (once the first has arrived).",
+)
+@click.option("--count", "max_messages", type=click.IntRange(min=1), help="Stop after N.")
+@click.option("--prefix", help="The replay's key prefix (default: the first two chunks).")
+@zenoh_options
+def record(
+    key_expr: str,
+    out: Path,
+    idle_s: float | None,
+    max_messages: int | None,
+    prefix: str | None,
+    zenoh_config: Path | None,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    allow_network: bool,
+) -> None:
+    """Record a live stream (e.g. 'silog/demo/**') into an MCAP file with the sender's schemas;
+    Ctrl-C finishes the file."""
+    from silog.replay.record import record as run_record
+
+    session = zenoh_session(zenoh_config, listen, connect, allow_network)
+    stop = stop_on_signals()
+    try:
+        count, missing = run_record(
+            session,
+            key_expr,
+            out,
+            idle_s=idle_s,
+            max_messages=max_messages,
+            stop=stop.is_set,
+            prefix=prefix,
+        )
+    finally:
+        session.close()
+    gaps = f"; {missing} missing (gaps in sequence numbers)" if missing else ""
+    err.print(f"{count} messages recorded into {out}{gaps}")
+
+
+@main.command()
+@click.argument("key_expr")
+@click.option("--decode", is_flag=True, help="Decode with the schemas the replay serves.")
+@click.option("--json", "as_json", is_flag=True, help="One JSON object per message.")
+@click.option("--count", "max_messages", type=click.IntRange(min=1), help="Stop after N.")
+@click.option("--prefix", help="The replay's key prefix (default: the first two chunks).")
+@zenoh_options
+def echo(
+    key_expr: str,
+    decode: bool,
+    as_json: bool,
+    max_messages: int | None,
+    prefix: str | None,
+    zenoh_config: Path | None,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    allow_network: bool,
+) -> None:
+    """Print live messages of a replay (e.g. 'silog/demo/ego/state')."""
+    from silog.replay.record import Receiver, describe, fetch_schemas
+    from silog.schema_decoder import SchemaDecoder
+
+    session = zenoh_session(zenoh_config, listen, connect, allow_network)
+    stop = stop_on_signals()
+    receiver = Receiver(session, key_expr, prefix=prefix)
+    schemas = dict(receiver.schemas)
+    decoder = SchemaDecoder()
+    shown = 0
+    try:
+        for item in receiver.messages(idle_s=None, stop=stop.is_set):
+            decoded = None
+            if decode:
+                schema = schemas.get(item.topic) or fetch_schemas(session, receiver.prefix).get(
+                    item.topic
+                )
+                if schema:
+                    decoded = decoder.decode(schema["schema"], schema["text"], item.data)
+            view = describe(item, decoded)
+            if as_json:
+                click.echo(json.dumps(view, default=str))
+            else:
+                out.print(
+                    f"{view['topic']}  t={view['t']:.3f}  seq={view['seq']}  "
+                    f"{view['schema']}  {view['bytes']} B",
+                    highlight=False,
+                )
+                if decoded is not None:
+                    out.print(view["message"], highlight=False)
+            shown += 1
+            if max_messages is not None and shown >= max_messages:
+                break
+    finally:
+        receiver.close()
+        session.close()
+
+
+@main.group()
+def zenoh() -> None:
+    """Zenoh helpers."""
+
+
+@zenoh.command("doctor")
+@zenoh_options
+@click.option("--json", "as_json", is_flag=True)
+def zenoh_doctor(
+    zenoh_config: Path | None,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    allow_network: bool,
+    as_json: bool,
+) -> None:
+    """Print the effective session settings and run a pub/sub self-check on loopback."""
+    import socket
+    import threading
+    import time
+
+    from silog.replay.zenoh_config import ZenohSettings
+
+    settings = ZenohSettings(list(listen), list(connect), zenoh_config, allow_network)
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    publisher_session = zenoh_session(None, (endpoint,), (), False)
+    subscriber_session = zenoh_session(None, (), (endpoint,), False)
+    got = threading.Event()
+    key = "silog/doctor/self-check"
+    subscriber = subscriber_session.declare_subscriber(key, lambda _sample: got.set())
+    started = time.monotonic()
+    while not got.is_set() and time.monotonic() - started < 5.0:
+        publisher_session.put(key, b"ping")
+        got.wait(0.05)
+    latency = time.monotonic() - started
+    subscriber.undeclare()
+    subscriber_session.close()
+    publisher_session.close()
+    result = {
+        "effective": settings.effective(),
+        "self_check": {"endpoint": endpoint, "ok": got.is_set(), "seconds": round(latency, 3)},
+    }
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    else:
+        for name, value in result["effective"].items():
+            out.print(f"{name}: {value}", highlight=False)
+        state = "ok" if got.is_set() else "FAILED"
+        out.print(f"self-check on {endpoint}: {state} ({latency:.3f} s)", highlight=False)
+    if not got.is_set():
+        sys.exit(EXIT_FAILURE)
