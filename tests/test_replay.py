@@ -49,6 +49,44 @@ def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return make_log(tmp_path_factory.mktemp("short"), 21)  # 2.0 s
 
 
+def start_recorder(prefix: str, out: Path, port: int, *extra: str) -> subprocess.Popen:
+    """`silog record` listening on ``port``, given time to come up before the replay connects."""
+    recorder = subprocess.Popen(
+        [
+            *SILOG,
+            "record",
+            f"{prefix}/**",
+            "--out",
+            str(out),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            *extra,
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(0.5)
+    return recorder
+
+
+def replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:
+    """`silog replay` connecting to a recorder on ``port`` and waiting for it."""
+    return [
+        *SILOG,
+        "replay",
+        str(log),
+        "--publish",
+        "zenoh",
+        "--key-prefix",
+        prefix,
+        "--connect",
+        f"tcp/127.0.0.1:{port}",
+        "--wait-subscribers",
+        "10",
+        *extra,
+    ]
+
+
 def messages(path: Path) -> list[tuple[str, int, int, bytes]]:
     with open(path, "rb") as stream:
         return [
@@ -329,40 +367,9 @@ def test_zenoh_doctor_self_check() -> None:
 def test_clock_topic_in_log_time(tmp_path: Path, short_log: Path) -> None:
     port = free_port()
     recorded = tmp_path / "clock.mcap"
-    recorder = subprocess.Popen(
-        [
-            *SILOG,
-            "record",
-            "silog/clk/**",
-            "--out",
-            str(recorded),
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            "--idle",
-            "1.5",
-        ],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    time.sleep(0.5)
+    recorder = start_recorder("silog/clk", recorded, port, "--idle", "1.5")
     subprocess.run(
-        [
-            *SILOG,
-            "replay",
-            str(short_log),
-            "--publish",
-            "zenoh",
-            "--key-prefix",
-            "silog/clk",
-            "--connect",
-            f"tcp/127.0.0.1:{port}",
-            "--rate",
-            "100",
-            "--clock",
-            "20",
-            "--wait-subscribers",
-            "10",
-        ],
+        replay_command(short_log, "silog/clk", port, "--rate", "100", "--clock", "20"),
         check=True,
         timeout=60,
         capture_output=True,
@@ -383,40 +390,9 @@ def test_clock_topic_in_log_time(tmp_path: Path, short_log: Path) -> None:
 def test_best_effort_replay_and_receiver_side_gap_count(tmp_path: Path, short_log: Path) -> None:
     port = free_port()
     recorded = tmp_path / "be.mcap"
-    recorder = subprocess.Popen(
-        [
-            *SILOG,
-            "record",
-            "silog/be/**",
-            "--out",
-            str(recorded),
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            "--idle",
-            "1.5",
-        ],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    time.sleep(0.5)
+    recorder = start_recorder("silog/be", recorded, port, "--idle", "1.5")
     played = subprocess.run(
-        [
-            *SILOG,
-            "replay",
-            str(short_log),
-            "--publish",
-            "zenoh",
-            "--key-prefix",
-            "silog/be",
-            "--connect",
-            f"tcp/127.0.0.1:{port}",
-            "--rate",
-            "50",
-            "--best-effort",
-            "--wait-subscribers",
-            "10",
-            "--json",
-        ],
+        replay_command(short_log, "silog/be", port, "--rate", "50", "--best-effort", "--json"),
         capture_output=True,
         text=True,
         timeout=60,
