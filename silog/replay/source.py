@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import heapq
 import re
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
-from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.records import Channel, ChunkIndex, Message, Schema
 
 from silog.log_reader import LogError, read_summary
 
@@ -117,6 +116,12 @@ def _ordered_messages(
         yield summary.schemas.get(channel.schema_id), channel, message
 
 
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_MESSAGE_OPCODE = 0x05
+
+
 def _load_chunk(
     stream: BinaryIO,
     index: ChunkIndex,
@@ -124,11 +129,48 @@ def _load_chunk(
     hi: int,
     pending: list[tuple[int, int, int, Message]],
 ) -> None:
-    stream.seek(index.chunk_start_offset + 1 + 8)  # past the record's opcode and length
-    chunk = Chunk.read(ReadDataStream(stream))
-    for position, record in enumerate(breakup_chunk(chunk)):
-        if isinstance(record, Message) and lo <= record.log_time <= hi:
-            heapq.heappush(pending, (record.log_time, index.chunk_start_offset, position, record))
+    """Push a chunk's messages onto ``pending``, parsing the records directly: the mcap
+    reader's generic record reader costs more than everything else in a replay."""
+    stream.seek(index.chunk_start_offset + _RECORD_HEAD.size)
+    body = stream.read(index.chunk_length - _RECORD_HEAD.size)
+    _, _, size, _, name_length = _CHUNK_HEAD.unpack_from(body)
+    compression = body[_CHUNK_HEAD.size : _CHUNK_HEAD.size + name_length].decode()
+    records_at = _CHUNK_HEAD.size + name_length + 8
+    records = _decompress(compression, memoryview(body)[records_at:], size)
+    position = 0
+    order = 0
+    end = len(records)
+    while position < end:
+        opcode, length = _RECORD_HEAD.unpack_from(records, position)
+        start = position + _RECORD_HEAD.size
+        if opcode == _MESSAGE_OPCODE:
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(records, start)
+            if lo <= log_time <= hi:
+                data = bytes(records[start + _MESSAGE_HEAD.size : start + length])
+                message = Message(
+                    channel_id=channel_id,
+                    log_time=log_time,
+                    data=data,
+                    publish_time=publish_time,
+                    sequence=sequence,
+                )
+                heapq.heappush(pending, (log_time, index.chunk_start_offset, order, message))
+        order += 1
+        position = start + length
+
+
+def _decompress(compression: str, data: memoryview, size: int) -> memoryview | bytes:
+    if compression == "":
+        return data
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    raise LogError(f"unsupported chunk compression {compression!r}")
 
 
 def _tagged(

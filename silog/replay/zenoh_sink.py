@@ -36,13 +36,14 @@ def topic_key(prefix: str, topic: str) -> str:
 
 
 def attachment(item: LogMessage) -> bytes:
-    return json.dumps(
-        {
-            "t": item.log_time,
-            "seq": item.message.sequence,
-            "schema": item.schema.name if item.schema else "",
-        }
-    ).encode()
+    # The JSON of {"t", "seq", "schema"}, formatted directly: json.dumps per message costs
+    # about as much as the put. Schema names are ROS type names, which need no escaping.
+    schema = item.schema.name if item.schema else ""
+    return b'{"t": %d, "seq": %d, "schema": "%s"}' % (
+        item.log_time,
+        item.message.sequence,
+        schema.encode(),
+    )
 
 
 class ZenohSink:
