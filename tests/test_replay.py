@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -451,3 +452,37 @@ def test_echo_decodes_through_the_served_schemas(short_log: Path) -> None:
     lines = [json.loads(line) for line in echoed.stdout.splitlines()]
     assert [line["topic"] for line in lines] == ["/ego/state", "/ego/state"]
     assert lines[0]["message"]["frame_name"].startswith(SEQ)  # decoded, not just bytes
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
+def test_reader_order_matches_the_mcap_reader(tmp_path: Path, compression: str) -> None:
+    from silog.replay.source import TopicFilter, merged_messages
+
+    convert_wod(
+        write_shards(tmp_path / "in", sequence_frames(SEQ, 30), shards=2),
+        ConvertOptions(out_dir=tmp_path / "logs", compression=compression),
+    )
+    log = log_path(tmp_path / "logs", SEQ)  # its clip labels sit in a chunk overlapping others
+    ours = [
+        (m.log_time, m.channel.topic, m.message.sequence, m.message.publish_time, m.message.data)
+        for m in merged_messages([log])
+    ]
+    with open(log, "rb") as stream:
+        theirs = [
+            (m.log_time, c.topic, m.sequence, m.publish_time, m.data)
+            for _, c, m in make_reader(stream).iter_messages(log_time_order=True)
+        ]
+    assert ours == theirs
+    window = [
+        m.log_time for m in merged_messages([log], start_ns=1_000_000_000, end_ns=1_500_000_000)
+    ]
+    assert window and min(window) == 1_000_000_000 and max(window) == 1_500_000_000
+    only = {
+        m.channel.topic
+        for m in merged_messages([log], topics=TopicFilter(include=re.compile("^/ego/")))
+    }
+    assert only == {"/ego/state", "/ego/future", "/ego/future_path", "/ego/marker"}
+    twice = [(m.log_index, m.log_time) for m in merged_messages([log, log])]
+    # Time order across files; at equal times the first file's messages come first.
+    assert twice == sorted(twice, key=lambda pair: (pair[1], pair[0]))
+    assert len(twice) == 2 * len(ours)
