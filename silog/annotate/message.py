@@ -2,44 +2,26 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from silog import ros_builders as ros
 from silog import topics
 from silog.annotate.label import ClipLabel
+from silog.annotate.meta_actions import KinematicFacts
 from silog.annotate.taxonomy import INTENT_INDEX
 from silog.messages import message_class
 from silog.trajectory import STATE_RATE_HZ, ego_trajectory
 
 CLIP_LABEL_TYPE = "silog_msgs/msg/ClipLabel"
+NO_FACTS = KinematicFacts(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, None)  # clips without a future
 
 
 def clip_label_message(label: ClipLabel, t: int) -> object:
     clip, actions, rule = label.clip, label.actions, label.rule
-    facts_type = message_class("silog_msgs/msg/KinematicFacts")
-    if actions is None:
-        facts = facts_type(
-            start_speed=0.0,
-            end_speed=0.0,
-            max_speed=0.0,
-            forward_displacement=0.0,
-            lateral_displacement=0.0,
-            heading_change_deg=0.0,
-            distance=0.0,
-            sustained_yaw="",
-            horizon_heading_change_deg=0.0,
-        )
-    else:
-        f = actions.facts
-        facts = facts_type(
-            start_speed=f.start_speed,
-            end_speed=f.end_speed,
-            max_speed=f.max_speed,
-            forward_displacement=f.forward_displacement,
-            lateral_displacement=f.lateral_displacement,
-            heading_change_deg=f.heading_change_deg,
-            distance=f.distance,
-            sustained_yaw=f.sustained_yaw or "",
-            horizon_heading_change_deg=f.horizon_heading_change_deg,
-        )
+    measured = actions.facts if actions is not None else NO_FACTS
+    fields = dataclasses.asdict(measured)
+    fields["sustained_yaw"] = fields["sustained_yaw"] or ""
+    facts = message_class("silog_msgs/msg/KinematicFacts")(**fields)
     vqa_type = message_class("silog_msgs/msg/VqaPair")
     return message_class(CLIP_LABEL_TYPE)(
         header=ros.header(t, topics.BASE_FRAME),
