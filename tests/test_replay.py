@@ -153,6 +153,8 @@ def test_replay_to_a_recorder_process_reproduces_every_message(
 
 
 class Collect:
+    drops_known = True
+
     def __init__(self) -> None:
         self.times: list[int] = []
 

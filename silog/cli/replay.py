@@ -193,6 +193,7 @@ LINGER_S = 0.5
 
 
 class _NullSink:
+    drops_known = True
     def publish(self, item: Any) -> bool:
         return True
 

@@ -15,6 +15,8 @@ from silog.windows import Window, merge_overlapping
 
 
 class Sink(Protocol):
+    drops_known: bool  # False when the transport cannot tell the sender what it dropped
+
     def publish(self, item: LogMessage) -> bool:
         """Send one message; False when it was dropped (best-effort mode)."""
         ...
@@ -61,7 +63,7 @@ def replay(
     on_progress: Progress | None = None,
     should_stop: Callable[[], bool] = lambda: False,
 ) -> TimingReport:
-    report = TimingReport(drops_known=not getattr(sink, "best_effort", False))
+    report = TimingReport(drops_known=sink.drops_known)
     started = time.monotonic()
     segments = plan_segments(paths, options)
     while True:

@@ -61,6 +61,8 @@ class ZenohSink:
         self.prefix = prefix.strip("/")
         self.clock = clock
         self.best_effort = best_effort
+        # Zenoh does not report drops to a publisher: best-effort receivers count the gaps.
+        self.drops_known = not best_effort
         self.start_ns = start_ns
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._schemas: dict[str, dict[str, str]] = {}
