@@ -70,6 +70,22 @@ def start_recorder(prefix: str, out: Path, port: int, *extra: str) -> subprocess
     return recorder
 
 
+def serving_replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:
+    """`silog replay` listening on ``port`` for controllers and late subscribers."""
+    return [
+        *SILOG,
+        "replay",
+        str(log),
+        "--publish",
+        "zenoh",
+        "--key-prefix",
+        prefix,
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        *extra,
+    ]
+
+
 def replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:
     """`silog replay` connecting to a recorder on ``port`` and waiting for it."""
     return [
@@ -101,39 +117,9 @@ def test_replay_to_a_recorder_process_reproduces_every_message(
 ) -> None:
     port = free_port()
     recorded = tmp_path / "rec.mcap"
-    recorder = subprocess.Popen(
-        [
-            *SILOG,
-            "record",
-            "silog/exact/**",
-            "--out",
-            str(recorded),
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            "--idle",
-            "2",
-        ],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    time.sleep(0.5)
+    recorder = start_recorder("silog/exact", recorded, port, "--idle", "2")
     played = subprocess.run(
-        [
-            *SILOG,
-            "replay",
-            str(big_log),
-            "--publish",
-            "zenoh",
-            "--key-prefix",
-            "silog/exact",
-            "--connect",
-            f"tcp/127.0.0.1:{port}",
-            "--rate",
-            "1000",
-            "--wait-subscribers",
-            "10",
-            "--json",
-        ],
+        replay_command(big_log, "silog/exact", port, "--rate", "1000", "--json"),
         capture_output=True,
         text=True,
         timeout=120,
@@ -189,19 +175,7 @@ def _control(session: zenoh.Session, command: object) -> tuple[bool, dict]:
 def test_pause_step_seek_rate_and_malformed_control(tmp_path: Path, short_log: Path) -> None:
     port = free_port()
     player = subprocess.Popen(
-        [
-            *SILOG,
-            "replay",
-            str(short_log),
-            "--publish",
-            "zenoh",
-            "--key-prefix",
-            "silog/ctl",
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            "--paused",
-            "--json",
-        ],
+        serving_replay_command(short_log, "silog/ctl", port, "--paused", "--json"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -245,20 +219,7 @@ def test_a_late_subscriber_still_gets_schemas_and_static_topics(
 ) -> None:
     port = free_port()
     player = subprocess.Popen(
-        [
-            *SILOG,
-            "replay",
-            str(short_log),
-            "--publish",
-            "zenoh",
-            "--key-prefix",
-            "silog/late",
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            "--rate",
-            "0.5",
-            "--loop",
-        ],
+        serving_replay_command(short_log, "silog/late", port, "--rate", "0.5", "--loop"),
         stderr=subprocess.PIPE,
         text=True,
     )
@@ -295,36 +256,9 @@ def test_a_late_subscriber_still_gets_schemas_and_static_topics(
 
 def test_a_killed_subscriber_does_not_stop_the_publisher(tmp_path: Path, short_log: Path) -> None:
     port = free_port()
-    recorder = subprocess.Popen(
-        [
-            *SILOG,
-            "record",
-            "silog/kill/**",
-            "--out",
-            str(tmp_path / "k.mcap"),
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-        ],
-        stderr=subprocess.DEVNULL,
-    )
-    time.sleep(0.5)
+    recorder = start_recorder("silog/kill", tmp_path / "k.mcap", port)
     player = subprocess.Popen(
-        [
-            *SILOG,
-            "replay",
-            str(short_log),
-            "--publish",
-            "zenoh",
-            "--key-prefix",
-            "silog/kill",
-            "--connect",
-            f"tcp/127.0.0.1:{port}",
-            "--rate",
-            "2",
-            "--wait-subscribers",
-            "10",
-            "--json",
-        ],
+        replay_command(short_log, "silog/kill", port, "--rate", "2", "--json"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -414,20 +348,7 @@ def test_best_effort_replay_and_receiver_side_gap_count(tmp_path: Path, short_lo
 def test_echo_decodes_through_the_served_schemas(short_log: Path) -> None:
     port = free_port()
     player = subprocess.Popen(
-        [
-            *SILOG,
-            "replay",
-            str(short_log),
-            "--publish",
-            "zenoh",
-            "--key-prefix",
-            "silog/echo",
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            "--rate",
-            "0.5",
-            "--loop",
-        ],
+        serving_replay_command(short_log, "silog/echo", port, "--rate", "0.5", "--loop"),
         stderr=subprocess.DEVNULL,
     )
     try:
