@@ -24,6 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from _cache import cached_folder  # noqa: E402
+
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 
 # Runs a command and reports its wall time, its JSON report and the peak RSS of the largest
@@ -43,11 +45,7 @@ _RUSAGE_WRAPPER = (
 
 
 def make_split(work: Path, sequences: int, frames: int, size: tuple[int, int]) -> list[Path]:
-    folder = work / f"val_{sequences}x{frames}_{size[0]}x{size[1]}_noise{SENSOR_NOISE:g}"
-    done = folder / ".complete"
-    if not done.exists():
-        shutil.rmtree(folder, ignore_errors=True)
-        started = time.perf_counter()
+    def build(folder: Path) -> None:
         generate_wod_split(
             SynthConfig(
                 out_dir=folder,
@@ -60,9 +58,9 @@ def make_split(work: Path, sequences: int, frames: int, size: tuple[int, int]) -
                 sensor_noise=SENSOR_NOISE,
             )
         )
-        print(f"  generated {folder.name} in {time.perf_counter() - started:.1f} s", flush=True)
-        done.touch()
-    return sorted(folder.glob("*.tfrecord-*"))
+
+    name = f"val_{sequences}x{frames}_{size[0]}x{size[1]}_noise{SENSOR_NOISE:g}"
+    return sorted(cached_folder(work / name, build).glob("*.tfrecord-*"))
 
 
 def warm(paths: list[Path]) -> int:

@@ -41,6 +41,8 @@ import pyarrow.parquet as pq
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from _cache import cached_folder  # noqa: E402
+
 from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from queries.build import build_database, build_index  # noqa: E402
 from queries.engine import IndexQuery  # noqa: E402
@@ -290,35 +292,25 @@ def clip_fragment(rng: np.random.Generator, number: int, rows: int) -> tuple[pa.
 
 def make_rows(work: Path, fragments: int, rows: int) -> Path:
     """An index directory of ``fragments`` x ``rows`` clip rows (fragments only, no database)."""
-    folder = work / f"rows_{fragments}x{rows}_seed7"
-    done = folder / ".complete"
-    if not done.exists():
-        shutil.rmtree(folder, ignore_errors=True)
+
+    def build(folder: Path) -> None:
         for table in TABLES:
             (folder / table).mkdir(parents=True)
-        started = time.perf_counter()
         rng = np.random.default_rng(7)
         for number in range(fragments):
             clips, log_row = clip_fragment(rng, number, rows)
             key = log_row.column("log_key")[0].as_py()
             pq.write_table(clips, folder / "clips" / f"{key}.parquet", compression="zstd")
             pq.write_table(log_row, folder / "logs" / f"{key}.parquet", compression="zstd")
-        print(
-            f"  generated {fragments} x {rows} clip rows in {time.perf_counter() - started:.1f} s",
-            flush=True,
-        )
-        done.touch()
-    return folder
+
+    return cached_folder(work / f"rows_{fragments}x{rows}_seed7", build)
 
 
 # ----------------------------------------------------------------------------- real logs
 def make_real_logs(work: Path, sequences: int, frames: int) -> list[Path]:
     """Synthetic WOD-E2E sequences converted to silog logs (shards removed once converted)."""
-    folder = work / f"real_{sequences}x{frames}_32x36_seed7"
-    done = folder / ".complete"
-    if not done.exists():
-        shutil.rmtree(folder, ignore_errors=True)
-        started = time.perf_counter()
+
+    def build(folder: Path) -> str:
         generate_wod_split(
             SynthConfig(
                 out_dir=folder / "shards",
@@ -330,7 +322,6 @@ def make_real_logs(work: Path, sequences: int, frames: int) -> list[Path]:
                 frames_per_sequence=frames,
             )
         )
-        generated = time.perf_counter() - started
         labels = folder / "shards" / "val_silog_ground_truth.jsonl"
         report = convert_wod(
             [folder / "shards"],
@@ -343,12 +334,9 @@ def make_real_logs(work: Path, sequences: int, frames: int) -> list[Path]:
         if report.sequences_written != sequences:
             raise SystemExit(f"conversion wrote {report.sequences_written} of {sequences} logs")
         shutil.rmtree(folder / "shards")
-        print(
-            f"  generated {sequences} sequences x {frames} frames in {generated:.1f} s, "
-            f"converted in {report.seconds:.1f} s",
-            flush=True,
-        )
-        done.touch()
+        return f"conversion {report.seconds:.1f} s"
+
+    folder = cached_folder(work / f"real_{sequences}x{frames}_32x36_seed7", build)
     return sorted((folder / "logs").glob("*.mcap"))
 
 

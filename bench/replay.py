@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
+from _cache import cached_folder  # noqa: E402
 
 from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.replay.clock import ReplayClock  # noqa: E402
@@ -124,11 +125,7 @@ class Subscriber:
 
 # ------------------------------------------------------------------------------------ data
 def make_log(work: Path, name: str, frames: int, size: tuple[int, int], noise: float) -> Path:
-    folder = work / f"{name}_{frames}f_{size[0]}x{size[1]}_noise{noise:g}"
-    done = folder / ".complete"
-    if not done.exists():
-        shutil.rmtree(folder, ignore_errors=True)
-        started = time.perf_counter()
+    def build(folder: Path) -> None:
         generate_wod_split(
             SynthConfig(
                 out_dir=folder / "shards",
@@ -145,8 +142,8 @@ def make_log(work: Path, name: str, frames: int, size: tuple[int, int], noise: f
             sorted((folder / "shards").glob("*.tfrecord-*")), ConvertOptions(out_dir=folder)
         )
         shutil.rmtree(folder / "shards")
-        print(f"  generated {folder.name} in {time.perf_counter() - started:.1f} s", flush=True)
-        done.touch()
+
+    folder = cached_folder(work / f"{name}_{frames}f_{size[0]}x{size[1]}_noise{noise:g}", build)
     (log,) = folder.glob("*.mcap")
     return log
 
