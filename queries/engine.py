@@ -113,21 +113,27 @@ class IndexQuery:
                 f"SELECT count(*) AS clips FROM clips WHERE ({expression})",
                 what=f"filter {expression!r}",
             )
-        wanted = ", ".join(_quoted(c, known) for c in columns) if columns else "*"
-        order = _order_clause(order_by or ["log", "t_anchor"], known)
+        names = [_quoted(c, known) for c in columns] if columns else ["*"]
+        keys = _sort_keys(order_by or ["log", "t_anchor"], known)
+
+        def listing(table: str) -> str:
+            return ", ".join(f"{table}{n}" for n in names)
+
+        def ordering(table: str) -> str:
+            return ", ".join(f"{table}{name} {direction}" for name, direction in keys)
+
         if limit is None:
-            sql = f"SELECT {wanted} FROM clips WHERE ({expression}) ORDER BY {order}"
+            sql = f"SELECT {listing('')} FROM clips WHERE ({expression}) ORDER BY {ordering('')}"
         else:
             # Sort row ids, not whole rows: carrying every column (CoT text included) through
-            # the sort of all candidates costs more than fetching the few rows kept.
-            order_cols = ", ".join(
-                _quoted(o.lstrip("-+"), known) for o in order_by or ["log", "t_anchor"]
-            )
+            # the sort of all candidates costs more than fetching the few rows kept. The sort
+            # keys ride along in `picked`, so the final order uses those.
+            sort_columns = ", ".join(name for name, _ in keys)
             sql = (
-                f"WITH picked AS (SELECT rowid AS picked_row, {order_cols} FROM clips "
-                f"WHERE ({expression}) ORDER BY {order} LIMIT {int(limit)}) "
-                f"SELECT {_prefixed(wanted)} FROM picked JOIN clips c ON c.rowid = picked_row "
-                f"ORDER BY {_prefixed_order(order)}"
+                f"WITH picked AS (SELECT rowid AS picked_row, {sort_columns} FROM clips "
+                f"WHERE ({expression}) ORDER BY {ordering('')} LIMIT {int(limit)}) "
+                f"SELECT {listing('c.')} FROM picked JOIN clips c ON c.rowid = picked_row "
+                f"ORDER BY {ordering('picked.')}"
             )
         return self._run(sql, what=f"filter {expression!r}")
 
@@ -167,24 +173,15 @@ def _quoted(name: str, columns: list[str]) -> str:
     return f'"{name}"'
 
 
-def _prefixed(wanted: str) -> str:
-    return "c.*" if wanted == "*" else ", ".join(f"c.{c.strip()}" for c in wanted.split(","))
-
-
-def _prefixed_order(order: str) -> str:
-    # The sort keys were carried along in `picked`: order by those, not by the joined copy.
-    return ", ".join(f"picked.{part.strip()}" for part in order.split(","))
-
-
-def _order_clause(order_by: list[str], columns: list[str]) -> str:
-    """``["intent", "-speed_start"]`` -> ``intent ASC, speed_start DESC``, known columns only."""
-    parts = []
+def _sort_keys(order_by: list[str], columns: list[str]) -> list[tuple[str, str]]:
+    """``["intent", "-speed_start"]`` -> ``[('"intent"', "ASC"), ('"speed_start"', "DESC")]``,
+    known columns only."""
+    keys = []
     for item in order_by:
-        descending = item.startswith("-")
         name = item.lstrip("-+")
         if not _IDENTIFIER.match(name) or name not in columns:
             raise QueryError(
                 f"cannot order by {item!r}: not a column of clips ({', '.join(columns)})"
             )
-        parts.append(f'"{name}" {"DESC" if descending else "ASC"}')
-    return ", ".join(parts)
+        keys.append((f'"{name}"', "DESC" if item.startswith("-") else "ASC"))
+    return keys
