@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from silog.log_writer import LogWriter
@@ -200,8 +201,6 @@ def describe(item: Received, decoded: Any | None) -> dict[str, Any]:
 
 
 def _plain(value: Any) -> Any:
-    import numpy as np
-
     if hasattr(value, "__dataclass_fields__"):
         return {
             k: _plain(getattr(value, k))
