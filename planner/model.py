@@ -1,0 +1,344 @@
+"""The SI planner: one shared transformer carrying the AR chain of thought and the FM action head.
+
+Token layout of one clip (block order = attention order):
+
+    memory   prev-intent token, FIFO bank tokens (+ SE(2) ego-motion encoding)   bidirectional
+    vision   3 front cameras x grid tokens                                         bidirectional
+    past     16 past states at 4 Hz                                               bidirectional
+    question route word + question words                                          bidirectional
+    text     <bos> CoT ... <intent> name </intent> <eos>  (or a VQA answer)       causal
+    action   time token + T waypoint tokens, intent bias e(k) on every one        bidirectional
+
+The prefix never reads text or action tokens and text never reads action tokens, so one joint
+pass trains both branches and the cached inference path computes the very same activations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from planner.backbone import Backbone, KeyValueCache
+from planner.config import ModelConfig
+from planner.intent_embedding import DistilledIntentEmbedder, IntentEmbedder
+from planner.memory import EgoMotionEncoding, MemoryBank, MemoryCompressor, relative_poses
+
+PAST_SCALE = torch.tensor([10.0, 10.0, 10.0, 10.0, 3.0, 3.0])
+WAYPOINT_DT_S = 0.25
+
+
+@dataclass
+class ClipInputs:
+    """What the planner sees of a clip before it says anything."""
+
+    images: torch.Tensor  # uint8 (B, cameras, H, W, 3)
+    past: torch.Tensor  # (B, 16, 6): x, y, vx, vy, ax, ay in the ego frame
+    question: torch.Tensor  # long (B, Q): route word then question words
+    question_valid: torch.Tensor  # bool (B, Q)
+    prev_intent: torch.Tensor  # long (B,): the previous clip's intent, K when unknown
+    pose: torch.Tensor  # float64 (B, 3): x, y, yaw in the log's odom frame
+    time_s: torch.Tensor  # float64 (B,)
+
+
+@dataclass
+class TextInputs:
+    ids: torch.Tensor  # long (B, L): <bos> ... <eos> then padding
+    valid: torch.Tensor  # bool (B, L)
+    # bool (B, L): <intent> and every token after it (the name, </intent>, <eos>). The tokens after
+    # the span read the name, so hiding the span alone would still leak it.
+    from_intent: torch.Tensor
+
+
+@dataclass
+class JointOutputs:
+    logits: torch.Tensor  # (B, L, vocab): next-token logits at each text position
+    velocity: torch.Tensor  # (B, T, D)
+    memory: torch.Tensor  # (B, M, d): this clip's compressed tokens for the bank
+
+
+@dataclass
+class PrefixState:
+    cache: KeyValueCache
+    valid: torch.Tensor  # (B, S) keys that exist (prefix and decoded text)
+    action_visible: torch.Tensor  # (B, S) keys the action block may read
+    hidden: torch.Tensor  # (B, S, d) final hidden states, for the memory compressor
+
+
+def sinusoid(t: torch.Tensor, width: int) -> torch.Tensor:
+    """Sinusoidal features of t with periods from 4e-3 to 4 (t lives in [0, 1])."""
+    half = width // 2
+    periods = 4e-3 * (4.0 / 4e-3) ** torch.linspace(0.0, 1.0, half, device=t.device)
+    angles = 2 * math.pi * t[:, None].float() / periods
+    return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+class VisionEncoder(nn.Module):
+    """A strided CNN per camera (shared weights), pooled to a grid of tokens."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        channels = 3
+        for width in config.vision_channels:
+            layers += [nn.Conv2d(channels, width, 3, stride=2, padding=1), nn.GELU()]
+            channels = width
+        self.convs = nn.Sequential(*layers)
+        self.pool = nn.AdaptiveAvgPool2d(config.vision_grid)
+        self.project = nn.Linear(channels, config.d_model)
+        cells = config.vision_grid[0] * config.vision_grid[1]
+        self.camera = nn.Parameter(torch.randn(config.cameras, 1, config.d_model) * 0.02)
+        self.cell = nn.Parameter(torch.randn(1, cells, config.d_model) * 0.02)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        batch, cameras = images.shape[:2]
+        pixels = images.flatten(0, 1).permute(0, 3, 1, 2).float() / 255.0 - 0.5
+        features = self.pool(self.convs(pixels)).flatten(2).transpose(1, 2)
+        tokens = self.project(features).view(batch, cameras, -1, self.project.out_features)
+        return (tokens + self.camera + self.cell).flatten(1, 2)
+
+
+class SIPlanner(nn.Module):
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        config.validate()
+        self.config = config
+        d = config.d_model
+        k = config.num_intents
+        self.vision = VisionEncoder(config)
+        self.past_in = nn.Linear(6, d)
+        self.past_step = nn.Parameter(torch.randn(1, config.past_steps, d) * 0.02)
+        self.tokens = nn.Embedding(config.vocab_size, d)
+        self.question_position = nn.Parameter(torch.randn(1, config.max_question_tokens, d) * 0.02)
+        self.text_position = nn.Parameter(torch.randn(1, config.max_text_tokens, d) * 0.02)
+        # Kept apart from the CFG embedder so their gradients do not interfere (seed, §2.2).
+        self.prev_intent = nn.Embedding(k + 1, d)
+        self.memory_type = nn.Parameter(torch.randn(1, 1, d) * 0.02)
+        self.ego_motion = EgoMotionEncoding(d)
+        self.compressor = MemoryCompressor(d, config.n_heads, config.memory_tokens)
+        self.backbone = Backbone(d, config.n_layers, config.n_heads, config.ffn_mult)
+        self.intent_embedder = IntentEmbedder(k, config.intent_hidden, d)
+        self.distilled_embedder: DistilledIntentEmbedder | None = None
+        self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
+        self.waypoint_in = nn.Linear(config.action_dim, d)
+        self.waypoint_index = nn.Parameter(torch.randn(1, config.horizon, d) * 0.02)
+        self.velocity_out = nn.Linear(d, config.action_dim)
+        nn.init.zeros_(self.velocity_out.weight)
+        nn.init.zeros_(self.velocity_out.bias)
+        self.prototype_head = nn.Linear(d, config.horizon * config.action_dim)
+        # Trajectories are learned as z-scored residuals over constant velocity; the statistics
+        # and the per-intent prototypes come from the training data and travel with the weights.
+        self.register_buffer("trajectory_mean", torch.zeros(config.horizon, config.action_dim))
+        self.register_buffer("trajectory_std", torch.ones(config.horizon, config.action_dim))
+        self.register_buffer("prototypes", torch.zeros(k, config.horizon, config.action_dim))
+
+    # ----------------------------------------------------------------------------------------
+    # trajectory normalisation
+
+    def constant_velocity(self, past: torch.Tensor) -> torch.Tensor:
+        velocity = past[:, -1, 2:4]
+        steps = torch.arange(1, self.config.horizon + 1, device=past.device) * WAYPOINT_DT_S
+        return velocity[:, None, :] * steps[None, :, None]
+
+    def normalize_trajectory(self, trajectory: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
+        residual = trajectory - self.constant_velocity(past)
+        return (residual - self.trajectory_mean) / self.trajectory_std
+
+    def denormalize_trajectory(self, x0: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
+        residual = x0 * self.trajectory_std + self.trajectory_mean
+        return residual + self.constant_velocity(past)
+
+    # ----------------------------------------------------------------------------------------
+    # token blocks
+
+    def prefix_tokens(
+        self, inputs: ClipInputs, bank: MemoryBank | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        batch = inputs.past.shape[0]
+        device = inputs.past.device
+        blocks = [self.prev_intent(inputs.prev_intent)[:, None] + self.memory_type]
+        valid = [torch.ones(batch, 1, dtype=torch.bool, device=device)]
+        if bank is not None:
+            relative = relative_poses(bank.poses, inputs.pose)
+            age = inputs.time_s[:, None] - bank.times
+            blocks.append(bank.tokens + self.memory_type + self.ego_motion(relative, age))
+            valid.append(bank.valid)
+        vision = self.vision(inputs.images)
+        past = self.past_in(inputs.past / PAST_SCALE.to(device)) + self.past_step
+        question = (
+            self.tokens(inputs.question) + self.question_position[:, : inputs.question.shape[1]]
+        )
+        blocks += [vision, past, question]
+        valid += [
+            torch.ones(vision.shape[:2], dtype=torch.bool, device=device),
+            torch.ones(past.shape[:2], dtype=torch.bool, device=device),
+            inputs.question_valid,
+        ]
+        return torch.cat(blocks, dim=1), torch.cat(valid, dim=1)
+
+    def text_tokens(self, ids: torch.Tensor, start: int = 0) -> torch.Tensor:
+        return self.tokens(ids) + self.text_position[:, start : start + ids.shape[1]]
+
+    def intent_bias(self, intent: torch.Tensor, distilled: bool = False) -> torch.Tensor:
+        if not distilled:
+            return self.intent_embedder(intent)
+        if self.distilled_embedder is None:
+            raise ValueError("this checkpoint has no distilled intent embedder; run silog distill")
+        return self.distilled_embedder(intent)
+
+    def action_tokens(self, x_t: torch.Tensor, t: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        time = self.time_mlp(sinusoid(t, self.config.d_model))
+        waypoints = self.waypoint_in(x_t) + self.waypoint_index + time[:, None]
+        return torch.cat([time[:, None], waypoints], dim=1) + bias[:, None]
+
+    def action_visibility(
+        self, prefix_valid: torch.Tensor, text_valid: torch.Tensor, from_intent: torch.Tensor
+    ) -> torch.Tensor:
+        mode = self.config.fm_cot_visibility
+        if mode == "full":
+            text_visible = text_valid
+        elif mode == "no_intent_span":
+            text_visible = text_valid & ~from_intent
+        else:
+            text_visible = torch.zeros_like(text_valid)
+        return torch.cat([prefix_valid, text_visible], dim=1)
+
+    def compress(self, hidden: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        return self.compressor(hidden, valid)
+
+    # ----------------------------------------------------------------------------------------
+    # training: one joint pass
+
+    def forward_joint(
+        self,
+        inputs: ClipInputs,
+        text: TextInputs,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        intent: torch.Tensor,
+        bank: MemoryBank | None = None,
+    ) -> JointOutputs:
+        prefix, prefix_valid = self.prefix_tokens(inputs, bank)
+        texts = self.text_tokens(text.ids)
+        actions = self.action_tokens(x_t, t, self.intent_bias(intent))
+        x = torch.cat([prefix, texts, actions], dim=1)
+        p, n = prefix.shape[1], texts.shape[1]
+        mask = joint_mask(
+            prefix_valid,
+            text.valid,
+            self.action_visibility(prefix_valid, text.valid, text.from_intent),
+            actions.shape[1],
+        )
+        hidden, _ = self.backbone(x, mask)
+        logits = hidden[:, p : p + n] @ self.tokens.weight.T
+        velocity = self.velocity_out(hidden[:, p + n + 1 :])
+        context_valid = torch.cat([prefix_valid, text.valid], dim=1)
+        memory = self.compress(hidden[:, : p + n], context_valid)
+        return JointOutputs(logits, velocity, memory)
+
+    # ----------------------------------------------------------------------------------------
+    # inference: prefix once, text token by token, action block against the cache
+
+    def encode_prefix(self, inputs: ClipInputs, bank: MemoryBank | None = None) -> PrefixState:
+        prefix, valid = self.prefix_tokens(inputs, bank)
+        length = prefix.shape[1]
+        mask = valid[:, None, :].expand(-1, length, -1) | torch.eye(
+            length, dtype=torch.bool, device=valid.device
+        )
+        hidden, cache = self.backbone(prefix, mask)
+        return PrefixState(cache, valid, valid.clone(), hidden)
+
+    def append_text(
+        self,
+        state: PrefixState,
+        ids: torch.Tensor,
+        start: int,
+        from_intent: torch.Tensor,
+        valid: torch.Tensor | None = None,
+    ) -> tuple[PrefixState, torch.Tensor]:
+        """Feed text tokens ``ids`` (B, n) at positions start.. and return next-token logits.
+
+        ``valid`` marks real tokens when rows are padded; padding follows the real tokens of a
+        row, so only the keys it leaves behind need hiding."""
+        valid = torch.ones_like(from_intent) if valid is None else valid
+        x = self.text_tokens(ids, start)
+        n = x.shape[1]
+        causal = torch.ones(n, n, dtype=torch.bool, device=x.device).tril()
+        mask = torch.cat(
+            [state.valid[:, None, :].expand(-1, n, -1), causal[None].expand(x.shape[0], -1, -1)],
+            dim=2,
+        )
+        hidden, added = self.backbone(x, mask, state.cache)
+        visible = self.action_visibility(state.action_visible, valid, from_intent)
+        new_state = PrefixState(
+            state.cache.extend(added),
+            torch.cat([state.valid, valid], dim=1),
+            visible,
+            torch.cat([state.hidden, hidden], dim=1),
+        )
+        return new_state, hidden @ self.tokens.weight.T
+
+    def cached_velocity(
+        self,
+        state: PrefixState,
+        rows: torch.Tensor,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        bias: torch.Tensor,
+    ) -> torch.Tensor:
+        """Velocity for action rows whose scene is ``rows[i]`` of the cached batch."""
+        actions = self.action_tokens(x_t, t, bias)
+        n = actions.shape[1]
+        visible = state.action_visible[rows]
+        mask = torch.cat(
+            [
+                visible[:, None, :].expand(-1, n, -1),
+                torch.ones(rows.shape[0], n, n, dtype=torch.bool, device=x_t.device),
+            ],
+            dim=2,
+        )
+        hidden, _ = self.backbone(actions, mask, state.cache.select_rows(rows))
+        return self.velocity_out(hidden[:, 1:])
+
+    # ----------------------------------------------------------------------------------------
+
+    def prototype_loss(self, intent: torch.Tensor) -> torch.Tensor:
+        """Regress e(k) onto the mean normalised trajectory of class k (conditioned rows only)."""
+        conditioned = intent < self.config.num_intents
+        if not bool(conditioned.any()):
+            return self.prototype_head.weight.sum() * 0.0
+        k = intent[conditioned]
+        predicted = self.prototype_head(self.intent_embedder(k))
+        return F.mse_loss(predicted, self.prototypes[k].flatten(1))
+
+    def parameter_count(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+def joint_mask(
+    prefix_valid: torch.Tensor,
+    text_valid: torch.Tensor,
+    action_visible: torch.Tensor,
+    action_length: int,
+) -> torch.Tensor:
+    """(B, L, L) attention mask of the joint pass; True = may attend.
+
+    Prefix: bidirectional over valid prefix keys. Text: causal, sees the prefix. Action: sees
+    ``action_visible`` (prefix and text minus what fm_cot_visibility hides) and itself. Every
+    query may read itself, so padded rows never softmax over nothing.
+    """
+    batch, p = prefix_valid.shape
+    n = text_valid.shape[1]
+    a = action_length
+    device = prefix_valid.device
+    length = p + n + a
+    mask = torch.zeros(batch, length, length, dtype=torch.bool, device=device)
+    mask[:, : p + n, :p] = prefix_valid[:, None, :]
+    causal = torch.ones(n, n, dtype=torch.bool, device=device).tril()
+    mask[:, p : p + n, p : p + n] = causal[None] & text_valid[:, None, :]
+    mask[:, p + n :, : p + n] = action_visible[:, None, :]
+    mask[:, p + n :, p + n :] = True
+    return mask | torch.eye(length, dtype=torch.bool, device=device)

@@ -1,0 +1,487 @@
+"""`silog train`, `silog distill`, `silog plan`: the embedded SI planner on logs."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import click
+
+from silog.cli.common import EXIT_USAGE, err, fail, main, progress_bar
+
+DEFAULT_CACHE = Path(os.environ.get("SILOG_CACHE", Path.home() / ".cache" / "silog")) / "planner"
+
+
+def log_paths(sources: tuple[Path, ...]) -> list[Path]:
+    paths = [p for s in sources for p in (sorted(s.glob("*.mcap")) if s.is_dir() else [s])]
+    if not paths:
+        fail("no .mcap logs found in " + ", ".join(map(str, sources)), EXIT_USAGE)
+    return paths
+
+
+def cache_option(command: Any) -> Any:
+    return click.option(
+        "--cache-dir",
+        type=click.Path(file_okay=False, path_type=Path),
+        default=DEFAULT_CACHE,
+        show_default=True,
+        help="Decoded, downscaled camera frames (or $SILOG_CACHE/planner); built once per log.",
+    )(command)
+
+
+def device_option(command: Any) -> Any:
+    return click.option("--device", help="torch device (default: cuda when present, else cpu).")(
+        command
+    )
+
+
+def load_clip_arrays(paths: list[Path], cache_dir: Path, image_size: tuple[int, int]) -> Any:
+    from planner.dataset import DatasetError, load_clips
+
+    with progress_bar() as bar:
+        task = bar.add_task("load clips", total=len(paths), rate="")
+
+        def on_progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total, rate=f"{done}/{total} logs")
+
+        try:
+            return load_clips(paths, cache_dir, image_size, progress=on_progress)
+        except DatasetError as exc:
+            fail(str(exc))
+
+
+def select_clips(clips: Any, query: str | None, index_dir: Path, windows: Path | None) -> Any:
+    """Restrict ``clips`` to an index query's clips or to a windows file's time ranges."""
+    import numpy as np
+
+    from planner.dataset import clips_in_windows
+
+    if query is not None:
+        from queries.engine import IndexQuery, QueryError
+
+        try:
+            with IndexQuery(index_dir) as engine:
+                names = {
+                    r["frame_name"] for r in engine.filter(query, columns=["frame_name"]).records()
+                }
+        except QueryError as exc:
+            fail(f"--query: {exc}", EXIT_USAGE)
+        chosen = np.array(
+            [i for i, n in enumerate(clips.frame_names) if n in names], dtype=np.int64
+        )
+    elif windows is not None:
+        from silog.windows import WindowFileError, read_windows
+
+        try:
+            spans = [(Path(w.log), w.start_ns, w.end_ns) for w in read_windows(windows)]
+        except WindowFileError as exc:
+            fail(str(exc), EXIT_USAGE)
+        chosen = clips_in_windows(clips, spans)
+    else:
+        return clips
+    if len(chosen) == 0:
+        fail("the selection matches no clip of these logs", EXIT_USAGE)
+    return clips.subset(chosen)
+
+
+@main.command()
+@click.argument("positional", nargs=-1, type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--logs",
+    "sources",
+    multiple=True,
+    type=click.Path(exists=True, path_type=Path),
+    help="Log files or directories of logs (repeatable; or give them as arguments).",
+)
+@click.option("--query", help="Train only on the clips matching this index filter expression.")
+@click.option(
+    "--index",
+    "index_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("silog-index"),
+    show_default=True,
+    envvar="SILOG_INDEX",
+    help="Index for --query (or $SILOG_INDEX).",
+)
+@click.option(
+    "--windows",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="Train only on clips inside these windows (silog query --windows-out).",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Checkpoint directory; an unfinished run there is resumed.",
+)
+@click.option("--preset", default="small", show_default=True, help="tiny | small | medium")
+@click.option("--epochs", type=click.IntRange(min=1), help="Default: the preset's.")
+@click.option("--batch-size", type=click.IntRange(min=1), help="Windows per step per process.")
+@click.option("--window-clips", type=click.IntRange(min=1), help="Clips per streaming window.")
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), help="Peak learning rate.")
+@click.option("--vqa-fraction", type=click.FloatRange(0, 1), help="Share of VQA-supervised steps.")
+@click.option(
+    "--condition-on-rule-labels",
+    is_flag=True,
+    help="Also condition on intents the rules could not decide (pseudo labels); by default "
+    "those clips train the unconditional field only, as the seed does.",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@cache_option
+@device_option
+@click.option("--json", "as_json", is_flag=True, help="Print the training summary as JSON.")
+def train(
+    positional: tuple[Path, ...],
+    sources: tuple[Path, ...],
+    query: str | None,
+    index_dir: Path,
+    windows: Path | None,
+    out: Path,
+    preset: str,
+    epochs: int | None,
+    batch_size: int | None,
+    window_clips: int | None,
+    lr: float | None,
+    vqa_fraction: float | None,
+    condition_on_rule_labels: bool,
+    seed: int,
+    cache_dir: Path,
+    device: str | None,
+    as_json: bool,
+) -> None:
+    """Train the SI planner (AR chain of thought + intent-guided flow matching) on logs.
+
+    For data-parallel training run it under torchrun (gloo on CPU, nccl on GPUs), giving the
+    logs as arguments: torchrun's own parser claims --logs.
+
+        torchrun --nproc_per_node 2 $(which silog) train LOGS --out DIR
+    """
+    from dataclasses import replace
+
+    from planner.checkpoint import CheckpointError
+    from planner.config import ConfigError, default_device
+    from planner.config import preset as lookup_preset
+    from planner.train import Distributed
+    from planner.train import train as train_planner
+
+    try:
+        chosen = lookup_preset(preset)
+    except ConfigError as exc:
+        fail(str(exc), EXIT_USAGE)
+    overrides = {
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "window_clips": window_clips,
+        "lr": lr,
+        "vqa_fraction": vqa_fraction,
+        "seed": seed,
+        "condition_on_pseudo_labels": condition_on_rule_labels or None,
+    }
+    train_config = replace(chosen.train, **{k: v for k, v in overrides.items() if v is not None})
+    if query is not None and windows is not None:
+        fail("use --query or --windows, not both", EXIT_USAGE)
+    ddp = Distributed.from_environment()
+    if not positional and not sources:
+        fail("give the logs to train on (as arguments or with --logs)", EXIT_USAGE)
+    clips = load_clip_arrays(log_paths(positional + sources), cache_dir, chosen.model.image_size)
+    clips = select_clips(clips, query, index_dir, windows)
+    pseudo = float(clips.pseudo_label.mean()) if len(clips) else 0.0
+    if pseudo > 0.5 and not condition_on_rule_labels and ddp.main:
+        err.print(
+            f"[yellow]warning:[/] {pseudo:.0%} of the clips carry rule pseudo-labels and train "
+            "only the unconditional field; annotate with --annotator vlm or import for intent "
+            "control, or pass --condition-on-rule-labels",
+            highlight=False,
+        )
+    device = device or default_device()
+    if ddp.world > 1 and device == "cuda":
+        device = f"cuda:{ddp.rank % max(1, __import__('torch').cuda.device_count())}"
+
+    with progress_bar() as bar:
+        task = bar.add_task("train", total=None, rate="")
+
+        def on_step(report: Any) -> None:
+            bar.update(
+                task,
+                description=f"epoch {report.epoch}/{train_config.epochs}",
+                completed=report.step,
+                total=report.steps,
+                rate=(
+                    f"loss {report.loss:.3f} (ar {report.ar_loss:.3f} fm {report.fm_loss:.3f}) "
+                    f"{report.mode} {report.clips_per_s:.1f} clips/s"
+                ),
+            )
+
+        def on_epoch(report: Any) -> None:
+            val = report.val
+            text = (
+                f"epoch {report.epoch}: train loss {report.train['loss']:.3f}"
+                + (
+                    f", val ar {val['ar_loss']:.3f} fm {val['fm_loss']:.3f} "
+                    f"ADE@3s {val['ade3_given_intent']:.2f} m "
+                    f"ADE@5s {val['ade5_given_intent']:.2f} m"
+                    " (labelled CoT and intent)"
+                    if val
+                    else ""
+                )
+                + f", {report.seconds:.0f} s"
+            )
+            bar.console.print(text, highlight=False)
+
+        try:
+            result = train_planner(
+                clips,
+                out,
+                chosen.model,
+                train_config,
+                preset=preset,
+                device=device,
+                on_step=on_step if ddp.main else None,
+                on_epoch=on_epoch,
+                ddp=ddp,
+            )
+        except (CheckpointError, ValueError) as exc:
+            fail(str(exc))
+    if not ddp.main:
+        return
+    summary = {
+        "checkpoint": str(result.checkpoint),
+        "sha256": result.sha256,
+        "parameters": result.parameters,
+        "train_clips": result.train_clips,
+        "val_clips": result.val_clips,
+        "resumed_from_epoch": result.resumed_from_epoch,
+        "epochs": [vars(e) for e in result.epochs],
+    }
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        err.print(
+            f"checkpoint {result.checkpoint} ({result.sha256[:12]}), "
+            f"{result.parameters / 1e6:.2f} M parameters, {result.train_clips} train / "
+            f"{result.val_clips} val clips"
+        )
+
+
+@main.command()
+@click.option(
+    "--teacher",
+    type=click.Path(exists=True, path_type=Path),
+    required=True,
+    help="A trained checkpoint directory.",
+)
+@click.option(
+    "--logs",
+    "sources",
+    multiple=True,
+    type=click.Path(exists=True, path_type=Path),
+    help="Logs to distil on (default: the teacher's own training logs).",
+)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--epochs", type=click.IntRange(min=1), default=3, show_default=True)
+@click.option("--batch-size", type=click.IntRange(min=1), default=16, show_default=True)
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=1e-3, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@cache_option
+@device_option
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def distill(
+    teacher: Path,
+    sources: tuple[Path, ...],
+    out: Path,
+    epochs: int,
+    batch_size: int,
+    lr: float,
+    seed: int,
+    cache_dir: Path,
+    device: str | None,
+    as_json: bool,
+) -> None:
+    """Distil the teacher's two-pass CFG into a one-pass intent embedder (all else frozen)."""
+    from planner.checkpoint import CheckpointError, load_checkpoint
+    from planner.config import default_device
+    from planner.dataset import split_by_log
+    from planner.distill import DistillConfig
+    from planner.distill import distill as run_distill
+
+    device = device or default_device()
+    try:
+        checkpoint = load_checkpoint(teacher, device)
+    except CheckpointError as exc:
+        fail(str(exc))
+    if checkpoint.distilled:
+        fail(f"{teacher}: already a distilled checkpoint; give the CFG teacher")
+    if out.resolve() == checkpoint.path.resolve():
+        fail("--out must differ from the teacher's directory", EXIT_USAGE)
+    paths = log_paths(sources) if sources else _training_logs(checkpoint)
+    clips = load_clip_arrays(paths, cache_dir, checkpoint.model.config.image_size)
+    train_config = checkpoint.train_config
+    train_idx, val_idx = split_by_log(
+        clips, train_config.get("val_fraction", 0.1), train_config.get("seed", 0)
+    )
+    config = DistillConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)
+    with progress_bar() as bar:
+        task = bar.add_task("distil", total=None, rate="")
+
+        def on_step(epoch: int, step: int, steps: int, loss: float) -> None:
+            bar.update(
+                task,
+                description=f"epoch {epoch}/{epochs}",
+                completed=step,
+                total=steps,
+                rate=f"velocity MSE {loss:.4f}",
+            )
+
+        result = run_distill(
+            checkpoint,
+            clips.subset(train_idx),
+            clips.subset(val_idx),
+            out,
+            config,
+            device=device,
+            on_step=on_step,
+        )
+    summary = {
+        "checkpoint": str(result.checkpoint),
+        "sha256": result.sha256,
+        "teacher_sha256": checkpoint.sha256,
+        "trainable_parameters": result.trainable_parameters,
+        "initial_loss": result.initial_loss,
+        "epochs": [vars(r) for r in result.epochs],
+        "student_vs_teacher_m": result.student_vs_teacher_m,
+    }
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        final = result.epochs[-1].loss if result.epochs else float("nan")
+        err.print(
+            f"distilled checkpoint {result.checkpoint} ({result.sha256[:12]}): velocity MSE "
+            f"{result.initial_loss:.4f} -> {final:.4f}; student vs teacher plans "
+            f"{result.student_vs_teacher_m:.3f} m apart on held-out clips"
+        )
+
+
+def _training_logs(checkpoint: Any) -> list[Path]:
+    logs = checkpoint.stats.get("train_logs") or []
+    paths = [Path(p) for p in logs if Path(p).is_file()]
+    if not paths:
+        fail("the teacher does not name its training logs here; pass --logs", EXIT_USAGE)
+    return paths
+
+
+@main.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option("--checkpoint", type=click.Path(exists=True, path_type=Path), required=True)
+@click.option("--run", "run_name", required=True, help="Run name: channels go to /plan/RUN/...")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Directory for the planned logs (same file names; originals untouched).",
+)
+@click.option("--distilled", is_flag=True, help="Use the distilled one-pass embedder.")
+@click.option("--intent", "forced_intent", help="Force this intent for every clip.")
+@click.option("--intent-sweep", is_flag=True, help="Also write one trajectory per intent.")
+@click.option("--guidance-scale", type=float, help="CFG scale w (default: the checkpoint's).")
+@click.option(
+    "--steps", type=click.IntRange(min=1), help="Euler steps (default: the checkpoint's)."
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
+@cache_option
+@device_option
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def plan(
+    logs: tuple[Path, ...],
+    checkpoint: Path,
+    run_name: str,
+    out_dir: Path,
+    distilled: bool,
+    forced_intent: str | None,
+    intent_sweep: bool,
+    guidance_scale: float | None,
+    steps: int | None,
+    seed: int,
+    cache_dir: Path,
+    device: str | None,
+    as_json: bool,
+) -> None:
+    """Run the planner over each log's clips in order and write new logs with /plan/RUN/*."""
+    from planner.checkpoint import CheckpointError, load_checkpoint
+    from planner.config import default_device, to_json
+    from planner.inference import PlanSettings, StreamingPlanner
+    from planner.plan_log import PlanLogError, PlanRunInfo, write_plan_log
+    from silog.topics import InvalidRunName
+
+    device = device or default_device()
+    try:
+        loaded = load_checkpoint(checkpoint, device)
+        settings = PlanSettings.from_checkpoint(
+            loaded,
+            guidance_scale=guidance_scale,
+            denoise_steps=steps,
+            distilled=distilled,
+            forced_intent=forced_intent,
+            sweep=intent_sweep,
+            seed=seed,
+        )
+        planner = StreamingPlanner(loaded, settings, device)
+        info = PlanRunInfo(
+            run=run_name,
+            checkpoint_hash=loaded.sha256,
+            checkpoint_path=str(loaded.path),
+            config={
+                "model": to_json(loaded.model.config),
+                "preset": loaded.preset,
+                "denoise_steps": settings.denoise_steps,
+                "seed": seed,
+                "intent_sweep": intent_sweep,
+            },
+            guidance_scale=settings.guidance_scale,
+            distilled=distilled,
+            forced_intent=forced_intent,
+        )
+    except (CheckpointError, InvalidRunName, PlanLogError, ValueError) as exc:
+        fail(str(exc), EXIT_USAGE if isinstance(exc, InvalidRunName | PlanLogError) else 1)
+    paths = log_paths(logs)
+    clips = load_clip_arrays(paths, cache_dir, loaded.model.config.image_size)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = []
+    with progress_bar() as bar:
+        task = bar.add_task("plan clips", total=len(clips), rate="")
+        for log_index, path in enumerate(clips.log_paths):
+
+            def planned(index: int = log_index) -> Any:
+                for clip_plan in planner.plan_log(clips, index):
+                    bar.update(
+                        task,
+                        advance=1,
+                        rate=(
+                            f"{clip_plan.intent_name} cot {clip_plan.cot_latency_ms:.0f} ms "
+                            f"action {clip_plan.action_latency_ms:.1f} ms"
+                        ),
+                    )
+                    yield clip_plan
+
+            try:
+                results.append(write_plan_log(path, out_dir / path.name, planned(), info))
+            except PlanLogError as exc:
+                fail(str(exc))
+    summary = {
+        "run": run_name,
+        "checkpoint_sha256": loaded.sha256,
+        "logs": [str(r.target) for r in results],
+        "clips": sum(r.plans_written for r in results),
+        "parse_failure_rate": planner.parse_stats.rate,
+        "distilled": distilled,
+        "guidance_scale": settings.guidance_scale,
+    }
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        err.print(
+            f"{summary['clips']} clips planned into {out_dir} as run {run_name!r}; "
+            f"intent parse failures {planner.parse_stats.failures}/{planner.parse_stats.total}"
+        )

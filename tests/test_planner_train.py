@@ -1,0 +1,329 @@
+"""Training, checkpoints, distillation and planning on real logs with the tiny preset."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from planner.checkpoint import MANIFEST, WEIGHTS, CheckpointError, load_checkpoint
+from planner.config import PRESETS
+from planner.dataset import ClipArrays, load_clips
+from planner.distill import DistillConfig, distill
+from planner.inference import PlanSettings, StreamingPlanner
+from planner.train import train
+from silog import topics
+from silog.log_reader import iter_raw_messages
+
+SILOG = str(Path(sys.executable).with_name("silog"))
+TINY = PRESETS["tiny"]
+
+
+def run_silog(*args: str, check: bool = True, **kwargs) -> subprocess.CompletedProcess[str]:
+    result = subprocess.run([SILOG, *args], capture_output=True, text=True, timeout=300, **kwargs)
+    if check and result.returncode != 0:
+        raise AssertionError(f"silog {' '.join(args)} failed:\n{result.stderr[-3000:]}")
+    return result
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("planner")
+    run_silog(
+        "synth",
+        "wod",
+        "--out",
+        str(root / "wod"),
+        "--split",
+        "training",
+        "--sequences",
+        "4",
+        "--frames",
+        "40",
+        "--image-size",
+        "160x178",
+        "--seed",
+        "3",
+    )
+    run_silog(
+        "convert",
+        "wod",
+        str(root / "wod"),
+        "--out",
+        str(root / "logs"),
+        "--annotator",
+        "import",
+        "--labels",
+        str(root / "wod" / "training_silog_ground_truth.jsonl"),
+    )
+    return root / "logs"
+
+
+@pytest.fixture(scope="module")
+def clips(logs: Path, tmp_path_factory: pytest.TempPathFactory) -> ClipArrays:
+    cache = tmp_path_factory.mktemp("cache")
+    return load_clips(sorted(logs.glob("*.mcap")), cache, TINY.model.image_size)
+
+
+@pytest.fixture(scope="module")
+def teacher(clips: ClipArrays, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("teacher")
+    train(clips, out, TINY.model, replace(TINY.train, epochs=3), preset="tiny")
+    return out
+
+
+def tiny_train(clips: ClipArrays, out: Path, epochs: int, **overrides) -> object:
+    return train(
+        clips, out, TINY.model, replace(TINY.train, epochs=epochs, **overrides), preset="tiny"
+    )
+
+
+def test_loss_decreases(clips: ClipArrays, tmp_path: Path) -> None:
+    result = tiny_train(clips, tmp_path / "run", 8, val_fraction=0.25)
+    first, last = result.epochs[0].train, result.epochs[-1].train
+    assert last["loss"] < 0.6 * first["loss"], (first, last)
+    assert last["ar"] < first["ar"] and last["fm"] < first["fm"]
+    assert result.epochs[-1].val["ar_loss"] < result.epochs[0].val["ar_loss"]
+    assert result.train_clips + result.val_clips == len(clips)
+
+
+def test_seeded_training_is_deterministic_and_resumes_exactly(
+    clips: ClipArrays, tmp_path: Path
+) -> None:
+    straight = tiny_train(clips, tmp_path / "a", 2)
+    again = tiny_train(clips, tmp_path / "b", 2)
+    assert straight.sha256 == again.sha256
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_first_epoch(report: object) -> None:
+        raise Killed
+
+    with pytest.raises(Killed):
+        train(
+            clips,
+            tmp_path / "c",
+            TINY.model,
+            replace(TINY.train, epochs=2),
+            preset="tiny",
+            on_epoch=kill_after_first_epoch,
+        )
+    assert load_checkpoint(tmp_path / "c").sha256 != straight.sha256
+    with pytest.raises(CheckpointError, match="same --epochs"):
+        tiny_train(clips, tmp_path / "c", 3)
+    resumed = tiny_train(clips, tmp_path / "c", 2)
+    assert resumed.resumed_from_epoch == 1
+    assert resumed.sha256 == straight.sha256
+    other_seed = tiny_train(clips, tmp_path / "d", 2, seed=1)
+    assert other_seed.sha256 != straight.sha256
+
+
+def test_resume_refuses_other_data(clips: ClipArrays, teacher: Path, tmp_path: Path) -> None:
+    out = tmp_path / "copy"
+    shutil.copytree(teacher, out)
+    half = clips.subset(np.arange(len(clips) // 2))
+    with pytest.raises(CheckpointError, match="other data"):
+        tiny_train(half, out, 4)
+
+
+def test_checkpoint_round_trip_and_bad_files(teacher: Path, tmp_path: Path) -> None:
+    loaded = load_checkpoint(teacher)
+    assert (
+        loaded.kind == "teacher" and loaded.tokenizer.vocab_size == loaded.model.config.vocab_size
+    )
+    assert loaded.data_hash and loaded.stats["epochs"]
+
+    corrupt = tmp_path / "corrupt"
+    shutil.copytree(teacher, corrupt)
+    data = bytearray((corrupt / WEIGHTS).read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (corrupt / WEIGHTS).write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_checkpoint(corrupt)
+
+    mismatched = tmp_path / "mismatched"
+    shutil.copytree(teacher, mismatched)
+    manifest = json.loads((mismatched / MANIFEST).read_text())
+    manifest["model"]["d_model"] = 96
+    manifest["model"]["n_heads"] = 4
+    (mismatched / MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(CheckpointError, match="do not match the config"):
+        load_checkpoint(mismatched)
+
+    unknown_field = tmp_path / "unknown"
+    shutil.copytree(teacher, unknown_field)
+    manifest = json.loads((unknown_field / MANIFEST).read_text())
+    manifest["model"]["wings"] = 2
+    (unknown_field / MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(CheckpointError, match="unknown fields"):
+        load_checkpoint(unknown_field)
+
+    (tmp_path / "garbage").mkdir()
+    (tmp_path / "garbage" / MANIFEST).write_text("{not json")
+    (tmp_path / "garbage" / WEIGHTS).write_bytes(b"\x00" * 16)
+    with pytest.raises(CheckpointError, match="unreadable manifest"):
+        load_checkpoint(tmp_path / "garbage")
+    with pytest.raises(CheckpointError, match="not a planner checkpoint"):
+        load_checkpoint(tmp_path)
+
+
+def test_streaming_planner_is_deterministic_and_forced_intents_apply(
+    clips: ClipArrays, teacher: Path
+) -> None:
+    checkpoint = load_checkpoint(teacher)
+    settings = PlanSettings.from_checkpoint(checkpoint)
+    first = list(StreamingPlanner(checkpoint, settings).plan_log(clips, 0))
+    second = list(StreamingPlanner(checkpoint, settings).plan_log(clips, 0))
+    assert [p.frame_name for p in first] == [
+        clips.frame_names[i] for i in np.flatnonzero(clips.log_index == 0)
+    ]
+    for a, b in zip(first, second, strict=True):
+        np.testing.assert_array_equal(a.trajectory, b.trajectory)
+        assert a.cot_text == b.cot_text
+    forced = StreamingPlanner(
+        checkpoint, replace(settings, forced_intent="turning_left", sweep=True)
+    )
+    for plan in forced.plan_log(clips, 0):
+        assert plan.intent_name == "turning_left" and plan.forced_intent
+        assert plan.sweep is not None and plan.sweep.shape == (20, 20, 2)
+        # The sweep row of the forced intent is the forced plan (same noise, same scene).
+        np.testing.assert_allclose(plan.sweep[5], plan.trajectory, atol=1e-4)
+
+
+def test_distillation_learns_and_keeps_the_teacher(
+    clips: ClipArrays, teacher: Path, tmp_path: Path
+) -> None:
+    checkpoint = load_checkpoint(teacher)
+    before = {k: v.clone() for k, v in checkpoint.model.state_dict().items()}
+    result = distill(
+        checkpoint,
+        clips,
+        clips.subset(np.arange(8)),
+        tmp_path / "student",
+        DistillConfig(epochs=4, batch_size=4, window_clips=2),
+    )
+    assert result.epochs[-1].loss < result.initial_loss
+    student = load_checkpoint(tmp_path / "student")
+    assert student.distilled
+    for name, value in before.items():  # everything of the teacher is frozen
+        torch.testing.assert_close(student.model.state_dict()[name], value)
+    settings = PlanSettings.from_checkpoint(student, distilled=True)
+    plans = list(StreamingPlanner(student, settings).plan_log(clips, 0))
+    assert all(np.isfinite(p.trajectory).all() for p in plans)
+
+
+def test_plan_command_writes_a_new_log_with_the_originals_untouched(
+    logs: Path, teacher: Path, tmp_path: Path
+) -> None:
+    log = sorted(logs.glob("*.mcap"))[0]
+    before = log.read_bytes()
+    out = tmp_path / "planned"
+    result = run_silog(
+        "plan",
+        str(log),
+        "--checkpoint",
+        str(teacher),
+        "--run",
+        "t1",
+        "--out",
+        str(out),
+        "--intent-sweep",
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        "--json",
+    )
+    summary = json.loads(result.stdout)
+    assert summary["clips"] == 8 and 0.0 <= summary["parse_failure_rate"] <= 1.0
+    assert log.read_bytes() == before
+    original = [(c.topic, m.log_time, m.data) for _, c, m in iter_raw_messages(log)]
+    planned = [(c.topic, m.log_time, m.data) for _, c, m in iter_raw_messages(out / log.name)]
+    assert [m for m in planned if not m[0].startswith("/plan/")] == original
+    plan_topics = {m[0] for m in planned if m[0].startswith("/plan/")}
+    assert plan_topics == {
+        topics.plan_trajectory_topic("t1"),
+        topics.plan_path_topic("t1"),
+        topics.plan_reasoning_topic("t1"),
+        topics.plan_sweep_topic("t1"),
+    }
+    bad = run_silog(
+        "plan",
+        str(log),
+        "--checkpoint",
+        str(teacher),
+        "--run",
+        "t2",
+        "--out",
+        str(out),
+        "--distilled",
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        check=False,
+    )
+    assert bad.returncode == 1 and "not a distilled checkpoint" in bad.stderr
+    bad = run_silog(
+        "plan",
+        str(log),
+        "--checkpoint",
+        str(tmp_path),
+        "--run",
+        "t3",
+        "--out",
+        str(out),
+        check=False,
+    )
+    assert bad.returncode == 1 and "not a planner checkpoint" in bad.stderr
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_data_parallel_training_with_two_processes(logs: Path, tmp_path: Path) -> None:
+    torchrun = Path(sys.executable).with_name("torchrun")
+    env = {**os.environ, "GLOO_SOCKET_IFNAME": "lo", "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(
+        [
+            str(torchrun),
+            "--nnodes",
+            "1",
+            "--nproc_per_node",
+            "2",
+            "--master_addr",
+            "127.0.0.1",
+            "--master_port",
+            str(free_port()),
+            SILOG,
+            "train",
+            str(logs),
+            "--out",
+            str(tmp_path / "ddp"),
+            "--preset",
+            "tiny",
+            "--epochs",
+            "1",
+            "--cache-dir",
+            str(tmp_path / "cache"),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads(result.stdout)
+    checkpoint = load_checkpoint(Path(summary["checkpoint"]))
+    assert checkpoint.stats["world_size"] == 2
+    assert np.isfinite(checkpoint.stats["epochs"][0]["train"]["loss"])
