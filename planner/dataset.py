@@ -170,6 +170,25 @@ def load_clips(
     return _assemble(images, [columns for _, _, columns in parts], paths, size)
 
 
+CLIP_TOPICS: tuple[str, ...] = tuple(_TOPICS)  # what one clip is built from
+
+
+def clip_from_messages(
+    source: Path,
+    group: Sequence[tuple[Schema | None, Channel, Message]],
+    image_size: tuple[int, int],
+    decoder: SchemaDecoder,
+) -> ClipArrays | None:
+    """The clip of one timestamp's messages (a live replay's), or None when the group holds no
+    /label/clip. ``source`` only names the origin in errors."""
+    size = _image_size(image_size)
+    clips: list[_Clip] = []
+    _add_clip(source, list(group), size, decoder, clips)
+    if not clips:
+        return None
+    return _assemble(np.stack([c.images for c in clips]), [_columns(clips)], (source,), size)
+
+
 def sequence_windows(
     clips: ClipArrays, length: int, *, stride: int | None = None, require_future: bool = True
 ) -> list[np.ndarray]:

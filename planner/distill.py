@@ -78,7 +78,7 @@ def teacher_path_loss(
     """Mean over steps of ‖v_student - v_cfg‖² along the teacher's own Euler path."""
     batch = intent.shape[0]
     scenes = torch.arange(batch, device=intent.device)
-    rows = torch.cat([scenes, scenes])
+    both_rows = state.select(torch.cat([scenes, scenes]))
     uncond = torch.full_like(intent, model.config.uncond_index)
     with torch.no_grad():
         teacher_bias = model.intent_bias(torch.cat([intent, uncond]))
@@ -90,11 +90,11 @@ def teacher_path_loss(
         t = torch.full((batch,), 1.0 - step / steps, device=noise.device)
         with torch.no_grad():
             both = model.cached_velocity(
-                state, rows, torch.cat([x, x]), torch.cat([t, t]), teacher_bias
+                both_rows, None, torch.cat([x, x]), torch.cat([t, t]), teacher_bias
             )
             cond, unc = both.chunk(2)
             target = guided_velocity(cond, unc, guidance_scale)
-        predicted = model.cached_velocity(state, scenes, x, t, student_bias)
+        predicted = model.cached_velocity(state, None, x, t, student_bias)
         loss = loss + F.mse_loss(predicted, target)
         x = x + dt * target
     return loss / steps
@@ -133,7 +133,7 @@ def _prefix_states(
             )
             state = model.encode_prefix(inputs, bank)
             state, _ = model.append_text(state, text.ids, 0, text.from_intent, text.valid)
-            states.append((state, indices[active.cpu().numpy()] if False else indices))
+            states.append((state, indices))
             bank = bank.push(
                 model.compress(state.hidden, state.valid), inputs.pose, inputs.time_s, active
             )

@@ -67,6 +67,15 @@ class PrefixState:
     action_visible: torch.Tensor  # (B, S) keys the action block may read
     hidden: torch.Tensor  # (B, S, d) final hidden states, for the memory compressor
 
+    def select(self, rows: torch.Tensor) -> PrefixState:
+        """The state of scene ``rows[i]`` as row i (CFG and sweep rows share a scene's cache)."""
+        return PrefixState(
+            self.cache.select_rows(rows),
+            self.valid[rows],
+            self.action_visible[rows],
+            self.hidden[rows],
+        )
+
 
 def sinusoid(t: torch.Tensor, width: int) -> torch.Tensor:
     """Sinusoidal features of t with periods from 4e-3 to 4 (t lives in [0, 1])."""
@@ -284,23 +293,26 @@ class SIPlanner(nn.Module):
     def cached_velocity(
         self,
         state: PrefixState,
-        rows: torch.Tensor,
+        rows: torch.Tensor | None,
         x_t: torch.Tensor,
         t: torch.Tensor,
         bias: torch.Tensor,
     ) -> torch.Tensor:
-        """Velocity for action rows whose scene is ``rows[i]`` of the cached batch."""
+        """Velocity for action rows whose scene is ``rows[i]`` of the cached batch; ``rows``
+        None when ``state`` already has one row per action row (see PrefixState.select, which
+        samplers call once rather than at every Euler step)."""
+        if rows is not None:
+            state = state.select(rows)
         actions = self.action_tokens(x_t, t, bias)
         n = actions.shape[1]
-        visible = state.action_visible[rows]
         mask = torch.cat(
             [
-                visible[:, None, :].expand(-1, n, -1),
-                torch.ones(rows.shape[0], n, n, dtype=torch.bool, device=x_t.device),
+                state.action_visible[:, None, :].expand(-1, n, -1),
+                torch.ones(x_t.shape[0], n, n, dtype=torch.bool, device=x_t.device),
             ],
             dim=2,
         )
-        hidden, _ = self.backbone(actions, mask, state.cache.select_rows(rows))
+        hidden, _ = self.backbone(actions, mask, state.cache)
         return self.velocity_out(hidden[:, 1:])
 
     # ----------------------------------------------------------------------------------------

@@ -110,22 +110,21 @@ def sample_actions(
     distilled: bool = False,
 ) -> torch.Tensor:
     """Normalised trajectories x0 (B, T, D) for intents ``intent`` (B,) from ``noise``."""
-    batch = intent.shape[0]
-    scenes = torch.arange(batch, device=intent.device)
+    scenes = torch.arange(intent.shape[0], device=intent.device)
     if distilled:
         bias = model.intent_bias(intent, distilled=True)
 
         def velocity(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            return model.cached_velocity(state, scenes, x, t, bias)
+            return model.cached_velocity(state, None, x, t, bias)
 
         return euler_sample(velocity, noise, steps)
 
     uncond = torch.full_like(intent, model.config.uncond_index)
-    rows = torch.cat([scenes, scenes])
+    both_rows = state.select(torch.cat([scenes, scenes]))
     bias = model.intent_bias(torch.cat([intent, uncond]))
 
     def guided(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        both = model.cached_velocity(state, rows, torch.cat([x, x]), torch.cat([t, t]), bias)
+        both = model.cached_velocity(both_rows, None, torch.cat([x, x]), torch.cat([t, t]), bias)
         cond, unc = both.chunk(2)
         return guided_velocity(cond, unc, guidance_scale)
 
@@ -153,11 +152,12 @@ def sample_sweep(
     intents = torch.arange(k, device=device).repeat(batch)
     scenes = torch.arange(batch, device=device).repeat_interleave(k)
     x = noise.repeat_interleave(k, dim=0)
+    per_intent = state.select(scenes)
     if distilled:
         bias = model.intent_bias(intents, distilled=True)
 
         def velocity(xs: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            return model.cached_velocity(state, scenes, xs, t, bias)
+            return model.cached_velocity(per_intent, None, xs, t, bias)
 
         return euler_sample(velocity, x, steps).view(batch, k, *noise.shape[1:])
 
@@ -165,13 +165,14 @@ def sample_sweep(
     cond_bias = model.intent_bias(intents)
     uncond_bias = model.intent_bias(uncond)
     dt = -1.0 / steps
+    first = state.select(torch.cat([scenes, torch.arange(batch, device=device)]))
+    later = state.select(torch.cat([scenes, scenes]))
     for step in range(steps):
         t = torch.full((x.shape[0],), 1.0 - step / steps, device=device)
         if step == 0:
-            scene_rows = torch.arange(batch, device=device)
             both = model.cached_velocity(
-                state,
-                torch.cat([scenes, scene_rows]),
+                first,
+                None,
                 torch.cat([x, noise]),
                 torch.cat([t, t[:batch]]),
                 torch.cat([cond_bias, uncond_bias[:batch]]),
@@ -179,8 +180,8 @@ def sample_sweep(
             cond, unc = both[: batch * k], both[batch * k :].repeat_interleave(k, dim=0)
         else:
             both = model.cached_velocity(
-                state,
-                torch.cat([scenes, scenes]),
+                later,
+                None,
                 torch.cat([x, x]),
                 torch.cat([t, t]),
                 torch.cat([cond_bias, uncond_bias]),

@@ -327,3 +327,43 @@ def test_data_parallel_training_with_two_processes(logs: Path, tmp_path: Path) -
     checkpoint = load_checkpoint(Path(summary["checkpoint"]))
     assert checkpoint.stats["world_size"] == 2
     assert np.isfinite(checkpoint.stats["epochs"][0]["train"]["loss"])
+
+
+def plan_trajectories(path: Path, run: str) -> dict[str, np.ndarray]:
+    from silog.schema_decoder import SchemaDecoder
+
+    decoder = SchemaDecoder()
+    found = {}
+    for schema, _, message in iter_raw_messages(path, topics=[topics.plan_trajectory_topic(run)]):
+        plan = decoder.decode(schema.name, schema.data.decode(), message.data)
+        found[plan.frame_name] = np.stack([plan.trajectory.pos_x, plan.trajectory.pos_y], axis=1)
+    return found
+
+
+def test_live_planning_in_a_replay_matches_offline_planning(
+    logs: Path, teacher: Path, tmp_path: Path
+) -> None:
+    from tests.test_replay import replay_command, start_recorder
+
+    log = sorted(logs.glob("*.mcap"))[1]
+    run_silog("plan", str(log), "--checkpoint", str(teacher), "--run", "live", "--out",
+              str(tmp_path / "offline"), "--cache-dir", str(tmp_path / "cache"))
+    port = free_port()
+    recorded = tmp_path / "recorded.mcap"
+    recorder = start_recorder("silog/plan", recorded, port, "--idle", "3")
+    played = subprocess.run(
+        [*replay_command(log, "silog/plan", port, "--rate", "20", "--json"),
+         "--plan", "--checkpoint", str(teacher), "--exclude", "^/camera/"],
+        capture_output=True, text=True, timeout=180,
+    )
+    assert played.returncode == 0, played.stderr[-3000:]
+    assert json.loads(played.stdout)["plan"]["clips"] == 8
+    assert recorder.wait(timeout=60) == 0, recorder.stderr.read()
+    live = plan_trajectories(recorded, "live")
+    offline = plan_trajectories(tmp_path / "offline" / log.name, "live")
+    assert len(live) == 8 and live.keys() == offline.keys()
+    for name, trajectory in offline.items():  # same clips, memory, noise: the same plans
+        np.testing.assert_allclose(live[name], trajectory, atol=1e-5)
+    recorded_topics = {c.topic for _, c, _ in iter_raw_messages(recorded)}
+    assert not any(t.startswith("/camera/") for t in recorded_topics)  # --exclude still holds
+    assert topics.plan_reasoning_topic("live") in recorded_topics

@@ -66,6 +66,16 @@ from silog.cli.common import (
     default=0.0,
     help="Seconds to wait for a subscriber on every topic before playing.",
 )
+@click.option("--plan", is_flag=True, help="Run the planner live on every 2 Hz clip.")
+@click.option(
+    "--checkpoint",
+    type=click.Path(exists=True, path_type=Path),
+    help="Planner checkpoint for --plan.",
+)
+@click.option("--run", "run_name", default="live", show_default=True, help="Plan run name.")
+@click.option("--distilled", is_flag=True, help="Plan with the distilled one-pass embedder.")
+@click.option("--intent", "forced_intent", help="Force this intent for every clip.")
+@click.option("--device", help="torch device for --plan (default: cuda when present).")
 @zenoh_options
 @click.option("--json", "as_json", is_flag=True, help="Print the timing report as JSON.")
 def replay(
@@ -87,6 +97,12 @@ def replay(
     listen: tuple[str, ...],
     connect: tuple[str, ...],
     allow_network: bool,
+    plan: bool,
+    checkpoint: Path | None,
+    run_name: str,
+    distilled: bool,
+    forced_intent: str | None,
+    device: str | None,
     as_json: bool,
 ) -> None:
     """Replay logs in log-time order on a monotonic schedule, optionally onto Zenoh, and
@@ -111,9 +127,12 @@ def replay(
         fail(f"bad topic regex: {exc}", EXIT_USAGE)
     except (WindowFileError, LogError) as exc:
         fail(str(exc))
+    if plan != (checkpoint is not None):
+        fail("--plan and --checkpoint go together", EXIT_USAGE)
     clock = ReplayClock(rate, paused=paused)
+    read_filter = _with_clip_topics(topic_filter) if plan else topic_filter
     options = ReplayOptions(
-        rate=rate, loop=loop, start_s=start_s, end_s=end_s, topics=topic_filter, windows=windows
+        rate=rate, loop=loop, start_s=start_s, end_s=end_s, topics=read_filter, windows=windows
     )
     sink: Any = _NullSink()
     session = None
@@ -142,6 +161,12 @@ def replay(
         err.print(f"publishing on {prefix}/** (control: {prefix}/@control)")
         if wait_subscribers and not sink.wait_for_subscribers(wait_subscribers):
             err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
+    planning = None
+    transport = sink
+    if checkpoint is not None:
+        planning = sink = _planning_sink(
+            sink, checkpoint, run_name, distilled, forced_intent, device, list(logs), topic_filter
+        )
     stop = stop_on_signals()
     total = max(last_ns - first_ns, 1)
     with progress_bar() as bar:
@@ -174,9 +199,11 @@ def replay(
             # An open session with callback queryables would keep the process from exiting.
             if session is not None:
                 time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
-                sink.close()
+                transport.close()
                 session.close()
     summary_json = report.to_json()
+    if planning is not None:
+        summary_json["plan"] = _plan_summary(planning, run_name)
     if as_json:
         click.echo(json.dumps(summary_json, indent=2))
     else:
@@ -187,13 +214,82 @@ def replay(
             f"max {summary_json['lag_max_ms']} ms; drops {summary_json['drops']}, "
             f"blocked puts {summary_json['blocked_puts']}"
         )
+        if planning is not None:
+            plan_json = summary_json["plan"]
+            err.print(
+                f"planned {plan_json['clips']} clips as run {run_name!r}: CoT "
+                f"{plan_json['cot_ms_mean']} ms, action head {plan_json['action_ms_mean']} ms "
+                f"per clip; intent parse failures {plan_json['parse_failures']}"
+            )
 
 
 LINGER_S = 0.5
 
 
+def _with_clip_topics(topic_filter: Any) -> Any:
+    """The read filter of a planning replay: the user's topics plus what a clip is made of."""
+    from dataclasses import replace
+
+    from planner.dataset import CLIP_TOPICS
+
+    return replace(topic_filter, always=frozenset(CLIP_TOPICS))
+
+
+def _planning_sink(
+    sink: Any,
+    checkpoint: Path,
+    run_name: str,
+    distilled: bool,
+    forced_intent: str | None,
+    device: str | None,
+    logs: list[Path],
+    topic_filter: Any,
+) -> Any:
+    from planner.checkpoint import CheckpointError, load_checkpoint
+    from planner.config import default_device, to_json
+    from planner.inference import PlanSettings, StreamingPlanner
+    from planner.live import PlanningSink
+    from planner.plan_log import PlanLogError, PlanRunInfo
+
+    device = device or default_device()
+    try:
+        loaded = load_checkpoint(checkpoint, device)
+        settings = PlanSettings.from_checkpoint(
+            loaded, distilled=distilled, forced_intent=forced_intent
+        )
+        StreamingPlanner(loaded, settings, device)  # validates the settings once, up front
+        info = PlanRunInfo(
+            run=run_name,
+            checkpoint_hash=loaded.sha256,
+            checkpoint_path=str(loaded.path),
+            config={"model": to_json(loaded.model.config), "preset": loaded.preset, "live": True},
+            guidance_scale=settings.guidance_scale,
+            distilled=distilled,
+            forced_intent=forced_intent,
+        )
+    except (CheckpointError, PlanLogError, ValueError) as exc:
+        fail(str(exc), EXIT_USAGE if isinstance(exc, PlanLogError) else 1)
+    err.print(f"planning live as run {run_name!r} with {loaded.path} ({loaded.sha256[:12]})")
+    return PlanningSink(
+        sink, lambda: StreamingPlanner(loaded, settings, device), info, logs, topic_filter
+    )
+
+
+def _plan_summary(planning: Any, run_name: str) -> dict[str, Any]:
+    plans = planning.plans
+    count = max(len(plans), 1)
+    return {
+        "run": run_name,
+        "clips": len(plans),
+        "parse_failures": sum(not p.parse_ok for p in plans),
+        "cot_ms_mean": round(sum(p.cot_latency_ms for p in plans) / count, 2),
+        "action_ms_mean": round(sum(p.action_latency_ms for p in plans) / count, 2),
+    }
+
+
 class _NullSink:
     drops_known = True
+
     def publish(self, item: Any) -> bool:
         return True
 

@@ -25,8 +25,11 @@ from silog.log_reader import LogError, read_summary
 class TopicFilter:
     include: re.Pattern[str] | None = None
     exclude: re.Pattern[str] | None = None
+    always: frozenset[str] = frozenset()  # read whatever the patterns say (the live planner's)
 
     def __call__(self, topic: str) -> bool:
+        if topic in self.always:
+            return True
         if self.include is not None and not self.include.search(topic):
             return False
         return not (self.exclude is not None and self.exclude.search(topic))
