@@ -10,6 +10,7 @@ run resumes from the last finished epoch and, because every epoch's randomness i
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -116,6 +117,13 @@ class Distributed:
             dist.all_reduce(values)
             values /= self.world
         return values
+
+
+def mixed_precision(device: torch.device) -> contextlib.AbstractContextManager[object]:
+    """bf16 autocast on GPUs; CPUs train in float32 (bf16 matmuls are slow there)."""
+    if device.type == "cuda":
+        return torch.autocast("cuda", dtype=torch.bfloat16)
+    return contextlib.nullcontext()
 
 
 def train_tokenizer(clips: ClipArrays) -> WordTokenizer:
@@ -462,9 +470,10 @@ def train(
         for step, batch in enumerate(batches):
             step_started = time.perf_counter()
             mode = builder.mode(rng)
-            losses = run_windows(
-                model, builder, batch, mode, rng, device, dropout=True, generator=generator
-            )
+            with mixed_precision(device):
+                losses = run_windows(
+                    model, builder, batch, mode, rng, device, dropout=True, generator=generator
+                )
             loss = (
                 losses["ar"]
                 + train_config.fm_weight * losses["fm"]

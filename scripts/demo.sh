@@ -42,7 +42,19 @@ silog replay "$first" --publish zenoh --key-prefix silog/demo --connect "tcp/127
 wait "$recorder"
 silog info "$out/recorded.mcap"
 
+echo "== 8. train a tiny SI planner on the relabelled logs, distil it, and plan a log with both"
+silog train "$out/logs-gt" --out "$out/planner" --preset tiny --epochs 3 --cache-dir "$out/cache"
+silog distill --teacher "$out/planner" --out "$out/planner-distilled" --epochs 1 \
+    --cache-dir "$out/cache"
+first_gt="$out/logs-gt/$(basename "$first")"
+silog plan "$first_gt" --checkpoint "$out/planner" --run teacher --intent-sweep \
+    --out "$out/planned" --cache-dir "$out/cache"
+silog plan "$out/planned/$(basename "$first")" --checkpoint "$out/planner-distilled" \
+    --run student --distilled --out "$out/planned2" --cache-dir "$out/cache"
+silog info "$out/planned2/$(basename "$first")" | grep -E "^/plan/|^topic"
+
 echo
 echo "Logs are in $out/logs/ (rules labels) and $out/logs-gt/ (ground truth), cuts in $out/cuts/."
 echo "Open one in Foxglove or Lichtblick (Image panel: /camera/front/image;"
 echo "3D panel: frames odom/base_link, /ego/future_path, /ego/marker)."
+echo "Planned logs (runs 'teacher' and 'student' on /plan/<run>/...) are in $out/planned2/."

@@ -346,15 +346,33 @@ def test_live_planning_in_a_replay_matches_offline_planning(
     from tests.test_replay import replay_command, start_recorder
 
     log = sorted(logs.glob("*.mcap"))[1]
-    run_silog("plan", str(log), "--checkpoint", str(teacher), "--run", "live", "--out",
-              str(tmp_path / "offline"), "--cache-dir", str(tmp_path / "cache"))
+    run_silog(
+        "plan",
+        str(log),
+        "--checkpoint",
+        str(teacher),
+        "--run",
+        "live",
+        "--out",
+        str(tmp_path / "offline"),
+        "--cache-dir",
+        str(tmp_path / "cache"),
+    )
     port = free_port()
     recorded = tmp_path / "recorded.mcap"
     recorder = start_recorder("silog/plan", recorded, port, "--idle", "3")
     played = subprocess.run(
-        [*replay_command(log, "silog/plan", port, "--rate", "20", "--json"),
-         "--plan", "--checkpoint", str(teacher), "--exclude", "^/camera/"],
-        capture_output=True, text=True, timeout=180,
+        [
+            *replay_command(log, "silog/plan", port, "--rate", "20", "--json"),
+            "--plan",
+            "--checkpoint",
+            str(teacher),
+            "--exclude",
+            "^/camera/",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
     )
     assert played.returncode == 0, played.stderr[-3000:]
     assert json.loads(played.stdout)["plan"]["clips"] == 8
@@ -367,3 +385,47 @@ def test_live_planning_in_a_replay_matches_offline_planning(
     recorded_topics = {c.topic for _, c, _ in iter_raw_messages(recorded)}
     assert not any(t.startswith("/camera/") for t in recorded_topics)  # --exclude still holds
     assert topics.plan_reasoning_topic("live") in recorded_topics
+
+
+def test_train_on_an_index_query(logs: Path, clips: ClipArrays, tmp_path: Path) -> None:
+    run_silog("index", "build", str(logs), "--index", str(tmp_path / "idx"))
+    expression = "clip_index < 4"
+    result = run_silog(
+        "train",
+        "--logs",
+        str(logs),
+        "--query",
+        expression,
+        "--index",
+        str(tmp_path / "idx"),
+        "--out",
+        str(tmp_path / "q"),
+        "--preset",
+        "tiny",
+        "--epochs",
+        "1",
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        "--json",
+    )
+    summary = json.loads(result.stdout)
+    assert summary["train_clips"] + summary["val_clips"] == int((clips.clip_index < 4).sum())
+    bad = run_silog(
+        "train",
+        "--logs",
+        str(logs),
+        "--query",
+        "no_such_column = 1",
+        "--index",
+        str(tmp_path / "idx"),
+        "--out",
+        str(tmp_path / "q2"),
+        "--preset",
+        "tiny",
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        check=False,
+    )
+    assert bad.returncode == 2 and "--query" in bad.stderr
+    for command in ("train", "distill", "plan"):
+        assert run_silog(command, "--help").returncode == 0
