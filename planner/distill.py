@@ -201,7 +201,7 @@ def distill(
             loss.backward()
             optimizer.step()
             scheduler.step()
-            total += float(loss)
+            total += float(loss.detach())
             if on_step is not None:
                 on_step(epoch + 1, step + 1, steps_per_epoch, float(loss))
         reports.append(

@@ -160,7 +160,7 @@ def build_database(
             con = duckdb.connect(str(tmp))
             incremental = False
         for table, schema in TABLES.items():
-            if incremental:
+            if incremental and table != "predictions":
                 keys = sorted((changed or set()) | (removed or set()))
                 if keys:
                     con.execute(f"DELETE FROM {table} WHERE log_key IN ?", [keys])
@@ -170,6 +170,9 @@ def build_database(
                     con.execute(
                         f"INSERT INTO {table} BY NAME SELECT * FROM {_parquet_scan(fragments)}"
                     )
+                continue
+            if table == "predictions":
+                _load_predictions(con, index_dir)
                 continue
             fragments = sorted((index_dir / table).glob("*.parquet"))
             if fragments:
@@ -183,6 +186,35 @@ def build_database(
         con.close()
     os.replace(tmp, target)
     return int(clips[0]) if clips else 0
+
+
+def _load_predictions(con: duckdb.DuckDBPyConnection, index_dir: Path) -> None:
+    """Predictions are one fragment per run (``silog eval --index``), small, reloaded whole."""
+    con.execute("DROP TABLE IF EXISTS predictions")
+    fragments = sorted((index_dir / "predictions").glob("*.parquet"))
+    if fragments:
+        con.execute(f"CREATE TABLE predictions AS SELECT * FROM {_parquet_scan(fragments)}")
+    else:
+        empty = TABLES["predictions"].empty_table()  # noqa: F841 - read by DuckDB's scan
+        con.execute("CREATE TABLE predictions AS SELECT * FROM empty")
+
+
+def store_predictions(index_dir: Path, run: str, table: object) -> int:
+    """Replace run ``run``'s predictions fragment and reload the database's predictions
+    (atomically: a copy of the database takes its place); returns the run's row count."""
+    target = index_dir / DATABASE
+    if not target.is_file():
+        raise FileNotFoundError(f"no index at {index_dir}; run `silog index build` first")
+    (index_dir / "predictions").mkdir(exist_ok=True)
+    _write_parquet(table, index_dir / "predictions" / f"run-{run}.parquet")
+    tmp = index_dir / f".{DATABASE}.partial"
+    shutil.copyfile(target, tmp)
+    with duckdb.connect(str(tmp)) as con:
+        _load_predictions(con, index_dir)
+        row = con.execute("SELECT count(*) FROM predictions WHERE run = ?", [run]).fetchone()
+        con.execute("CHECKPOINT")
+    os.replace(tmp, target)
+    return int(row[0]) if row else 0
 
 
 def _parquet_scan(fragments: list[Path]) -> str:

@@ -17,6 +17,7 @@ from typing import Any
 import duckdb
 
 from queries.build import DATABASE
+from queries.tables import PREDICTION_COLUMNS
 
 _SAFE_CONFIG = {
     "enable_external_access": "false",
@@ -102,11 +103,18 @@ class IndexQuery:
         limit: int | None = None,
         count: bool = False,
         columns: list[str] | None = None,
+        run: str | None = None,
     ) -> QueryResult:
         """Clips matching a SQL boolean expression over the ``clips`` table (``columns``: only
-        those, which is much faster than all of them when ``cot_text`` is not needed)."""
+        those, which is much faster than all of them when ``cot_text`` is not needed).
+
+        With ``run``, the expression sees each clip joined with that plan run's evaluation
+        (``ade5``, ``rfs``, ``decoded_intent`` ...: the predictions table's columns) and only
+        clips the run evaluated match."""
         if not expression.strip():
             raise QueryError("empty filter expression")
+        if run is not None:
+            return self._filter_run(expression, run, order_by, limit, count, columns)
         known = self.columns()
         if count:
             return self._run(
@@ -136,6 +144,44 @@ class IndexQuery:
                 f"ORDER BY {ordering('picked.')}"
             )
         return self._run(sql, what=f"filter {expression!r}")
+
+    def runs(self) -> list[str]:
+        rows = self._con.execute("SELECT DISTINCT run FROM predictions ORDER BY 1").fetchall()
+        return [r[0] for r in rows]
+
+    def _filter_run(
+        self,
+        expression: str,
+        run: str,
+        order_by: list[str] | None,
+        limit: int | None,
+        count: bool,
+        columns: list[str] | None,
+    ) -> QueryResult:
+        if run not in self.runs():
+            known_runs = ", ".join(self.runs()) or "none (run silog eval --index first)"
+            raise QueryError(f"no evaluated run {run!r} in the index; runs: {known_runs}")
+        extra = [c for c in PREDICTION_COLUMNS if c not in self.columns()]
+        joined = (
+            "WITH clips AS (SELECT c.*, "
+            + ", ".join(f"p.{c}" for c in extra)
+            + " FROM main.clips c JOIN main.predictions p ON p.frame_name = c.frame_name"
+            + f" WHERE p.run = '{run.replace(chr(39), chr(39) * 2)}') "
+        )
+        known = self.columns() + extra
+        what = f"filter {expression!r} on run {run!r}"
+        if count:
+            return self._run(
+                f"{joined}SELECT count(*) AS clips FROM clips WHERE ({expression})", what=what
+            )
+        names = ", ".join(_quoted(c, known) for c in columns) if columns else "*"
+        keys = _sort_keys(order_by or ["log", "t_anchor"], known)
+        ordering = ", ".join(f"{name} {direction}" for name, direction in keys)
+        cap = f" LIMIT {int(limit)}" if limit is not None else ""
+        return self._run(
+            f"{joined}SELECT {names} FROM clips WHERE ({expression}) ORDER BY {ordering}{cap}",
+            what=what,
+        )
 
     def select(self, sql: str, *, limit: int | None = None) -> QueryResult:
         """A full SELECT over the documented tables (``clips``, ``logs``, ``predictions``)."""

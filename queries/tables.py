@@ -64,7 +64,8 @@ LOGS = pa.schema(
     ]
 )
 
-# Filled once evaluation exists (`silog eval`); the index already serves the table, empty.
+# One row per evaluated clip and plan run, written by `silog eval --index`; joined onto the
+# clips (by frame name) when `silog query --run NAME` filters.
 PREDICTIONS = pa.schema(
     [
         ("run", pa.string()),
@@ -73,12 +74,28 @@ PREDICTIONS = pa.schema(
         ("log_key", pa.string()),
         ("frame_name", pa.string()),
         ("clip_index", pa.int32()),
-        ("intent", pa.string()),
-        ("ade", pa.float32()),
-        ("fde", pa.float32()),
+        ("planned_intent", pa.string()),
+        ("decoded_intent", pa.string()),
+        ("intent_correct", pa.bool_()),
+        ("parse_ok", pa.bool_()),
+        ("ade3", pa.float32()),
+        ("ade5", pa.float32()),
+        ("fde3", pa.float32()),
+        ("fde5", pa.float32()),
         ("rfs", pa.float32()),
+        ("inside_trust_region", pa.bool_()),
+        ("top_rated_ade5", pa.float32()),
+        ("rfs_best_intent", pa.float32()),
+        ("rfs_decoded_intent", pa.float32()),
+        ("mped5", pa.float32()),
+        ("distilled", pa.bool_()),
+        ("guidance_scale", pa.float32()),
     ]
 )
+# The predictions columns a run-joined clip query adds to the clips' own.
+PREDICTION_COLUMNS = [
+    n for n in PREDICTIONS.names if n not in ("log", "log_key", "frame_name", "clip_index")
+]
 
 TABLES: dict[str, pa.Schema] = {"clips": CLIPS, "logs": LOGS, "predictions": PREDICTIONS}
 

@@ -44,7 +44,7 @@ FRONT = (CameraName.FRONT_LEFT, CameraName.FRONT, CameraName.FRONT_RIGHT)
 @dataclass(frozen=True)
 class Data:
     root: Path
-    val: list[Path]  # two validation sequences, 8 clips each
+    val: list[Path]  # two validation sequences, 9 clips each (8 on the grid, 1 rated frame)
     test: list[Path]  # one test-split sequence (no futures)
     relabelled: list[Path]  # the val logs with the synthetic ground truth imported
     unlabelled: Path  # converted with --annotator none
@@ -111,7 +111,7 @@ def _cache_files(cache: Path) -> dict[Path, tuple[int, int]]:
 def test_shapes_dtypes_and_contents_follow_the_labels(data: Data, val_clips: ClipArrays) -> None:
     c = val_clips
     n = len(c)
-    assert n == 16
+    assert n == 18  # per log 8 clips on the 2 Hz grid plus its off-grid rated frame
     assert isinstance(c.images, np.memmap) and not c.images.flags.writeable
     expected = {
         "images": ((n, 3, *SIZE, 3), np.uint8),
@@ -166,10 +166,10 @@ def test_shapes_dtypes_and_contents_follow_the_labels(data: Data, val_clips: Cli
 def test_clips_follow_the_given_log_order(data: Data, val_clips: ClipArrays) -> None:
     backwards = load_clips(data.val[::-1], data.root / "cache", SIZE)
     assert backwards.log_paths == tuple(data.val[::-1])
-    assert backwards.frame_names == val_clips.frame_names[8:] + val_clips.frame_names[:8]
-    np.testing.assert_array_equal(backwards.images[:8], val_clips.images[8:])
+    assert backwards.frame_names == val_clips.frame_names[9:] + val_clips.frame_names[:9]
+    np.testing.assert_array_equal(backwards.images[:9], val_clips.images[9:])
     for log in range(2):
-        assert list(backwards.clip_index[backwards.log_index == log]) == list(range(8))
+        assert list(backwards.clip_index[backwards.log_index == log]) == list(range(9))
 
 
 def test_images_are_the_downscaled_jpegs_at_the_clip_time(
@@ -222,7 +222,7 @@ def test_a_second_load_maps_the_cache_without_decoding(data: Data, tmp_path: Pat
     np.testing.assert_array_equal(first.past, second.past)
     np.testing.assert_array_equal(first.pose, second.pose)
     single = load_clips(data.val[:1], tmp_path, SIZE)  # one log: its own entry, mapped directly
-    assert isinstance(single.images, np.memmap) and image_cache.jpeg_decodes() - before == 48
+    assert isinstance(single.images, np.memmap) and image_cache.jpeg_decodes() - before == 54
 
 
 def test_a_changed_log_is_read_again(data: Data, tmp_path: Path) -> None:
@@ -257,21 +257,21 @@ def test_interrupted_or_damaged_cache_entries_are_rebuilt(data: Data, tmp_path: 
     # A run killed while writing: a half-written temporary file, no metadata.
     partial = entry.images_path.with_name(f".{entry.images_path.name}.999-dead.tmp")
     partial.write_bytes(entry.images_path.name.encode() * 10)
-    assert load_decodes() == 24
+    assert load_decodes() == 27
     assert load_decodes() == 0
     # Killed between the two renames: images present, metadata missing.
     entry.meta_path.unlink()
-    assert load_decodes() == 24
+    assert load_decodes() == 27
     # A truncated images file under a complete-looking metadata file.
     with open(entry.images_path, "r+b") as stream:
         stream.truncate(entry.images_path.stat().st_size // 2)
-    assert load_decodes() == 24
+    assert load_decodes() == 27
     # Metadata that is not JSON, or whose columns do not fit.
     entry.meta_path.write_text('{"key": ')
-    assert load_decodes() == 24
+    assert load_decodes() == 27
     text = entry.meta_path.read_text().replace('"clip_index": [0, 1,', '"clip_index": [1,')
     entry.meta_path.write_text(text)
-    assert load_decodes() == 24
+    assert load_decodes() == 27
     assert load_decodes() == 0
     assert partial.exists()  # never read, never mistaken for an entry
 
@@ -314,24 +314,24 @@ def test_a_clip_without_one_of_its_front_images_is_refused(data: Data, tmp_path:
 
 def test_test_split_logs_load_without_futures(data: Data) -> None:
     clips = load_clips(data.test, data.root / "cache", SIZE)
-    assert len(clips) == 4
+    assert len(clips) == 5  # frames 0, 5, 10, 15 and the submission frame, 19
     assert not clips.has_future.any() and not clips.future.any()
     assert sequence_windows(clips, 4) == []
     (window,) = sequence_windows(clips, 8, require_future=False)
-    assert list(window) == [0, 1, 2, 3]
+    assert list(window) == [0, 1, 2, 3, 4]
 
 
 def test_sequence_windows_cover_each_clip_once(data: Data) -> None:
     clips = load_clips([*data.val, *data.test], data.root / "cache", SIZE)
     windows = sequence_windows(clips, 3)
-    assert [len(w) for w in windows] == [3, 3, 2, 3, 3, 2]
+    assert [len(w) for w in windows] == [3, 3, 3, 3, 3, 3]
     covered = np.concatenate(windows)
     assert sorted(covered) == list(np.flatnonzero(clips.has_future))
     assert len(set(covered.tolist())) == len(covered)
     for window in windows:
         assert len(set(clips.log_index[window].tolist())) == 1
         assert list(np.diff(clips.clip_index[window])) == [1] * (len(window) - 1)
-    assert [len(w) for w in sequence_windows(clips, 100)] == [8, 8]  # short logs: one each
+    assert [len(w) for w in sequence_windows(clips, 100)] == [9, 9]  # short logs: one each
     overlapping = sequence_windows(clips, 4, stride=2)
     assert [list(clips.clip_index[w]) for w in overlapping[:3]] == [
         [0, 1, 2, 3],

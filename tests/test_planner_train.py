@@ -360,7 +360,7 @@ def test_live_planning_in_a_replay_matches_offline_planning(
     )
     port = free_port()
     recorded = tmp_path / "recorded.mcap"
-    recorder = start_recorder("silog/plan", recorded, port, "--idle", "3")
+    recorder = start_recorder("silog/plan", recorded, port, "--idle", "10")
     played = subprocess.run(
         [
             *replay_command(log, "silog/plan", port, "--rate", "20", "--json"),

@@ -9,7 +9,7 @@ so frames written by :func:`encode_frame` look like the released shards.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from functools import cache
 
 import numpy as np
@@ -29,6 +29,7 @@ PACKAGE = "waymo.open_dataset"
 _F = descriptor_pb2.FieldDescriptorProto
 # (number, name, type, label, type_name, packed)
 FieldRow = tuple[int, str, int, int, str, bool]
+EnumRow = tuple[str, int]  # (value name, number)
 OPT, REP = _F.LABEL_OPTIONAL, _F.LABEL_REPEATED
 
 FIELD_TABLES: dict[str, list[FieldRow]] = {
@@ -82,14 +83,25 @@ class FrameDecodeError(ValueError):
 
 
 def build_message_classes(
-    tables: dict[str, list[FieldRow]] = FIELD_TABLES, *, file_name: str = "silog_wod_subset.proto"
+    tables: dict[str, list[FieldRow]] = FIELD_TABLES,
+    *,
+    file_name: str = "silog_wod_subset.proto",
+    enums: Mapping[str, Mapping[str, Sequence[EnumRow]]] | None = None,
 ) -> dict[str, type[message.Message]]:
-    """Message classes for ``tables``, in a private descriptor pool."""
+    """Message classes for ``tables``, in a private descriptor pool.
+
+    ``enums`` declares enums nested in a message (message name -> enum name -> values); a field
+    of type ``TYPE_ENUM`` names one as ``"<message>.<enum>"``.
+    """
     file_proto = descriptor_pb2.FileDescriptorProto(
         name=file_name, package=PACKAGE, syntax="proto2"
     )
     for message_name, rows in tables.items():
         message_proto = file_proto.message_type.add(name=message_name)
+        for enum_name, values in (enums or {}).get(message_name, {}).items():
+            enum_proto = message_proto.enum_type.add(name=enum_name)
+            for value_name, number in values:
+                enum_proto.value.add(name=value_name, number=number)
         for number, name, field_type, label, type_name, packed in rows:
             field_proto = message_proto.field.add(
                 name=name, number=number, type=field_type, label=label

@@ -26,6 +26,7 @@ from converters.wod.tfrecord import TFRecordError, read_payload
 from converters.wod.to_mcap import SequenceLogBuilder
 from silog import __version__
 from silog.annotate.choice import AnnotatorChoice
+from silog.annotate.clips import extra_anchors
 from silog.annotate.label import Annotator
 from silog.log_reader import is_complete_mcap
 from silog.log_writer import LogWriter
@@ -243,7 +244,13 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
     streams: dict[int, Any] = {}
     try:
         with LogWriter(target, compression=job.options.compression) as log:
-            builder = SequenceLogBuilder(log, job.options.cameras, report, job.annotator)
+            builder = SequenceLogBuilder(
+                log,
+                job.options.cameras,
+                report,
+                job.annotator,
+                extra_anchors(job.metadata["wod"]),
+            )
             for record in job.records:
                 shard = job.shards[record.shard]
                 stream = streams.get(record.shard)

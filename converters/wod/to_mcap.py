@@ -8,7 +8,7 @@ name; extrinsics go on /tf_static in the ROS optical-frame convention.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Sequence, Set
 
 import numpy as np
 
@@ -59,8 +59,12 @@ class SequenceLogBuilder:
         cameras: Sequence[CameraName],
         report: Callable[[InputIssue], None],
         annotator: Annotator | None = None,
+        extra_anchors: Set[int] = frozenset(),
     ) -> None:
+        """``extra_anchors``: frame indices that anchor a clip off the 2 Hz grid (the
+        submission frame, see :func:`silog.annotate.clips.extra_anchors`)."""
         self.log = log
+        self.extra_anchors = frozenset(extra_anchors)
         self.labels = ClipLabelWriter(log, annotator) if annotator is not None else None
         # Serialized once, re-stamped per frame (silog.stamped_cdr): the hot path of a split.
         self._image_templates: dict[str, TrailingBytesTemplate] = {}
@@ -83,7 +87,9 @@ class SequenceLogBuilder:
         self.last_index = index
         self._write_cameras(frame, t, source, offset)
         self._write_ego(frame, t)
-        if self.labels is not None and is_clip_anchor(index):
+        # A rated frame is a clip too, so a plan exists where the Rater Feedback Score is taken.
+        anchored = is_clip_anchor(index, self.extra_anchors) or bool(frame.rated_trajectories)
+        if self.labels is not None and anchored:
             self._add_clip(frame, t)
         self.frames += 1
 

@@ -1,13 +1,16 @@
 """Stage 1: 2 Hz streaming clips from the 10 Hz frames.
 
 A clip is anchored on every frame whose index is a multiple of 5 (0.5 s at 10 Hz), so clip
-times do not depend on which frame a sequence happens to start at. Each clip carries its
-anchor frame's 16-step past and 20-point future, its index within the sequence and a link to the
-clip before it: the order the planner's streaming memory runs in.
+times do not depend on which frame a sequence happens to start at. A log may name extra anchors:
+the test split's submission frame, the one frame per sequence the challenge scores, is rarely on
+that grid and must be a clip for the planner to plan it. Each clip carries its anchor frame's
+16-step past and 20-point future, its index within the sequence and a link to the clip before
+it: the order the planner's streaming memory runs in.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Set
 from dataclasses import dataclass, field
 
 from silog.trajectory import TrajectoryStates
@@ -16,8 +19,23 @@ CLIP_PERIOD_FRAMES = 5  # 10 Hz -> 2 Hz
 FRONT_CAMERAS = ("front_left", "front", "front_right")  # left to right, as stitched
 
 
-def is_clip_anchor(frame_index: int) -> bool:
-    return frame_index % CLIP_PERIOD_FRAMES == 0
+def is_clip_anchor(frame_index: int, extra_anchors: Set[int] = frozenset()) -> bool:
+    return frame_index % CLIP_PERIOD_FRAMES == 0 or frame_index in extra_anchors
+
+
+def extra_anchors(wod_metadata: Mapping[str, str]) -> frozenset[int]:
+    """The frame indices a log's ``wod`` metadata record makes clips besides the 2 Hz grid: its
+    ``submission_frame_index``. Raises ValueError when the value is not a frame index."""
+    value = wod_metadata.get("submission_frame_index")
+    if value is None or value == "":
+        return frozenset()
+    try:
+        index = int(value)
+    except ValueError:
+        index = -1
+    if index < 0:
+        raise ValueError(f"submission_frame_index {value!r} is not a frame index")
+    return frozenset({index})
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 
 Every message but ``/label/clip`` is copied with its bytes, times, sequence number and schema
 unchanged; labels are recomputed from ``/ego/state``, ``/ego/future``, ``/wod/route`` and the
-front cameras at each 2 Hz anchor. Originals are never opened for writing.
+front cameras at each 2 Hz anchor and at the submission frame the log's ``wod`` metadata names.
+Originals are never opened for writing.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from mcap.records import Channel, Message, Schema
 
 from converters.wod.frame import split_frame_name
 from silog import topics
-from silog.annotate.clips import FRONT_CAMERAS, is_clip_anchor
+from silog.annotate.clips import FRONT_CAMERAS, extra_anchors, is_clip_anchor
 from silog.annotate.label import Annotator
 from silog.annotate.writer import ClipLabelWriter
 from silog.log_reader import iter_raw_messages, read_summary
@@ -39,6 +40,10 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
     if target.resolve() == source.resolve():
         raise ValueError(f"{source}: the output would overwrite the original; choose another --out")
     summary = read_summary(source)
+    try:
+        anchors = extra_anchors(summary.metadata.get("wod", {}))
+    except ValueError as exc:
+        raise ValueError(f"{source}: wod metadata: {exc}") from exc
     decoder = SchemaDecoder()
     copied = 0
     with LogWriter(target) as log:
@@ -50,7 +55,7 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
             for schema, channel, message in group:
                 log.copy_message(schema, channel, message)
                 copied += 1
-            _add_clip(group, decoder, labels)
+            _add_clip(group, decoder, labels, anchors)
             group.clear()
 
         for schema, channel, message in iter_raw_messages(source):
@@ -73,6 +78,7 @@ def _add_clip(
     group: list[tuple[Schema | None, Channel, Message]],
     decoder: SchemaDecoder,
     labels: ClipLabelWriter,
+    anchors: frozenset[int],
 ) -> None:
     decoded: dict[str, Any] = {}
     front: dict[str, bytes] = {}
@@ -85,7 +91,8 @@ def _add_clip(
             image = decoder.decode(schema.name, schema.data.decode(), message.data)
             front[_FRONT_IMAGE_TOPICS[channel.topic]] = bytes(image.data)
     state = decoded.get(topics.EGO_STATE)
-    if state is None or not is_clip_anchor(state.frame_index):
+    rated = any(channel.topic == topics.WOD_RATED for _, channel, _ in group)
+    if state is None or not (is_clip_anchor(state.frame_index, anchors) or rated):
         return
     future = decoded.get(topics.EGO_FUTURE)
     route = decoded.get(topics.WOD_ROUTE)

@@ -1,4 +1,4 @@
-"""`silog index build`, `silog query`, `silog export`."""
+"""`silog index build`, `silog query` (`silog export` is in silog/cli/export.py)."""
 
 from __future__ import annotations
 
@@ -33,7 +33,14 @@ _INDEX_OPTION = click.option(
     help="Index directory (or $SILOG_INDEX).",
 )
 
-TABLE_ROWS = 100  # the table view's default; json and csv give every row
+TABLE_ROWS = 100
+
+# Added to the table view when a query joins a plan run (--run).
+RUN_TABLE_COLUMNS = [
+    "decoded_intent",
+    "ade5",
+    "rfs",
+]  # the table view's default; json and csv give every row
 
 WINDOW_QUERY_COLUMNS = [
     "log",
@@ -119,6 +126,12 @@ def index_build(sources: tuple[Path, ...], index_dir: Path, as_json: bool) -> No
 )
 @click.option("--count", is_flag=True, help="Only count the matching clips.")
 @click.option(
+    "--run",
+    "run_name",
+    help="Join this evaluated plan run (silog eval --index): its columns (ade5, rfs, "
+    "decoded_intent, ...) become usable in EXPRESSION.",
+)
+@click.option(
     "--windows-out",
     type=click.Path(dir_okay=False, path_type=Path),
     help="Write the clip windows (log, t_start, t_end) as JSONL for export/replay.",
@@ -133,6 +146,7 @@ def query(
     order_by: str | None,
     output_format: str,
     count: bool,
+    run_name: str | None,
     windows_out: Path | None,
 ) -> None:
     """Find clips: EXPRESSION is a SQL condition over the clips table, e.g.
@@ -151,6 +165,11 @@ def query(
         fail("give exactly one of EXPRESSION, --sql or --preset", EXIT_USAGE)
     if preset and preset not in presets:
         fail(f"no preset {preset!r}; see --list-presets", EXIT_USAGE)
+    if run_name and sql:
+        fail(
+            "--run joins a run onto clip filters; with --sql join the predictions table yourself",
+            EXIT_USAGE,
+        )
     try:
         with IndexQuery(index_dir) as engine:
             shown = None  # rows matched, when the table shows only the first TABLE_ROWS
@@ -161,21 +180,29 @@ def query(
                 text = presets[preset].expression if preset else str(expression)
                 orders = [o.strip() for o in order_by.split(",")] if order_by else None
                 if count:
-                    result, windows = engine.filter(text, count=True), None
+                    result, windows = engine.filter(text, count=True, run=run_name), None
                 else:
                     table_view = output_format == "table"
+                    table_columns = list(CLIP_TABLE_COLUMNS)
+                    if run_name:
+                        table_columns += RUN_TABLE_COLUMNS
                     result = engine.filter(
                         text,
                         order_by=orders,
                         limit=limit if limit is not None or not table_view else TABLE_ROWS + 1,
-                        columns=list(CLIP_TABLE_COLUMNS) if table_view else None,
+                        columns=table_columns if table_view else None,
+                        run=run_name,
                     )
                     if table_view and limit is None and len(result.rows) > TABLE_ROWS:
-                        shown = engine.filter(text, count=True).rows[0][0]
+                        shown = engine.filter(text, count=True, run=run_name).rows[0][0]
                         result = QueryResult(result.columns, result.rows[:TABLE_ROWS])
                     windows = (
                         engine.filter(
-                            text, order_by=orders, limit=limit, columns=WINDOW_QUERY_COLUMNS
+                            text,
+                            order_by=orders,
+                            limit=limit,
+                            columns=WINDOW_QUERY_COLUMNS,
+                            run=run_name,
                         ).windows()
                         if windows_out
                         else None
@@ -205,9 +232,8 @@ def _print_result(result: Any, output_format: str, *, clip_view: bool) -> None:
         writer.writerow(result.columns)
         writer.writerows(result.rows)
     else:
-        columns = (
-            [c for c in CLIP_TABLE_COLUMNS if c in result.columns] if clip_view else result.columns
-        )
+        shown = [*CLIP_TABLE_COLUMNS, *RUN_TABLE_COLUMNS]
+        columns = [c for c in shown if c in result.columns] if clip_view else result.columns
         table = Table(*columns, box=None, pad_edge=False)
         for record in result.records():
             table.add_row(*(_cell(record[c]) for c in columns))
@@ -217,55 +243,3 @@ def _print_result(result: Any, output_format: str, *, clip_view: bool) -> None:
 
 def _cell(value: Any) -> str:
     return f"{value:.2f}" if isinstance(value, float) else str(value)
-
-
-@main.command()
-@click.option(
-    "--windows",
-    "windows_file",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    required=True,
-    help="JSONL of clip windows (silog query --windows-out).",
-)
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True)
-@click.option(
-    "--pre-roll",
-    type=click.FloatRange(min=0),
-    default=0.0,
-    show_default=True,
-    help="Seconds of extra context before each window.",
-)
-@click.option("--no-merge", is_flag=True, help="One file per window even where windows overlap.")
-@click.option("--json", "as_json", is_flag=True, help="Print the exported files as JSON.")
-def export(
-    windows_file: Path, out_dir: Path, pre_roll: float, no_merge: bool, as_json: bool
-) -> None:
-    """Cut clip windows out of logs into new MCAP files (with the last message before each
-    window on every channel, so static transforms and camera infos are present)."""
-    from silog.export import export_windows
-    from silog.log_reader import LogError
-    from silog.windows import WindowFileError, read_windows
-
-    try:
-        windows = read_windows(windows_file)
-        exported = export_windows(windows, out_dir, pre_roll_s=pre_roll, merge=not no_merge)
-    except (WindowFileError, LogError, ValueError, OSError) as exc:
-        fail(str(exc))
-    if as_json:
-        click.echo(
-            json.dumps(
-                [
-                    {
-                        "path": str(e.path),
-                        "log": e.window.log,
-                        "t_start": e.window.t_start,
-                        "t_end": e.window.t_end,
-                        "messages": e.messages,
-                    }
-                    for e in exported
-                ],
-                indent=2,
-            )
-        )
-    else:
-        err.print(f"{len(windows)} windows -> {len(exported)} files in {out_dir}")

@@ -1,0 +1,253 @@
+"""`silog eval`: metrics of plan runs over logs, stored in the index for queries."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import click
+
+from silog.cli.common import EXIT_USAGE, err, fail, main, out, progress_bar
+
+SHOWN = (
+    ("ade3", "ADE@3s"),
+    ("ade5", "ADE@5s"),
+    ("fde3", "FDE@3s"),
+    ("fde5", "FDE@5s"),
+    ("rfs", "RFS"),
+    ("inside_trust_region", "in TR"),
+    ("intent_correct", "intent acc"),
+)
+
+
+@main.command(name="eval")
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option("--run", "runs", multiple=True, required=True, help="Plan run(s) to evaluate.")
+@click.option("--query", help="Only the clips matching this index filter expression.")
+@click.option(
+    "--windows",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="Only clips inside these windows (silog query --windows-out).",
+)
+@click.option(
+    "--by",
+    multiple=True,
+    type=click.Choice(["intent", "meta_action", "lon_action", "lat_action", "route", "cluster"]),
+    help="Also break the metrics down by this (repeatable).",
+)
+@click.option(
+    "--index",
+    "index_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("silog-index"),
+    show_default=True,
+    envvar="SILOG_INDEX",
+    help="Index for --query and for storing the per-clip results (or $SILOG_INDEX).",
+)
+@click.option(
+    "--store/--no-store",
+    default=True,
+    show_default=True,
+    help="Store per-clip results in the index's predictions table when the index exists.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+def evaluate(
+    logs: tuple[Path, ...],
+    runs: tuple[str, ...],
+    query: str | None,
+    windows: Path | None,
+    by: tuple[str, ...],
+    index_dir: Path,
+    store: bool,
+    as_json: bool,
+) -> None:
+    """Score plan runs (silog plan) against the logged future, the raters and the labels,
+    next to constant-velocity and constant-turn-rate baselines on the same clips.
+
+    Per run: ADE/FDE at 3 s and 5 s, the Rater Feedback Score and trust-region rate on rated
+    frames, the leaderboard's cluster-averaged RFS with its ADE tie-breaker, decoded-intent
+    accuracy, and with intent sweeps their faithfulness (against the labeler's ceiling) and
+    diversity. Results go to the index (silog query "ade5 > 2" --run NAME)."""
+    from silog.cli.planner import log_paths
+    from silog.eval.collect import EvalInputError, collect
+    from silog.eval.evaluate import evaluate_run
+
+    if query is not None and windows is not None:
+        fail("use --query or --windows, not both", EXIT_USAGE)
+    paths = log_paths(logs)
+    with progress_bar() as bar:
+        task = bar.add_task("read logs", total=len(paths), rate="")
+        clips = []
+        try:
+            for path in paths:
+                clips.extend(collect([path], runs))
+                bar.update(task, advance=1, rate=f"{len(clips)} clips")
+        except EvalInputError as exc:
+            fail(str(exc))
+    clips = _select(clips, query, windows, index_dir)
+    reports = {}
+    rows_by_run = {}
+    for run in runs:
+        rows, report = evaluate_run(clips, run, by)
+        reports[run] = report
+        rows_by_run[run] = rows
+    stored = {}
+    if store and (index_dir / "index.duckdb").is_file():
+        from queries.build import store_predictions
+
+        for run, rows in rows_by_run.items():
+            stored[run] = store_predictions(index_dir, run, _prediction_table(run, rows))
+    result = {"clips": len(clips), "runs": reports, "stored_in_index": stored}
+    if as_json:
+        click.echo(json.dumps(result, indent=1))
+        return
+    _print_reports(reports, by)
+    for run, count in stored.items():
+        err.print(
+            f"{count} clips of run {run!r} stored in {index_dir} "
+            f'(silog query "ade5 > 2" --run {run} --index {index_dir})'
+        )
+
+
+def _select(clips: list[Any], query: str | None, windows: Path | None, index_dir: Path) -> list:
+    if query is None and windows is None:
+        return clips
+    if query is not None:
+        from queries.engine import IndexQuery, QueryError
+
+        try:
+            with IndexQuery(index_dir) as engine:
+                result = engine.filter(query, columns=["frame_name"])
+        except QueryError as exc:
+            fail(f"--query: {exc}", EXIT_USAGE)
+        names = {r[0] for r in result.rows}
+        chosen = [c for c in clips if c.frame_name in names]
+    else:
+        from silog.windows import WindowFileError, read_windows
+
+        try:
+            spans = read_windows(windows)  # type: ignore[arg-type]
+        except WindowFileError as exc:
+            fail(str(exc), EXIT_USAGE)
+        chosen = [
+            c
+            for c in clips
+            if any(
+                Path(w.log).resolve() == c.log.resolve() and w.start_ns <= c.time_ns <= w.end_ns
+                for w in spans
+            )
+        ]
+    if not chosen:
+        fail("the selection matches no clip of these logs", EXIT_USAGE)
+    return chosen
+
+
+def _prediction_table(run: str, rows: list[Any]) -> Any:
+    import pyarrow as pa
+
+    from queries.tables import PREDICTIONS
+
+    def value(row: Any, name: str) -> Any:
+        return row.values.get(name)
+
+    def flag(row: Any, name: str) -> bool | None:
+        v = row.values.get(name)
+        return None if v is None else bool(v)
+
+    records = []
+    for row in rows:
+        clip, plan = row.clip, row.clip.plans[run]
+        records.append(
+            {
+                "run": run,
+                "checkpoint": plan.checkpoint_hash,
+                "log": str(clip.log),
+                "log_key": clip.log_key,
+                "frame_name": clip.frame_name,
+                "clip_index": clip.clip_index,
+                "planned_intent": plan.intent,
+                "decoded_intent": plan.decoded_intent,
+                "intent_correct": flag(row, "intent_correct"),
+                "parse_ok": plan.parse_ok,
+                "ade3": value(row, "ade3"),
+                "ade5": value(row, "ade5"),
+                "fde3": value(row, "fde3"),
+                "fde5": value(row, "fde5"),
+                "rfs": value(row, "rfs"),
+                "inside_trust_region": flag(row, "inside_trust_region"),
+                "top_rated_ade5": value(row, "top_rated_ade5"),
+                "rfs_best_intent": value(row, "rfs_best_intent"),
+                "rfs_decoded_intent": value(row, "rfs_decoded_intent"),
+                "mped5": value(row, "mped5"),
+                "distilled": plan.distilled,
+                "guidance_scale": plan.guidance_scale,
+            }
+        )
+    return pa.Table.from_pylist(records, schema=PREDICTIONS)
+
+
+def _cell(value: Any, name: str) -> str:
+    if value is None:
+        return "-"
+    if name in ("inside_trust_region", "intent_correct"):
+        return f"{value:.1%}"
+    return f"{value:.3f}"
+
+
+def _print_reports(reports: dict[str, dict[str, Any]], by: tuple[str, ...]) -> None:
+    from rich.table import Table
+
+    table = Table(title="overall", title_justify="left")
+    table.add_column("")
+    table.add_column("clips", justify="right")
+    for _, label in SHOWN:
+        table.add_column(label, justify="right")
+    first = next(iter(reports.values()))
+    for name, summary in first["baselines"].items():
+        table.add_row(name, str(summary["clips"]), *(_cell(summary.get(k), k) for k, _ in SHOWN))
+    for run, report in reports.items():
+        summary = report["overall"]
+        table.add_row(
+            f"[bold]{run}[/]", str(summary["clips"]), *(_cell(summary.get(k), k) for k, _ in SHOWN)
+        )
+    out.print(table)
+    for run, report in reports.items():
+        board = report["leaderboard"]
+        if board is not None:
+            clusters = ", ".join(f"{k} {v:.2f}" for k, v in board["per_cluster"].items())
+            out.print(
+                f"{run}: leaderboard RFS {board['average_score']:.3f} (cluster mean; frame mean "
+                f"{board['frame_mean']:.3f}), tie-breaker ADE@5s {board['tie_breaker_ade5']:.3f}"
+                f" — {clusters}",
+                highlight=False,
+            )
+        sweep = report["sweep"]
+        if sweep is not None:
+            f = sweep["faithfulness"]
+            ceiling = sweep["labeler_ceiling"]
+            out.print(
+                f"{run}: intent-sweep faithfulness {f['macro']:.1%} macro over "
+                f"{len(f['per_intent'])} intents (lon {f['macro_lon']:.1%}, lat "
+                f"{f['macro_lat']:.1%})"
+                + (f"; labeler ceiling on ground truth {ceiling['macro']:.1%}" if ceiling else "")
+                + (
+                    f"; mode diversity {report['overall']['mped5']:.2f} m; multi-plan RFS best "
+                    f"{report['overall']['rfs_best_intent']:.3f} / decoded "
+                    f"{report['overall']['rfs_decoded_intent']:.3f}"
+                    if report["overall"].get("rfs_best_intent") is not None
+                    else ""
+                ),
+                highlight=False,
+            )
+        for grouping in by:
+            group_table = Table(title=f"{run} by {grouping}", title_justify="left")
+            group_table.add_column(grouping)
+            group_table.add_column("clips", justify="right")
+            for _, label in SHOWN:
+                group_table.add_column(label, justify="right")
+            for name, summary in report["groups"][grouping].items():
+                group_table.add_row(
+                    name, str(summary["clips"]), *(_cell(summary.get(k), k) for k, _ in SHOWN)
+                )
+            out.print(group_table)

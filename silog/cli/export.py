@@ -1,0 +1,276 @@
+"""`silog export`: clip windows cut into new logs, and `silog export wod-submission`.
+
+The group keeps the original invocation, ``silog export --windows FILE --out DIR``, working as
+well as its explicit form ``silog export windows``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import click
+
+from silog.cli.common import EXIT_USAGE, err, fail, main
+
+
+def _windows_options(required: bool) -> Any:
+    """The options of the window export; on the group they cannot be required, or a
+    subcommand would need them too."""
+
+    def decorate(command: Any) -> Any:
+        options = [
+            click.option(
+                "--windows",
+                "windows_file",
+                type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                required=required,
+                help="JSONL of clip windows (silog query --windows-out).",
+            ),
+            click.option(
+                "--out",
+                "out_dir",
+                type=click.Path(file_okay=False, path_type=Path),
+                required=required,
+                help="Directory for the cut logs.",
+            ),
+            click.option(
+                "--pre-roll",
+                type=click.FloatRange(min=0),
+                default=0.0,
+                show_default=True,
+                help="Seconds of extra context before each window.",
+            ),
+            click.option(
+                "--no-merge", is_flag=True, help="One file per window even where windows overlap."
+            ),
+            click.option(
+                "--json", "as_json", is_flag=True, help="Print the exported files as JSON."
+            ),
+        ]
+        for option in reversed(options):
+            command = option(command)
+        return command
+
+    return decorate
+
+
+@main.group(invoke_without_command=True)
+@_windows_options(required=False)
+@click.pass_context
+def export(
+    ctx: click.Context,
+    windows_file: Path | None,
+    out_dir: Path | None,
+    pre_roll: float,
+    no_merge: bool,
+    as_json: bool,
+) -> None:
+    """Cut clip windows out of logs into new MCAP files (with the last message before each
+    window on every channel, so static transforms and camera infos are present):
+    `silog export --windows FILE --out DIR`, the same as `silog export windows`. Or write a
+    WOD-E2E challenge submission: `silog export wod-submission`."""
+    given = windows_file is not None or out_dir is not None or no_merge or as_json or pre_roll
+    if ctx.invoked_subcommand is not None:
+        if given:
+            fail(
+                f"options before '{ctx.invoked_subcommand}' belong to the window export; "
+                f"put them after the subcommand (see silog export {ctx.invoked_subcommand} "
+                "--help)",
+                EXIT_USAGE,
+            )
+        return
+    if windows_file is None or out_dir is None:
+        click.echo(ctx.get_help(), err=True)
+        fail("give --windows FILE and --out DIR, or a subcommand", EXIT_USAGE)
+    assert windows_file is not None and out_dir is not None
+    _export_windows(windows_file, out_dir, pre_roll, no_merge, as_json)
+
+
+@export.command("windows")
+@_windows_options(required=True)
+def export_windows_command(
+    windows_file: Path, out_dir: Path, pre_roll: float, no_merge: bool, as_json: bool
+) -> None:
+    """Cut clip windows out of logs into new MCAP files (what bare `silog export` does)."""
+    _export_windows(windows_file, out_dir, pre_roll, no_merge, as_json)
+
+
+def _export_windows(
+    windows_file: Path, out_dir: Path, pre_roll: float, no_merge: bool, as_json: bool
+) -> None:
+    from silog.export import export_windows
+    from silog.log_reader import LogError
+    from silog.windows import WindowFileError, read_windows
+
+    try:
+        windows = read_windows(windows_file)
+        exported = export_windows(windows, out_dir, pre_roll_s=pre_roll, merge=not no_merge)
+    except (WindowFileError, LogError, ValueError, OSError) as exc:
+        fail(str(exc))
+    if as_json:
+        click.echo(
+            json.dumps(
+                [
+                    {
+                        "path": str(e.path),
+                        "log": e.window.log,
+                        "t_start": e.window.t_start,
+                        "t_end": e.window.t_end,
+                        "messages": e.messages,
+                    }
+                    for e in exported
+                ],
+                indent=2,
+            )
+        )
+    else:
+        err.print(f"{len(windows)} windows -> {len(exported)} files in {out_dir}")
+
+
+@export.command("wod-submission")
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option("--run", required=True, help="The plan run whose /plan/<run>/trajectory to submit.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Directory for the shards and the .tar.gz to upload.",
+)
+@click.option(
+    "--frames",
+    "frames_file",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="test_sequence_frames_for_submission.json (or its _as_list.txt); default: each "
+    "log's submission_frame_name metadata.",
+)
+@click.option("--name", default="mysubmission", show_default=True, help="Shard file name stem.")
+@click.option(
+    "--shards", type=click.IntRange(min=1), default=1, show_default=True, help="Shard count."
+)
+@click.option("--account-name", default="", help="The Waymo Open Dataset account (e-mail).")
+@click.option("--method-name", default="", help="unique_method_name on the leaderboard.")
+@click.option("--authors", multiple=True, help="An author (repeatable).")
+@click.option("--affiliation", default="")
+@click.option("--description", default="")
+@click.option("--method-link", default="", help="A link to a paper or code.")
+@click.option(
+    "--uses-public-model-pretraining/--no-uses-public-model-pretraining",
+    default=None,
+    help="Required: whether the method starts from a public pretrained model.",
+)
+@click.option(
+    "--num-model-parameters", default="", help='Required: the model size, e.g. "1.2M", "200K".'
+)
+@click.option(
+    "--public-model-names", multiple=True, help="A public pretrained model used (repeatable)."
+)
+@click.option(
+    "--allow-missing",
+    is_flag=True,
+    help="Write the submission even when some requested frames have no prediction.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+def wod_submission(
+    logs: tuple[Path, ...],
+    run: str,
+    out_dir: Path,
+    frames_file: Path | None,
+    name: str,
+    shards: int,
+    account_name: str,
+    method_name: str,
+    authors: tuple[str, ...],
+    affiliation: str,
+    description: str,
+    method_link: str,
+    uses_public_model_pretraining: bool | None,
+    num_model_parameters: str,
+    public_model_names: tuple[str, ...],
+    allow_missing: bool,
+    as_json: bool,
+) -> None:
+    """Write a WOD-E2E challenge submission from a plan run in LOGS (files or directories):
+    one prediction per requested frame, the run's trajectory at that frame, in raw
+    E2EDChallengeSubmission shards plus a .tar.gz to upload. Every shard is read back and
+    compared with what was meant. Exit 1 when requested frames have no prediction (unless
+    --allow-missing) or the read-back differs, 2 when required metadata is missing."""
+    from converters.wod.submission import (
+        SubmissionError,
+        SubmissionMetadata,
+        SubmissionMetadataError,
+    )
+    from silog.log_reader import LogError
+    from silog.submission import SubmissionInputError, export_wod_submission
+    from silog.topics import InvalidRunName
+
+    metadata = SubmissionMetadata(
+        account_name=account_name,
+        unique_method_name=method_name,
+        authors=authors,
+        affiliation=affiliation,
+        description=description,
+        method_link=method_link,
+        uses_public_model_pretraining=uses_public_model_pretraining,
+        num_model_parameters=num_model_parameters.strip(),
+        public_model_names=public_model_names,
+    )
+    missing = metadata.missing_required()
+    if missing:
+        flags = {
+            "uses_public_model_pretraining": "--uses-public-model-pretraining or "
+            "--no-uses-public-model-pretraining",
+            "num_model_parameters": "--num-model-parameters",
+        }
+        fail(
+            "a valid submission needs " + " and ".join(flags.get(m, m) for m in missing),
+            EXIT_USAGE,
+        )
+    for field, flag in (
+        (account_name, "--account-name"),
+        (method_name, "--method-name"),
+    ):
+        if not field:
+            err.print(f"[yellow]warning:[/] no {flag}: the leaderboard entry will have none")
+    try:
+        report = export_wod_submission(
+            logs,
+            run,
+            out_dir,
+            metadata,
+            frames_file=frames_file,
+            name=name,
+            shards=shards,
+            allow_missing=allow_missing,
+        )
+    except (SubmissionMetadataError, SubmissionInputError, InvalidRunName) as exc:
+        fail(str(exc), EXIT_USAGE)
+    except (SubmissionError, LogError, OSError) as exc:
+        fail(str(exc))
+    if report.missing:
+        shown = ", ".join(report.missing[:10]) + (" ..." if len(report.missing) > 10 else "")
+        err.print(
+            f"[yellow]warning:[/] {len(report.missing)} of {report.frames_requested} requested "
+            f"frames have no prediction and are left out: {shown}",
+            highlight=False,
+        )
+    if as_json:
+        click.echo(json.dumps(report.to_json(), indent=2))
+    else:
+        written = report.written
+        err.print(
+            f"{written.predictions} predictions of run {run!r} for {report.frames_requested} "
+            f"requested frames ({report.frames_source}) in {len(written.shards)} shard(s) under "
+            f"{out_dir}; upload {written.archive}",
+            highlight=False,
+        )
+        if report.unrequested:
+            err.print(f"{report.unrequested} trajectories at frames not requested: left out")
+    if not report.verified:
+        for problem in report.problems:
+            err.print(f"[bold red]read-back:[/] {problem}", highlight=False)
+        fail("the files read back differ from the predictions meant to be written")
+    if not as_json:
+        err.print("read back: every shard and the archive hold exactly these predictions")

@@ -1,0 +1,163 @@
+"""Metrics of a plan run over clips: per clip, overall, per group, and the leaderboard's
+aggregation, next to constant-velocity and constant-turn-rate baselines on the same clips.
+
+Per clip: ADE/FDE at 3 s and 5 s against the logged future; on rated frames the Rater Feedback
+Score, the trust-region flag and the ADE against the top-rated rater trajectory; the intent the
+CoT decoded against the (trusted) label; with an intent sweep, the multi-plan RFS (the best
+over intents, and the decoded intent's) and whether each swept plan moves as its intent admits.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from silog.annotate.taxonomy import INTENTS
+from silog.eval.baselines import BASELINES
+from silog.eval.collect import EvalClip
+from silog.eval.displacement import ade, fde
+from silog.eval.diversity import pairwise_endpoint_distance
+from silog.eval.faithfulness import faithfulness, labeler_ceiling
+from silog.eval.rfs import frame_rfs, leaderboard_aggregate, top_rated_ade
+
+GROUPINGS: dict[str, Callable[[EvalClip], str]] = {
+    "intent": lambda c: c.intent or "(none)",
+    "meta_action": lambda c: f"{c.lon_action or '-'}/{c.lat_action or '-'}",
+    "lon_action": lambda c: c.lon_action or "-",
+    "lat_action": lambda c: c.lat_action or "-",
+    "route": lambda c: c.route,
+    "cluster": lambda c: c.scenario_cluster or "(none)",
+}
+METRICS = ("ade3", "ade5", "fde3", "fde5", "rfs", "inside_trust_region", "top_rated_ade5")
+
+
+@dataclass
+class ClipMetrics:
+    clip: EvalClip
+    values: dict[str, float | None] = field(default_factory=dict)
+
+
+def _nan_to_none(value: float) -> float | None:
+    return None if value is None or math.isnan(value) else float(value)
+
+
+def trajectory_metrics(clip: EvalClip, trajectory: np.ndarray) -> dict[str, float | None]:
+    values: dict[str, float | None] = dict.fromkeys(METRICS)
+    if clip.future is not None:
+        values["ade3"] = float(ade(trajectory, clip.future, 3.0))
+        values["ade5"] = float(ade(trajectory, clip.future, 5.0))
+        values["fde3"] = float(fde(trajectory, clip.future, 3.0))
+        values["fde5"] = float(fde(trajectory, clip.future, 5.0))
+    if clip.rated and clip.rated_scores is not None:
+        score, inside = frame_rfs(trajectory, list(clip.rated), clip.rated_scores, clip.init_speed)
+        values["rfs"] = float(score)
+        values["inside_trust_region"] = 1.0 if inside else 0.0
+        values["top_rated_ade5"] = float(
+            top_rated_ade(trajectory, list(clip.rated), clip.rated_scores, 5.0)
+        )
+    return values
+
+
+def clip_metrics(clips: Sequence[EvalClip], run: str) -> list[ClipMetrics]:
+    rows = []
+    for clip in clips:
+        plan = clip.plans[run]
+        values = trajectory_metrics(clip, plan.trajectory)
+        values["intent_correct"] = (
+            float(plan.decoded_intent == clip.intent) if clip.intent_trusted else None
+        )
+        values["parse_ok"] = float(plan.parse_ok)
+        if plan.sweep is not None:
+            values["mped5"] = float(pairwise_endpoint_distance(plan.sweep, 5.0))
+            if clip.rated and clip.rated_scores is not None:
+                scores = [
+                    frame_rfs(p, list(clip.rated), clip.rated_scores, clip.init_speed)[0]
+                    for p in plan.sweep
+                ]
+                values["rfs_best_intent"] = float(max(scores))
+                values["rfs_decoded_intent"] = float(scores[INTENTS.index(plan.decoded_intent)])
+        rows.append(ClipMetrics(clip, values))
+    return rows
+
+
+def summarize(rows: Sequence[ClipMetrics]) -> dict[str, Any]:
+    """Means of every metric over the clips that have it, with the count."""
+    names = sorted({k for r in rows for k in r.values})
+    out: dict[str, Any] = {"clips": len(rows)}
+    for name in names:
+        present = [r.values[name] for r in rows if r.values.get(name) is not None]
+        out[name] = float(np.mean(present)) if present else None
+        out[f"{name}_n"] = len(present)
+    return out
+
+
+def grouped(rows: Sequence[ClipMetrics], by: str) -> dict[str, dict[str, Any]]:
+    key = GROUPINGS[by]
+    groups: dict[str, list[ClipMetrics]] = {}
+    for row in rows:
+        groups.setdefault(key(row.clip), []).append(row)
+    return {name: summarize(members) for name, members in sorted(groups.items())}
+
+
+def baseline_metrics(clips: Sequence[EvalClip]) -> dict[str, dict[str, Any]]:
+    pasts = np.stack([c.past for c in clips])
+    out = {}
+    for name, baseline in BASELINES.items():
+        predictions = baseline(pasts)
+        rows = [
+            ClipMetrics(c, trajectory_metrics(c, p))
+            for c, p in zip(clips, predictions, strict=True)
+        ]
+        out[name] = summarize(rows)
+    return out
+
+
+def leaderboard(rows: Sequence[ClipMetrics]) -> dict[str, Any] | None:
+    """RFS averaged per scenario cluster, then over clusters; ADE vs the top-rated trajectory."""
+    rated = [r for r in rows if r.values.get("rfs") is not None]
+    if not rated:
+        return None
+    board = leaderboard_aggregate(
+        [float(r.values["rfs"]) for r in rated],
+        [r.clip.scenario_cluster or "Others" for r in rated],
+    )
+    board["tie_breaker_ade5"] = float(np.mean([r.values["top_rated_ade5"] for r in rated]))
+    return board
+
+
+def sweep_faithfulness(clips: Sequence[EvalClip], run: str) -> dict[str, Any] | None:
+    records = [
+        (INTENTS[k], c.past, c.plans[run].sweep[k])
+        for c in clips
+        if c.plans[run].sweep is not None
+        for k in range(len(INTENTS))
+    ]
+    if not records:
+        return None
+    truth = [
+        (c.intent, c.past, c.future) for c in clips if c.intent_trusted and c.future is not None
+    ]
+    return {
+        "faithfulness": faithfulness(records).to_dict(),
+        "labeler_ceiling": labeler_ceiling(truth).to_dict() if truth else None,
+    }
+
+
+def evaluate_run(
+    clips: Sequence[EvalClip], run: str, by: Sequence[str] = ()
+) -> tuple[list[ClipMetrics], dict[str, Any]]:
+    rows = clip_metrics(clips, run)
+    report: dict[str, Any] = {
+        "run": run,
+        "checkpoint": sorted({c.plans[run].checkpoint_hash for c in clips}),
+        "overall": summarize(rows),
+        "baselines": baseline_metrics(clips),
+        "leaderboard": leaderboard(rows),
+        "sweep": sweep_faithfulness(clips, run),
+        "groups": {name: grouped(rows, name) for name in by},
+    }
+    return rows, report

@@ -1,0 +1,322 @@
+"""The HTML report of a diff: summary tables in one self-contained ``index.html`` and a
+bird's-eye-view PNG per worst clip beside it.
+
+Plots are in the clip's ego frame (base_link) with +x forward pointing up the page and +y
+(left) pointing left, so the picture is what the driver sees from above. The directory appears
+complete or not at all: everything is written into a temporary sibling, then renamed.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from silog.eval.diff import (
+    GROUPINGS,
+    METRIC_LABELS,
+    METRICS,
+    ClipDiff,
+    DiffSummary,
+    GateCheck,
+    MetricDelta,
+    PairedClip,
+)
+
+IMAGE_SIZE_IN = (6.4, 7.2)
+IMAGE_DPI = 100
+COLOURS = {"past": "#7f7f7f", "future": "#000000", "a": "#1f77b4", "b": "#d62728"}
+RATER_COLOURS = ("#2ca02c", "#9467bd", "#8c564b")
+
+
+class ReportError(Exception):
+    """A report directory that cannot be written."""
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    directory: Path
+    index: Path
+    images: tuple[Path, ...]
+
+
+def write_report(
+    summary: DiffSummary,
+    pairs: Sequence[PairedClip],
+    out_dir: Path,
+    gate: Sequence[GateCheck] = (),
+) -> ReportResult:
+    """``out_dir/index.html`` and one PNG per worst clip; an existing report there is replaced."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ReportError(f"{out_dir}: exists and is not a directory")
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    by_clip = {(str(p.clip.log), p.clip.frame_name): p for p in pairs}
+    staging = Path(
+        tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".partial", dir=out_dir.parent)
+    )
+    try:
+        names = []
+        for rank, diff in enumerate(summary.worst, start=1):
+            name = image_name(rank, diff.frame_name)
+            pair = by_clip[(diff.log, diff.frame_name)]
+            render_clip(pair, diff, staging / name)
+            names.append(name)
+        (staging / "index.html").write_text(render_html(summary, names, gate), encoding="utf-8")
+        _install(staging, out_dir)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return ReportResult(out_dir, out_dir / "index.html", tuple(out_dir / n for n in names))
+
+
+def image_name(rank: int, frame_name: str) -> str:
+    return f"clip-{rank:03d}-{re.sub(r'[^A-Za-z0-9_-]', '_', frame_name)}.png"
+
+
+def _install(staging: Path, final: Path) -> None:
+    # A non-empty directory cannot be replaced in one rename: move the old one aside first.
+    os.chmod(staging, 0o755)  # mkdtemp makes it owner-only; a report is meant to be shared
+    if final.exists():
+        old = final.with_name(f".{final.name}.{os.getpid()}.old")
+        os.replace(final, old)
+        os.replace(staging, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(staging, final)
+
+
+# ---------------------------------------------------------------------------------------------
+# Bird's-eye views
+
+
+def render_clip(pair: PairedClip, diff: ClipDiff, path: Path) -> None:
+    """One clip from above: past, logged future, both runs and the rated trajectories."""
+    # The object API with an Agg canvas: no pyplot global state, no display needed.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=IMAGE_SIZE_IN, dpi=IMAGE_DPI)
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot()
+    clip = pair.clip
+    origin = np.zeros((1, 2))
+
+    def draw(points: np.ndarray, **style: object) -> None:
+        # Page horizontal is y (left positive, axis inverted below), page vertical is x.
+        axes.plot(points[:, 1], points[:, 0], **style)
+
+    for index, (rated, score) in enumerate(
+        zip(clip.rated, _scores(clip.rated_scores, len(clip.rated)), strict=True)
+    ):
+        draw(
+            np.concatenate([origin, rated]),
+            color=RATER_COLOURS[index % len(RATER_COLOURS)],
+            linewidth=5,
+            alpha=0.35,
+            label=f"rater {index + 1}: score {score:g}",
+        )
+    draw(clip.past[:, :2], color=COLOURS["past"], marker=".", linewidth=1.5, label="past")
+    if clip.future is not None:
+        draw(
+            np.concatenate([origin, clip.future]),
+            color=COLOURS["future"],
+            linestyle="--",
+            linewidth=1.5,
+            zorder=5,  # on top: a run that follows it exactly would hide it
+            label="logged future",
+        )
+    for side, plan, intent in (("a", pair.a, diff.intent_a), ("b", pair.b, diff.intent_b)):
+        run = pair.run_a if side == "a" else pair.run_b
+        draw(
+            np.concatenate([origin, plan.trajectory]),
+            color=COLOURS[side],
+            marker="o",
+            markersize=5 if side == "a" else 3,
+            # a drawn wider underneath, so identical plans still show both colours
+            linewidth=3.5 if side == "a" else 1.5,
+            label=f"{side}: {run} ({intent})",
+        )
+    axes.plot([0], [0], marker="^", color="black", markersize=9, linestyle="none", label="ego")
+    axes.set_aspect("equal", adjustable="datalim")
+    axes.invert_xaxis()  # +y is left: larger y further left on the page
+    axes.set_xlabel("y (m, left +)")
+    axes.set_ylabel("x (m, forward +, up the page)")
+    axes.grid(True, linewidth=0.4, alpha=0.5)
+    axes.legend(loc="best", fontsize=8)
+    axes.set_title(
+        f"{diff.frame_name}\nintent a {diff.intent_a} | b {diff.intent_b} | label "
+        f"{diff.intent or 'none'}\nmean distance {diff.mean_distance:.2f} m, "
+        f"endpoint {diff.endpoint_distance:.2f} m",
+        fontsize=9,
+    )
+    figure.tight_layout()
+    figure.savefig(path, format="png")
+
+
+def _scores(scores: np.ndarray | None, count: int) -> list[float]:
+    if scores is None or len(scores) != count:
+        return [float("nan")] * count
+    return [float(s) for s in scores]
+
+
+# ---------------------------------------------------------------------------------------------
+# HTML
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
+th:first-child, td:first-child { text-align: left; }
+th { background: #f3f3f3; }
+td.diag { background: #e8f4e8; }
+td.off { background: #fbe9e9; }
+.pass { color: #1a7f37; } .fail { color: #cf222e; font-weight: bold; }
+figure { display: inline-block; margin: 0.5em; vertical-align: top; }
+figcaption { font-size: 0.85em; max-width: 640px; }
+"""
+
+
+def render_html(summary: DiffSummary, images: Sequence[str], gate: Sequence[GateCheck] = ()) -> str:
+    e = html.escape
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>silog diff: {e(summary.a.run)} vs {e(summary.b.run)}</title>",
+        f"<style>{_STYLE}</style></head><body>",
+        f"<h1>silog diff: a = {e(summary.a.run)}, b = {e(summary.b.run)}</h1>",
+        "<p>Deltas are b &minus; a. Distances in metres.</p>",
+        _overview(summary),
+    ]
+    if gate:
+        parts += ["<h2>Regression gate</h2>", _gate_table(gate)]
+    parts += [
+        "<h2>Metrics</h2>",
+        _metrics_table({"all clips": (summary.clips, summary.metrics)}),
+        "<h2>Intent disagreement matrix</h2>",
+        "<p>Rows: the intent run a was conditioned on; columns: run b.</p>",
+        _matrix_table(summary),
+    ]
+    for by in GROUPINGS:
+        groups = summary.groups[by]
+        parts += [
+            f"<h2>By {e(by)}</h2>",
+            _metrics_table(
+                {key: (g.clips, g.metrics) for key, g in groups.items()},
+                distances={key: g.mean_distance for key, g in groups.items()},
+                heading=by,
+            ),
+        ]
+    parts += [f"<h2>The {len(summary.worst)} clips furthest apart</h2>", _worst_table(summary)]
+    parts.append(
+        "<p>Bird's-eye views in the clip's ego frame: +x forward up the page, +y (left) to the "
+        "left, equal scale on both axes.</p>"
+    )
+    for diff, name in zip(summary.worst, images, strict=True):
+        parts.append(
+            f'<figure><img src="{e(name)}" alt="{e(diff.frame_name)}" width="640">'
+            f"<figcaption>{e(Path(diff.log).name)} {e(diff.frame_name)}: "
+            f"{diff.mean_distance:.3f} m apart"
+            "</figcaption></figure>"
+        )
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def _overview(summary: DiffSummary) -> str:
+    rows = [
+        ("run a", f"{summary.a.run} ({summary.a.checkpoint_hash or 'no checkpoint hash'})"),
+        ("run b", f"{summary.b.run} ({summary.b.checkpoint_hash or 'no checkpoint hash'})"),
+        ("clips", f"{summary.clips} in {summary.logs} logs"),
+        ("mean distance", f"{summary.mean_distance:.4f}"),
+        ("mean endpoint distance (5 s)", f"{summary.endpoint_distance:.4f}"),
+        ("largest clip distance", f"{summary.max_distance:.4f}"),
+        (
+            "intent agreement",
+            f"{summary.intent_agree}/{summary.clips} ({100 * summary.intent_agreement:.1f} %)",
+        ),
+    ]
+    body = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in rows)
+    return f"<table>{body}</table>"
+
+
+def _gate_table(gate: Sequence[GateCheck]) -> str:
+    rows = "".join(
+        f"<tr><td>{html.escape(c.name)}</td><td>{c.value:.4f}</td><td>{c.limit:g}</td>"
+        f'<td class="{"pass" if c.passed else "fail"}">{"pass" if c.passed else "FAIL"}</td>'
+        f"<td>{html.escape(c.message)}</td></tr>"
+        for c in gate
+    )
+    return (
+        "<table><tr><th>limit</th><th>measured</th><th>allowed</th><th>result</th><th></th></tr>"
+        f"{rows}</table>"
+    )
+
+
+def _number(value: float | None, signed: bool = False) -> str:
+    if value is None:
+        return "&ndash;"
+    return f"{value:+.3f}" if signed else f"{value:.3f}"
+
+
+def _metrics_table(
+    rows: dict[str, tuple[int, dict[str, MetricDelta]]],
+    distances: dict[str, float] | None = None,
+    heading: str = "",
+) -> str:
+    head = f"<th>{html.escape(heading)}</th><th>clips</th>"
+    if distances is not None:
+        head += "<th>mean distance</th>"
+    for metric in METRICS:
+        label = html.escape(METRIC_LABELS[metric])
+        head += f"<th>{label} a</th><th>{label} b</th><th>{label} b&minus;a</th><th>n</th>"
+    body = []
+    for key, (clips, metrics) in rows.items():
+        cells = f"<td>{html.escape(key)}</td><td>{clips}</td>"
+        if distances is not None:
+            cells += f"<td>{distances[key]:.3f}</td>"
+        for metric in METRICS:
+            found = metrics[metric]
+            cells += (
+                f"<td>{_number(found.a)}</td><td>{_number(found.b)}</td>"
+                f"<td>{_number(found.delta, signed=True)}</td><td>{found.clips}</td>"
+            )
+        body.append(f"<tr>{cells}</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _matrix_table(summary: DiffSummary) -> str:
+    matrix = summary.matrix
+    e = html.escape
+    head = "<th>a \\ b</th>" + "".join(f"<th>{e(name)}</th>" for name in matrix.intents)
+    body = []
+    for i, (name, row) in enumerate(zip(matrix.intents, matrix.counts, strict=True)):
+        cells = "".join(
+            f'<td class="{"diag" if i == j else "off" if n else ""}">{n}</td>'
+            for j, n in enumerate(row)
+        )
+        body.append(f"<tr><th>{e(name)}</th>{cells}</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _worst_table(summary: DiffSummary) -> str:
+    e = html.escape
+    head = (
+        "<tr><th>log</th><th>frame</th><th>label intent</th><th>intent a</th><th>intent b</th>"
+        "<th>mean distance</th><th>endpoint distance</th><th>ADE@5s a</th><th>ADE@5s b</th></tr>"
+    )
+    rows = "".join(
+        f"<tr><td>{e(Path(d.log).name)}</td><td>{e(d.frame_name)}</td><td>{e(d.intent or '-')}</td>"
+        f"<td>{e(d.intent_a)}</td><td>{e(d.intent_b)}</td><td>{d.mean_distance:.3f}</td>"
+        f"<td>{d.endpoint_distance:.3f}</td><td>{_number(d.metrics_a['ade5'])}</td>"
+        f"<td>{_number(d.metrics_b['ade5'])}</td></tr>"
+        for d in summary.worst
+    )
+    return f"<table>{head}{rows}</table>"
