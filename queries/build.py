@@ -28,6 +28,7 @@ import pyarrow.parquet as pq
 from queries.extract import extract_log, log_key
 from queries.tables import TABLES
 from silog.log_reader import LogError
+from silog.topics import validate_run_name
 
 MANIFEST = "manifest.json"
 DATABASE = "index.duckdb"
@@ -202,6 +203,7 @@ def _load_predictions(con: duckdb.DuckDBPyConnection, index_dir: Path) -> None:
 def store_predictions(index_dir: Path, run: str, table: object) -> int:
     """Replace run ``run``'s predictions fragment and reload the database's predictions
     (atomically: a copy of the database takes its place); returns the run's row count."""
+    validate_run_name(run)  # it names the fragment: no path separators
     target = index_dir / DATABASE
     if not target.is_file():
         raise FileNotFoundError(f"no index at {index_dir}; run `silog index build` first")

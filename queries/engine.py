@@ -158,15 +158,20 @@ class IndexQuery:
         count: bool,
         columns: list[str] | None,
     ) -> QueryResult:
-        if run not in self.runs():
-            known_runs = ", ".join(self.runs()) or "none (run silog eval --index first)"
+        runs = self.runs()
+        if run not in runs:
+            known_runs = ", ".join(runs) or "none (run silog eval --index first)"
             raise QueryError(f"no evaluated run {run!r} in the index; runs: {known_runs}")
         extra = [c for c in PREDICTION_COLUMNS if c not in self.columns()]
+        # By frame name; where the evaluated log itself is indexed, only its clips: an index
+        # over both the source logs and their planned copies holds every frame name twice.
         joined = (
             "WITH clips AS (SELECT c.*, "
             + ", ".join(f"p.{c}" for c in extra)
             + " FROM main.clips c JOIN main.predictions p ON p.frame_name = c.frame_name"
-            + f" WHERE p.run = '{run.replace(chr(39), chr(39) * 2)}') "
+            + f" WHERE p.run = '{run.replace(chr(39), chr(39) * 2)}'"
+            + " AND (p.log_key = c.log_key"
+            + " OR p.log_key NOT IN (SELECT log_key FROM main.clips))) "
         )
         known = self.columns() + extra
         what = f"filter {expression!r} on run {run!r}"

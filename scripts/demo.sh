@@ -42,19 +42,28 @@ silog replay "$first" --publish zenoh --key-prefix silog/demo --connect "tcp/127
 wait "$recorder"
 silog info "$out/recorded.mcap"
 
-echo "== 8. train a tiny SI planner on the relabelled logs, distil it, and plan a log with both"
+echo "== 8. train a tiny SI planner on the relabelled logs and distil it"
 silog train "$out/logs-gt" --out "$out/planner" --preset tiny --epochs 3 --cache-dir "$out/cache"
 silog distill --teacher "$out/planner" --out "$out/planner-distilled" --epochs 1 \
     --cache-dir "$out/cache"
-first_gt="$out/logs-gt/$(basename "$first")"
-silog plan "$first_gt" --checkpoint "$out/planner" --run teacher --intent-sweep \
+
+echo "== 9. plan every log with the CFG teacher (with intent sweeps), then the distilled student"
+silog plan "$out/logs-gt" --checkpoint "$out/planner" --run teacher --intent-sweep \
     --out "$out/planned" --cache-dir "$out/cache"
-silog plan "$out/planned/$(basename "$first")" --checkpoint "$out/planner-distilled" \
-    --run student --distilled --out "$out/planned2" --cache-dir "$out/cache"
+silog plan "$out/planned" --checkpoint "$out/planner-distilled" --run student --distilled \
+    --out "$out/planned2" --cache-dir "$out/cache"
 silog info "$out/planned2/$(basename "$first")" | grep -E "^/plan/|^topic"
+
+echo "== 10. evaluate both runs (stored in the index), query them, and diff them into a report"
+silog index build "$out/planned2" --index "$out/index-planned"
+silog eval "$out/planned2" --run teacher --run student --by intent --index "$out/index-planned"
+silog query "ade5 > 2" --run student --index "$out/index-planned" --limit 5 || true
+silog diff "$out/planned2" --a teacher --b student --worst 5 --report "$out/diff-report" \
+    --out "$out/diff.mcap"
 
 echo
 echo "Logs are in $out/logs/ (rules labels) and $out/logs-gt/ (ground truth), cuts in $out/cuts/."
 echo "Open one in Foxglove or Lichtblick (Image panel: /camera/front/image;"
 echo "3D panel: frames odom/base_link, /ego/future_path, /ego/marker)."
-echo "Planned logs (runs 'teacher' and 'student' on /plan/<run>/...) are in $out/planned2/."
+echo "Planned logs (runs 'teacher' and 'student' on /plan/<run>/...) are in $out/planned2/,"
+echo "the diff report in $out/diff-report/index.html, the diff log in $out/diff.mcap."

@@ -76,13 +76,18 @@ def evaluate(
     if query is not None and windows is not None:
         fail("use --query or --windows, not both", EXIT_USAGE)
     paths = log_paths(logs)
+    runs = tuple(dict.fromkeys(runs))
     with progress_bar() as bar:
         task = bar.add_task("read logs", total=len(paths), rate="")
-        clips = []
+        read = 0
+
+        def on_log(_path: Path, count: int) -> None:
+            nonlocal read
+            read += count
+            bar.update(task, advance=1, rate=f"{read} clips")
+
         try:
-            for path in paths:
-                clips.extend(collect([path], runs))
-                bar.update(task, advance=1, rate=f"{len(clips)} clips")
+            clips = collect(paths, runs, on_log)
         except EvalInputError as exc:
             fail(str(exc))
     clips = _select(clips, query, windows, index_dir)
@@ -130,13 +135,14 @@ def _select(clips: list[Any], query: str | None, windows: Path | None, index_dir
             spans = read_windows(windows)  # type: ignore[arg-type]
         except WindowFileError as exc:
             fail(str(exc), EXIT_USAGE)
+        by_log: dict[Path, list[tuple[int, int]]] = {}
+        for w in spans:
+            by_log.setdefault(Path(w.log).resolve(), []).append((w.start_ns, w.end_ns))
+        resolved = {path: path.resolve() for path in {c.log for c in clips}}
         chosen = [
             c
             for c in clips
-            if any(
-                Path(w.log).resolve() == c.log.resolve() and w.start_ns <= c.time_ns <= w.end_ns
-                for w in spans
-            )
+            if any(start <= c.time_ns <= end for start, end in by_log.get(resolved[c.log], ()))
         ]
     if not chosen:
         fail("the selection matches no clip of these logs", EXIT_USAGE)
@@ -162,7 +168,7 @@ def _prediction_table(run: str, rows: list[Any]) -> Any:
             {
                 "run": run,
                 "checkpoint": plan.checkpoint_hash,
-                "log": str(clip.log),
+                "log": str(clip.log.resolve()),  # absolute, like the clips table's
                 "log_key": clip.log_key,
                 "frame_name": clip.frame_name,
                 "clip_index": clip.clip_index,

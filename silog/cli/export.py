@@ -1,4 +1,5 @@
-"""`silog export`: clip windows cut into new logs, and `silog export wod-submission`.
+"""`silog export`: clip windows cut into new logs, `silog export wod-submission` and
+`silog export rosbag2`.
 
 The group keeps the original invocation, ``silog export --windows FILE --out DIR``, working as
 well as its explicit form ``silog export windows``.
@@ -12,7 +13,7 @@ from typing import Any
 
 import click
 
-from silog.cli.common import EXIT_USAGE, err, fail, main
+from silog.cli.common import EXIT_USAGE, err, fail, main, progress_bar
 
 
 def _windows_options(required: bool) -> Any:
@@ -70,7 +71,8 @@ def export(
     """Cut clip windows out of logs into new MCAP files (with the last message before each
     window on every channel, so static transforms and camera infos are present):
     `silog export --windows FILE --out DIR`, the same as `silog export windows`. Or write a
-    WOD-E2E challenge submission: `silog export wod-submission`."""
+    WOD-E2E challenge submission: `silog export wod-submission`. Or write ROS 2 bags:
+    `silog export rosbag2`."""
     given = windows_file is not None or out_dir is not None or no_merge or as_json or pre_roll
     if ctx.invoked_subcommand is not None:
         if given:
@@ -274,3 +276,94 @@ def wod_submission(
         fail("the files read back differ from the predictions meant to be written")
     if not as_json:
         err.print("read back: every shard and the archive hold exactly these predictions")
+
+
+@export.command("rosbag2")
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="The bag directory for one log; for several logs (or a directory of them), the "
+    "directory that gets one bag per log, named after the log. Never overwritten.",
+)
+@click.option(
+    "--storage",
+    type=click.Choice(["mcap", "sqlite3"]),
+    default="mcap",
+    show_default=True,
+    help="rosbag2 storage plugin of the bag.",
+)
+@click.option("--topics", "include", help="Only topics matching this regex.")
+@click.option("--exclude", help="Leave out topics matching this regex.")
+@click.option(
+    "--compression",
+    type=click.Choice(["none", "zstd"]),
+    default="none",
+    show_default=True,
+    help="zstd: MCAP chunk compression, or the whole SQLite file (rosbag2 file mode).",
+)
+@click.option(
+    "--bag-version",
+    type=click.Choice(["8", "9"]),
+    default="8",
+    show_default=True,
+    help="metadata.yaml version: 8 reads in Humble and later, 9 in Jazzy and later.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the written bags as JSON.")
+def rosbag2(
+    logs: tuple[Path, ...],
+    out_dir: Path,
+    storage: str,
+    include: str | None,
+    exclude: str | None,
+    compression: str,
+    bag_version: str,
+    as_json: bool,
+) -> None:
+    """Write LOGS (files or directories of .mcap) as rosbag2 bags for `ros2 bag info` and
+    `ros2 bag play`: every message's CDR bytes unchanged at its log time, one connection per
+    topic carrying the log's own message definition (custom silog_msgs types included) and
+    type hash; /tf_static and camera infos offered transient-local. Each bag appears only
+    when complete. Exit 1 when an output exists or a log is not a complete, exportable MCAP."""
+    import re
+
+    from converters.rosbag.export import Rosbag2Options, RosbagExportError, plan_export, write_bag
+    from silog.replay.source import TopicFilter
+
+    try:
+        topic_filter = TopicFilter(
+            re.compile(include) if include else None, re.compile(exclude) if exclude else None
+        )
+    except re.error as exc:
+        fail(f"bad topic regex: {exc}", EXIT_USAGE)
+    options = Rosbag2Options(
+        storage=storage,
+        compression=compression,
+        bag_version=int(bag_version),
+        topic_filter=topic_filter,
+    )
+    written = []
+    try:
+        plans = plan_export(list(logs), out_dir, options)
+        with progress_bar() as bar:
+            task = bar.add_task(
+                "export rosbag2", total=sum(p.messages for p in plans), rate=f"0/{len(plans)} bags"
+            )
+            for plan in plans:
+                written.append(write_bag(plan, options, lambda n: bar.update(task, advance=n)))
+                bar.update(task, rate=f"{len(written)}/{len(plans)} bags")
+    except (RosbagExportError, OSError) as exc:
+        if written:
+            err.print(f"{len(written)} bag(s) were complete before the error and are kept")
+        fail(str(exc))
+    if as_json:
+        click.echo(json.dumps({"bags": [bag.to_json() for bag in written]}, indent=2))
+        return
+    for bag in written:
+        err.print(
+            f"{bag.source} -> {bag.bag}: {bag.messages} messages on {len(bag.topics)} topics "
+            f"({bag.storage}, compression {bag.compression}, metadata version {bag.bag_version})",
+            highlight=False,
+        )

@@ -8,7 +8,8 @@ versions read the same way.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,7 @@ import numpy as np
 
 from silog import topics
 from silog.annotate.taxonomy import INTENT_INDEX
-from silog.log_reader import LogError, iter_raw_messages, read_summary
+from silog.log_reader import LogError, LogSummary, iter_raw_messages, read_summary
 from silog.schema_decoder import SchemaDecoder
 
 HORIZON = 20
@@ -64,36 +65,77 @@ class EvalClip:
 
 
 def runs_in_log(path: Path) -> list[str]:
-    summary = read_summary(path)
+    return _runs_of(read_summary(path))
+
+
+def collect(
+    logs: Sequence[Path],
+    runs: Sequence[str],
+    on_log: Callable[[Path, int], None] | None = None,
+) -> list[EvalClip]:
+    """Every clip of ``logs`` with the plans of ``runs``, which every log with clips must hold.
+
+    Logs without ``/label/clip`` messages add nothing (an error only when no log has a clip).
+    Every log's runs are checked from its summary before any is read, so an unknown run fails
+    at once, naming the runs present. ``on_log(path, clips)`` is called after each log.
+    """
+    paths = [Path(p) for p in logs]
+    runs = list(dict.fromkeys(runs))
+    for run in runs:
+        try:
+            topics.validate_run_name(run)
+        except topics.InvalidRunName as exc:
+            raise EvalInputError(str(exc)) from exc
+    summaries = []
+    for path in paths:
+        try:
+            summaries.append((path, read_summary(path)))
+        except LogError as exc:
+            raise EvalInputError(str(exc)) from exc
+    labelled = [(path, summary) for path, summary in summaries if _clip_count(summary)]
+    if not labelled:
+        raise EvalInputError("no /label/clip messages in these logs: nothing to evaluate")
+    present = {path: _runs_of(summary) for path, summary in labelled}
+    for run in runs:
+        missing = [path for path, found in present.items() if run not in found]
+        if missing:
+            counts = Counter(name for found in present.values() for name in found)
+            listed = ", ".join(
+                f"{name} ({n} of {len(present)} logs)" for name, n in sorted(counts.items())
+            )
+            raise EvalInputError(
+                f"no plan run {run!r} in {len(missing)} of {len(present)} logs "
+                f"(first: {missing[0]}); runs present: {listed or 'none'}"
+            )
+    decoder = SchemaDecoder()
+    clips: list[EvalClip] = []
+    for path, summary in summaries:
+        found = _log_clips(path, summary, runs, decoder) if path in present else []
+        clips.extend(found)
+        if on_log is not None:
+            on_log(path, len(found))
+    return clips
+
+
+def _clip_count(summary: LogSummary) -> int:
+    counts = summary.statistics.channel_message_counts
+    return sum(
+        counts.get(channel_id, 0)
+        for channel_id, channel in summary.channels.items()
+        if channel.topic == topics.LABEL_CLIP
+    )
+
+
+def _runs_of(summary: LogSummary) -> list[str]:
     found = {topics.plan_run_of_topic(c.topic) for c in summary.channels.values()}
     return sorted(r for r in found if r)
 
 
-def collect(logs: Sequence[Path], runs: Sequence[str]) -> list[EvalClip]:
-    """Every clip of ``logs`` with the plans of ``runs`` (each run must be in every log)."""
-    decoder = SchemaDecoder()
-    clips: list[EvalClip] = []
-    for path in logs:
-        clips.extend(_log_clips(Path(path), list(runs), decoder))
-    if not clips:
-        raise EvalInputError("no /label/clip messages in these logs: nothing to evaluate")
-    return clips
-
-
-def _log_clips(path: Path, runs: list[str], decoder: SchemaDecoder) -> list[EvalClip]:
+def _log_clips(
+    path: Path, summary: LogSummary, runs: list[str], decoder: SchemaDecoder
+) -> list[EvalClip]:
     from queries.extract import log_key
 
-    try:
-        summary = read_summary(path)
-    except LogError as exc:
-        raise EvalInputError(str(exc)) from exc
-    present = {topics.plan_run_of_topic(c.topic) for c in summary.channels.values()}
-    missing = [r for r in runs if r not in present]
-    if missing:
-        raise EvalInputError(
-            f"{path}: no plan run {', '.join(map(repr, missing))} "
-            f"(runs here: {', '.join(sorted(r for r in present if r)) or 'none'})"
-        )
     wanted = [topics.LABEL_CLIP, topics.WOD_RATED]
     for run in runs:
         wanted += [
@@ -145,9 +187,7 @@ def _log_clips(path: Path, runs: list[str], decoder: SchemaDecoder) -> list[Eval
                 lat_action=str(label.lat_action),
                 route=str(label.route_command),
                 scenario_cluster=str(wod.get("scenario_cluster", "")),
-                init_speed=float(np.hypot(label.past.vel_x[-1], label.past.vel_y[-1]))
-                if len(label.past.vel_x)
-                else 0.0,
+                init_speed=_init_speed(label.past),
                 rated=trajectories,
                 rated_scores=np.array([r.score for r in raters.trajectories], np.float64)
                 if raters is not None and trajectories
@@ -168,11 +208,7 @@ def _run_plan(path: Path, run: str, frame_name: str, found: dict[str, dict[str, 
         raise EvalInputError(f"{path}: run {run!r}, clip {frame_name}: malformed trajectory")
     sweep = None
     if "intent_sweep" in parts:
-        message = parts["intent_sweep"]
-        order = [INTENT_INDEX[name] for name in message.intents]
-        sweep = np.zeros((len(INTENT_INDEX), HORIZON, 2))
-        for index, item in zip(order, message.trajectories, strict=True):
-            sweep[index] = _xy(item)
+        sweep = _sweep(path, run, frame_name, parts["intent_sweep"])
     reasoning = parts.get("reasoning")
     return RunPlan(
         trajectory=trajectory,
@@ -186,6 +222,30 @@ def _run_plan(path: Path, run: str, frame_name: str, found: dict[str, dict[str, 
         distilled=bool(plan.distilled),
         guidance_scale=float(plan.guidance_scale),
     )
+
+
+def _sweep(path: Path, run: str, frame_name: str, message: Any) -> np.ndarray:
+    """(20, 20, 2) in taxonomy order; a sweep must hold every intent once, each a finite
+    trajectory (a missing intent would otherwise score as a plan standing at the origin)."""
+    names = [str(name) for name in message.intents]
+    where = f"{path}: run {run!r}, clip {frame_name}: intent sweep"
+    if sorted(names) != sorted(INTENT_INDEX) or len(message.trajectories) != len(names):
+        raise EvalInputError(f"{where} does not hold one trajectory for each of the 20 intents")
+    sweep = np.zeros((len(INTENT_INDEX), HORIZON, 2))
+    for name, item in zip(names, message.trajectories, strict=True):
+        points = _xy(item)
+        if points.shape != (HORIZON, 2) or not np.isfinite(points).all():
+            raise EvalInputError(f"{where}: malformed trajectory for {name}")
+        sweep[INTENT_INDEX[name]] = points
+    return sweep
+
+
+def _init_speed(past: Any) -> float:
+    """The RFS initial speed: the norm of the last past velocity, in float64 (the proto values
+    are float32; rfs.py computes in float64 throughout)."""
+    if not len(past.vel_x) or not len(past.vel_y):
+        return 0.0
+    return float(np.hypot(np.float64(past.vel_x[-1]), np.float64(past.vel_y[-1])))
 
 
 def _xy(trajectory: Any) -> np.ndarray:

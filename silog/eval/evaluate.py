@@ -9,7 +9,6 @@ over intents, and the decoded intent's) and whether each swept plan moves as its
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,10 +38,6 @@ METRICS = ("ade3", "ade5", "fde3", "fde5", "rfs", "inside_trust_region", "top_ra
 class ClipMetrics:
     clip: EvalClip
     values: dict[str, float | None] = field(default_factory=dict)
-
-
-def _nan_to_none(value: float) -> float | None:
-    return None if value is None or math.isnan(value) else float(value)
 
 
 def trajectory_metrics(clip: EvalClip, trajectory: np.ndarray) -> dict[str, float | None]:

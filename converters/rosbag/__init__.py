@@ -1,0 +1,1 @@
+"""ROS 2 bag interop: silog logs to rosbag2 directories (``export``) and back."""
