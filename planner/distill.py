@@ -18,7 +18,6 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from planner.batching import clip_inputs, inputs_to, text_ids, text_inputs, text_to
 from planner.checkpoint import Checkpoint, save_checkpoint
 from planner.dataset import ClipArrays, sequence_windows
 from planner.flow import guided_velocity
@@ -115,22 +114,7 @@ def _prefix_states(
         for c in range(length):
             indices = np.array([w[min(c, len(w) - 1)] for w in window])
             active = torch.tensor([len(w) > c for w in window], device=device)
-            _, prev = builder.conditioning(indices, np.random.default_rng(0), dropout=False)
-            inputs = inputs_to(
-                clip_inputs(builder.clips, indices, builder.tokenizer, config, prev), device
-            )
-            text = text_to(
-                text_inputs(
-                    builder.tokenizer,
-                    [
-                        text_ids(
-                            builder.tokenizer, builder.clips.cot_texts[i], config.max_text_tokens
-                        )
-                        for i in indices
-                    ],
-                ),
-                device,
-            )
+            inputs, text, _ = builder.labelled(indices, device)
             state = model.encode_prefix(inputs, bank)
             state, _ = model.append_text(state, text.ids, 0, text.from_intent, text.valid)
             states.append((state, indices))

@@ -45,7 +45,7 @@ from planner.config import ModelConfig, SamplingConfig, TrainConfig, to_json
 from planner.dataset import ClipArrays, sequence_windows, split_by_log
 from planner.flow import interpolate, sample_time, velocity_target
 from planner.memory import MemoryBank
-from planner.model import SIPlanner
+from planner.model import ClipInputs, SIPlanner, TextInputs
 from planner.sampling import sample_actions
 from planner.tokenizer import WordTokenizer
 
@@ -230,6 +230,19 @@ class StepBuilder:
             prev[rng.random(len(indices)) < self.train.prev_intent_dropout] = k
         return intent, prev
 
+    def labelled(
+        self, indices: np.ndarray, device: torch.device
+    ) -> tuple[ClipInputs, TextInputs, np.ndarray]:
+        """Inputs, the labelled chain of thought and the CFG intent of clips, no dropout."""
+        intent, prev = self.conditioning(indices, np.random.default_rng(0), dropout=False)
+        inputs = clip_inputs(self.clips, indices, self.tokenizer, self.config, prev)
+        limit = self.config.max_text_tokens
+        text = text_inputs(
+            self.tokenizer,
+            [text_ids(self.tokenizer, self.clips.cot_texts[i], limit) for i in indices],
+        )
+        return inputs_to(inputs, device), text_to(text, device), intent
+
 
 def window_batches(
     windows: Sequence[np.ndarray], batch_size: int, rng: np.random.Generator, ddp: Distributed
@@ -353,22 +366,7 @@ def _window_ade(
     bank = MemoryBank.empty(1, config.bank_capacity, config.d_model, device)
     ade3 = ade5 = 0.0
     for index in window:
-        indices = np.array([index])
-        intent, prev = builder.conditioning(indices, np.random.default_rng(0), dropout=False)
-        inputs = inputs_to(
-            clip_inputs(builder.clips, indices, builder.tokenizer, config, prev), device
-        )
-        text = text_to(
-            text_inputs(
-                builder.tokenizer,
-                [
-                    text_ids(
-                        builder.tokenizer, builder.clips.cot_texts[index], config.max_text_tokens
-                    )
-                ],
-            ),
-            device,
-        )
+        inputs, text, intent = builder.labelled(np.array([index]), device)
         state = model.encode_prefix(inputs, bank)
         state, _ = model.append_text(state, text.ids, 0, text.from_intent, text.valid)
         noise = torch.randn((1, config.horizon, config.action_dim), generator=generator).to(device)

@@ -38,6 +38,22 @@ def main() -> None:
     """silog: WOD-E2E driving logs as MCAP, with SI annotations, index, planner and replay."""
 
 
+DEFAULT_INDEX = Path("silog-index")
+
+
+def index_option(purpose: str = "Index directory") -> Any:
+    """--index DIR, defaulting to ./silog-index or $SILOG_INDEX."""
+    return click.option(
+        "--index",
+        "index_dir",
+        type=click.Path(file_okay=False, path_type=Path),
+        default=DEFAULT_INDEX,
+        show_default=True,
+        envvar="SILOG_INDEX",
+        help=f"{purpose} (or $SILOG_INDEX).",
+    )
+
+
 def annotation_options(names: tuple[str, ...]) -> Any:
     """--annotator, --labels and the VLM client settings, shared by convert and annotate
     (VLM defaults come from the environment)."""

@@ -195,3 +195,97 @@ def _print_convert_report(report: Any) -> None:
             err.print(f"  {issue}", highlight=False)
         if len(report.issues) > 20:
             err.print(f"  ... and {len(report.issues) - 20} more (see --json)")
+
+
+@convert.command("rosbag")
+@click.argument("bag", type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="The log file to write (an existing directory: <sequence id>.mcap inside it).",
+)
+@click.option(
+    "--map",
+    "mapping_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    required=True,
+    help="YAML mapping the bag's topics onto silog's (format: docs/ROSBAG.md).",
+)
+@click.option(
+    "--annotator",
+    type=click.Choice(["rules", "none"]),
+    default="rules",
+    show_default=True,
+    help="Who labels the 2 Hz clips on /label/clip.",
+)
+@click.option(
+    "--compression",
+    type=click.Choice(["none", "lz4", "zstd"]),
+    default="none",
+    show_default=True,
+    help="MCAP chunk compression.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+def convert_rosbag_command(
+    bag: Path, out: Path, mapping_path: Path, annotator: str, compression: str, as_json: bool
+) -> None:
+    """Convert a ROS 1 bag (.bag file) or ROS 2 bag directory (sqlite3 or mcap storage) into
+    one silog log, sampled on a frame grid clocked by one camera.
+
+    Exit codes: 0 written, 1 bad bag or mapping (nothing written), 3 written but some input was
+    left out (frames without a clock image, missing images, gaps in the ego motion)."""
+    from converters.rosbag.import_bag import (
+        BagImportError,
+        ImportOptions,
+        import_bag,
+    )
+    from converters.rosbag.mapping import MappingError, load_mapping
+
+    try:
+        mapping = load_mapping(mapping_path)
+    except MappingError as exc:
+        fail(str(exc))
+    options = ImportOptions(
+        out=out,
+        mapping=mapping,
+        mapping_path=mapping_path,
+        annotator=annotator,
+        compression=compression,
+    )
+    with progress_bar() as bar:
+        try:
+            report = import_bag(bag, options, _ImportBars(bar))
+        except BagImportError as exc:
+            fail(f"{type(exc).__name__}: {exc}")
+    if as_json:
+        click.echo(json.dumps(report.to_json(), indent=2))
+    else:
+        err.print(
+            f"{report.log}: {report.frames} frames ({report.frames_with_future} with a future, "
+            f"{report.frames_without_past} left out without a past), {report.clips} clips, "
+            f"{report.images} images ({report.images_encoded} encoded to JPEG), "
+            f"{report.output_bytes / 1e6:.1f} MB, {report.seconds:.1f} s",
+            highlight=False,
+        )
+        for issue in report.issues[:20]:
+            err.print(f"  [yellow]left out[/] {issue}", highlight=False)
+        if len(report.issues) > 20:
+            err.print(f"  ... and {len(report.issues) - 20} more (see --json)")
+    if report.issues:
+        sys.exit(EXIT_SKIPPED_INPUT)
+
+
+class _ImportBars:
+    def __init__(self, bar: Progress) -> None:
+        self.bar = bar
+        self.task: TaskID | None = None
+
+    def pass_started(self, name: str, messages: int) -> None:
+        if self.task is not None:
+            self.bar.update(self.task, completed=self.bar.tasks[self.task].total)
+        self.task = self.bar.add_task(name, total=messages, rate="")
+
+    def messages_done(self, count: int) -> None:
+        assert self.task is not None
+        self.bar.advance(self.task, count)

@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from silog.cli.common import EXIT_USAGE, err, fail, main, out, progress_bar
+from silog.cli.common import EXIT_USAGE, err, fail, index_option, main, out, progress_bar
 
 SHOWN = (
     ("ade3", "ADE@3s"),
@@ -36,15 +36,7 @@ SHOWN = (
     type=click.Choice(["intent", "meta_action", "lon_action", "lat_action", "route", "cluster"]),
     help="Also break the metrics down by this (repeatable).",
 )
-@click.option(
-    "--index",
-    "index_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path("silog-index"),
-    show_default=True,
-    envvar="SILOG_INDEX",
-    help="Index for --query and for storing the per-clip results (or $SILOG_INDEX).",
-)
+@index_option("Index for --query and for storing the per-clip results")
 @click.option(
     "--store/--no-store",
     default=True,

@@ -16,22 +16,13 @@ from silog.cli.common import (
     EXIT_USAGE,
     err,
     fail,
+    index_option,
     main,
     out,
     progress_bar,
 )
 
-DEFAULT_INDEX = Path("silog-index")
-
-_INDEX_OPTION = click.option(
-    "--index",
-    "index_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=DEFAULT_INDEX,
-    show_default=True,
-    envvar="SILOG_INDEX",
-    help="Index directory (or $SILOG_INDEX).",
-)
+_INDEX_OPTION = index_option()
 
 TABLE_ROWS = 100
 

@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from silog.cli.common import EXIT_USAGE, err, fail, main, progress_bar
+from silog.cli.common import EXIT_USAGE, err, fail, index_option, main, progress_bar
 
 DEFAULT_CACHE = Path(os.environ.get("SILOG_CACHE", Path.home() / ".cache" / "silog")) / "planner"
 
@@ -96,15 +96,7 @@ def select_clips(clips: Any, query: str | None, index_dir: Path, windows: Path |
     help="Log files or directories of logs (repeatable; or give them as arguments).",
 )
 @click.option("--query", help="Train only on the clips matching this index filter expression.")
-@click.option(
-    "--index",
-    "index_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path("silog-index"),
-    show_default=True,
-    envvar="SILOG_INDEX",
-    help="Index for --query (or $SILOG_INDEX).",
-)
+@index_option("Index for --query")
 @click.option(
     "--windows",
     type=click.Path(exists=True, dir_okay=False, path_type=Path),

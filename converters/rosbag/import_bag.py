@@ -1,0 +1,1237 @@
+"""``silog convert rosbag``: one ROS 1 or ROS 2 bag -> one silog log (docs/ROSBAG.md).
+
+The log has the schema the WOD-E2E converter writes (docs/SCHEMA.md), so every silog tool reads
+it: frames are sampled on a fixed grid (default 10 Hz) clocked by one camera, and every frame's
+ego state, past and future are derived from the bag's odometry or pose stream at exact 0.25 s
+steps, in that frame's ``base_link``.
+
+Two passes over the bag keep memory bounded: the first reads the ego motion, the camera message
+times, camera infos, the route and ``/tf_static``; the second reads the images (and ``/tf``) and
+writes each frame as soon as its images are in. Bad input raises a :class:`BagImportError` that
+names the bag, topic and time; the log appears under its final name only when complete.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import sqlite3
+import struct
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from io import BytesIO
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import Connection
+from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+from rosbags.typesys import Stores, get_typestore
+
+from converters.rosbag.mapping import BagMapping, sanitized_sequence_id
+from converters.wod.frame import RouteIntent, frame_name
+from converters.wod.to_mcap import ego_marker
+from silog import __version__, topics
+from silog import ros_builders as ros
+from silog.annotate.choice import AnnotatorChoice
+from silog.annotate.clips import CLIP_PERIOD_FRAMES, FRONT_CAMERAS
+from silog.annotate.writer import ClipLabelWriter
+from silog.log_writer import LogWriter
+from silog.messages import message_class, serialize
+from silog.stamped_cdr import TrailingBytesTemplate, restamp
+from silog.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
+
+CONVERTER = "converters.rosbag"
+PAST_STEPS = 16  # t = -3.75 ... 0 s, as in WOD-E2E
+FUTURE_STEPS = 20  # t = 0.25 ... 5 s
+STATE_STEP_NS = int(1e9 / STATE_RATE_HZ)
+PAST_NS = (PAST_STEPS - 1) * STATE_STEP_NS
+FUTURE_NS = FUTURE_STEPS * STATE_STEP_NS
+# The local polynomial fit that derives positions, velocities and accelerations: samples within
+# half a state step of the query time, at least this many (sparse pose streams widen it).
+FIT_HALF_WINDOW_S = 0.5 / STATE_RATE_HZ
+FIT_MIN_SAMPLES = 6
+# Ego motion with a hole longer than this cannot be interpolated honestly across it.
+MAX_EGO_GAP_S = 0.5
+# A frame waits this long (in bag receive time) for /tf messages that arrive late, so the log's
+# messages stay in time order.
+TF_LATENESS_NS = 1_000_000_000
+# Frames whose images are all in but which still wait for /tf: at most this many at once.
+MAX_WAITING_FRAMES = 50
+
+IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
+CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo",)
+ODOMETRY_TYPES = ("nav_msgs/msg/Odometry",)
+POSE_TYPES = ("geometry_msgs/msg/PoseStamped",)
+TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")  # the second: old ROS 1 bags
+ROUTE_TYPES = ("std_msgs/msg/String",)
+
+
+class BagImportError(Exception):
+    """A bag that cannot be converted; the message names the bag, and the topic and time."""
+
+
+class BagReadError(BagImportError):
+    """The bag cannot be opened or read (not a bag, corrupt, unsupported storage)."""
+
+
+class MissingTopicError(BagImportError):
+    """A mapped topic the bag does not have, or has no messages on."""
+
+
+class MessageTypeError(BagImportError):
+    """A mapped topic that carries another message type than its role needs."""
+
+
+class BadMessageError(BagImportError):
+    """A message whose content cannot be used (zero stamp, unknown encoding or route)."""
+
+
+class BagTooShortError(BagImportError):
+    """No frame has the 3.75 s of past and 5 s of future ego motion a clip needs."""
+
+
+@dataclass(frozen=True)
+class ImportIssue:
+    """Input left out of an otherwise finished log (exit code 3)."""
+
+    kind: str  # frame_without_clock_image, missing_image, ego_gap
+    topic: str
+    message: str
+    time_s: float | None = None  # log time
+    frame: str | None = None
+
+    def __str__(self) -> str:
+        where = self.topic if self.time_s is None else f"{self.topic} @ {self.time_s:.3f} s"
+        frame = f" (frame {self.frame})" if self.frame else ""
+        return f"{self.kind}: {where}{frame}: {self.message}"
+
+    def to_json(self) -> dict[str, object]:
+        return asdict(self)
+
+
+@dataclass
+class ImportReport:
+    bag: str
+    bag_format: str
+    log: str = ""
+    sequence_id: str = ""
+    frames: int = 0
+    frames_with_future: int = 0
+    frames_without_past: int = 0  # left out: less than 3.75 s of ego motion before them
+    clips: int = 0
+    images: int = 0
+    images_encoded: int = 0  # raw sensor_msgs/Image (or non-JPEG) turned into JPEG
+    tf_messages: int = 0  # copied from the bag's /tf
+    output_bytes: int = 0
+    seconds: float = 0.0
+    label_counts: dict[str, int] = field(default_factory=dict)
+    issues: list[ImportIssue] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        counts: dict[str, int] = {}
+        for issue in self.issues:
+            counts[issue.kind] = counts.get(issue.kind, 0) + 1
+        return {
+            "bag": self.bag,
+            "bag_format": self.bag_format,
+            "log": self.log,
+            "sequence_id": self.sequence_id,
+            "frames": self.frames,
+            "frames_with_future": self.frames_with_future,
+            "frames_without_past": self.frames_without_past,
+            "clips": self.clips,
+            "images": self.images,
+            "images_encoded": self.images_encoded,
+            "tf_messages": self.tf_messages,
+            "output_bytes": self.output_bytes,
+            "seconds": round(self.seconds, 3),
+            "label_counts": dict(sorted(self.label_counts.items())),
+            "issue_counts": dict(sorted(counts.items())),
+            "issues": [i.to_json() for i in self.issues],
+        }
+
+
+class ImportProgress:
+    """Callbacks the CLI turns into progress bars: one pass to scan, one to write."""
+
+    def pass_started(self, name: str, messages: int) -> None: ...
+    def messages_done(self, count: int) -> None: ...
+
+
+@dataclass(frozen=True)
+class ImportOptions:
+    out: Path  # the log file, or an existing directory for <sequence id>.mcap
+    mapping: BagMapping
+    mapping_path: Path | None = None
+    annotator: str = "rules"  # rules | none (and whatever AnnotatorChoice accepts)
+    compression: str = "none"
+
+
+# --- opening a bag ----------------------------------------------------------------------------
+
+# What rosbags and its storages raise on a damaged bag; our own errors are never among these.
+_READ_ERRORS: tuple[type[BaseException], ...] = (
+    AnyReaderError,
+    Ros1ReaderError,
+    Ros2ReaderError,
+    sqlite3.Error,
+    OSError,
+    EOFError,
+    struct.error,
+    KeyError,
+    IndexError,
+    ValueError,
+    AssertionError,
+)
+
+
+def bag_paths(path: Path) -> tuple[list[Path], str]:
+    """The paths AnyReader opens for ``path`` and the bag format (ros1, ros2-sqlite3,
+    ros2-mcap): a ROS 1 ``.bag`` file, a folder of them (one split recording), or a ROS 2 bag
+    directory with ``metadata.yaml`` (or one of its storage files)."""
+    path = Path(path)
+    if not path.exists():
+        raise BagReadError(f"{path}: no such bag file or directory")
+    if path.is_file() and path.suffix == ".bag":
+        return [path], "ros1"
+    if path.is_file() and (path.parent / "metadata.yaml").is_file():
+        path = path.parent
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return [path], f"ros2-{_storage(path)}"
+        bags = sorted(p for p in path.glob("*.bag") if p.is_file())
+        if bags:
+            return bags, "ros1"
+        raise BagReadError(
+            f"{path}: neither a ROS 2 bag directory (no metadata.yaml) nor a folder of ROS 1 "
+            ".bag files"
+        )
+    raise BagReadError(
+        f"{path}: not a bag (a ROS 1 .bag file, or a ROS 2 bag directory with metadata.yaml)"
+    )
+
+
+def _storage(bag_dir: Path) -> str:
+    """sqlite3 or mcap, from the storage files' names (``x.db3``, ``x.mcap.zstd``)."""
+    suffixes = {s for p in bag_dir.iterdir() for s in p.suffixes}
+    return "mcap" if ".mcap" in suffixes else "sqlite3" if ".db3" in suffixes else "unknown"
+
+
+@contextmanager
+def _open_bag(paths: list[Path], label: str) -> Iterator[AnyReader]:
+    try:
+        reader = AnyReader(paths, default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except (FileNotFoundError, *_READ_ERRORS) as exc:
+        raise BagReadError(f"{label}: cannot open the bag: {exc}") from exc
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+def _messages(
+    reader: AnyReader, connections: Sequence[Connection], label: str
+) -> Iterator[tuple[Connection, int, bytes]]:
+    """The reader's messages, with storage failures turned into :class:`BagReadError`."""
+    stream = reader.messages(connections=connections)
+    while True:
+        try:
+            item = next(stream)
+        except StopIteration:
+            return
+        except _READ_ERRORS as exc:
+            raise BagReadError(f"{label}: cannot read the bag's messages: {exc}") from exc
+        yield item
+
+
+def _deserialize(
+    reader: AnyReader, raw: bytes, connection: Connection, t_ns: int, label: str
+) -> Any:
+    try:
+        return reader.deserialize(raw, connection.msgtype)
+    except _READ_ERRORS as exc:
+        raise BadMessageError(
+            f"{label}: {connection.topic} @ {_clock(t_ns)}: cannot decode "
+            f"{connection.msgtype}: {exc}"
+        ) from exc
+
+
+def _clock(t_ns: int) -> str:
+    return f"t={t_ns / 1e9:.3f} s"
+
+
+# --- the mapped topics ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Role:
+    topic: str
+    what: str  # for error messages: "camera front", "odometry"
+    types: tuple[str, ...]
+
+
+def _roles(mapping: BagMapping) -> list[_Role]:
+    roles = []
+    for camera in mapping.cameras:
+        roles.append(_Role(camera.topic, f"camera {camera.name}", IMAGE_TYPES))
+        if camera.camera_info:
+            roles.append(
+                _Role(camera.camera_info, f"camera_info of {camera.name}", CAMERA_INFO_TYPES)
+            )
+    ego_types = ODOMETRY_TYPES if mapping.odometry else POSE_TYPES
+    roles.append(_Role(mapping.ego_topic, "ego motion", ego_types))
+    if mapping.tf:
+        roles.append(_Role(mapping.tf, "tf", TF_TYPES))
+    if mapping.tf_static:
+        roles.append(_Role(mapping.tf_static, "tf_static", TF_TYPES))
+    if mapping.route:
+        roles.append(_Role(mapping.route, "route", ROUTE_TYPES))
+    return roles
+
+
+def _mapped_connections(reader: AnyReader, mapping: BagMapping, label: str) -> list[Connection]:
+    """Every connection of a mapped topic, after checking each topic exists with a right type."""
+    by_topic: dict[str, list[Connection]] = {}
+    for connection in reader.connections:
+        by_topic.setdefault(connection.topic, []).append(connection)
+    chosen: list[Connection] = []
+    for role in _roles(mapping):
+        found = by_topic.get(role.topic)
+        if not found:
+            have = ", ".join(sorted(by_topic)[:20]) or "no topics"
+            raise MissingTopicError(
+                f"{label}: topic {role.topic} ({role.what}) is not in the bag; it has {have}"
+            )
+        wrong = sorted({c.msgtype for c in found if c.msgtype not in role.types})
+        if wrong:
+            raise MessageTypeError(
+                f"{label}: topic {role.topic} ({role.what}) carries {wrong[0]}, expected "
+                f"{' or '.join(role.types)}"
+            )
+        chosen.extend(c for c in found if c not in chosen)
+    return chosen
+
+
+# --- ego motion -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EgoSample:
+    """The ego motion at one instant, in the bag's world frame (yaw unwrapped)."""
+
+    x: float
+    y: float
+    z: float
+    yaw: float
+    vx: float
+    vy: float
+    ax: float
+    ay: float
+    yaw_rate: float
+
+
+class EgoTrack:
+    """A time series of planar poses and what a local cubic fit says at any covered instant.
+
+    Each query fits x, y, z and the unwrapped yaw over the samples within half a 4 Hz step of it
+    (at least :data:`FIT_MIN_SAMPLES`) and reads position, velocity and acceleration off the
+    polynomial: exact for motion up to cubic order, and unbiased by the sample phase, which a
+    finite difference between neighbouring samples is not.
+    """
+
+    def __init__(self, t_ns: np.ndarray, xyz: np.ndarray, yaw: np.ndarray) -> None:
+        order = np.argsort(t_ns, kind="stable")
+        t_sorted = np.asarray(t_ns, dtype=np.int64)[order]
+        _, first = np.unique(t_sorted, return_index=True)  # a repeated stamp: first one kept
+        keep = order[first]
+        self.t_ns = np.asarray(t_ns, dtype=np.int64)[keep]
+        self._ref = int(self.t_ns[0])
+        self._t = (self.t_ns - self._ref) / 1e9
+        self._values = np.column_stack([np.asarray(xyz, float)[keep], np.unwrap(yaw[keep])])
+        self._cache: dict[int, EgoSample] = {}
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    @property
+    def span_s(self) -> float:
+        return float(self._t[-1])
+
+    def gaps(self) -> list[tuple[int, int]]:
+        """(start, end) of every hole longer than :data:`MAX_EGO_GAP_S`."""
+        steps = np.diff(self.t_ns)
+        holes = np.flatnonzero(steps > MAX_EGO_GAP_S * 1e9)
+        return [(int(self.t_ns[i]), int(self.t_ns[i + 1])) for i in holes]
+
+    def covered(self, t_ns: np.ndarray) -> np.ndarray:
+        """True where the samples bracket the instant no more than MAX_EGO_GAP_S apart."""
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        inside = (t_ns >= self.t_ns[0]) & (t_ns <= self.t_ns[-1])
+        after = np.clip(np.searchsorted(self.t_ns, t_ns, side="left"), 0, len(self) - 1)
+        before = np.clip(after - 1, 0, len(self) - 1)
+        exact = self.t_ns[after] == t_ns
+        bracket = self.t_ns[after] - self.t_ns[before]
+        return inside & (exact | (bracket <= MAX_EGO_GAP_S * 1e9))
+
+    def sample(self, t_ns: int) -> EgoSample:
+        cached = self._cache.get(t_ns)
+        if cached is None:
+            cached = self._cache[t_ns] = self._fit(t_ns)
+        return cached
+
+    def _fit(self, t_ns: int) -> EgoSample:
+        tq = (t_ns - self._ref) / 1e9
+        n = len(self._t)
+        lo = int(np.searchsorted(self._t, tq - FIT_HALF_WINDOW_S, side="left"))
+        hi = int(np.searchsorted(self._t, tq + FIT_HALF_WINDOW_S, side="right"))
+        if hi - lo < FIT_MIN_SAMPLES:
+            center = int(np.searchsorted(self._t, tq))
+            lo = max(0, center - FIT_MIN_SAMPLES // 2)
+            hi = min(n, lo + FIT_MIN_SAMPLES)
+            lo = max(0, hi - FIT_MIN_SAMPLES)
+        degree = min(3, hi - lo - 1)
+        # Times scaled to the window keep the Vandermonde matrix well conditioned.
+        scale = FIT_HALF_WINDOW_S
+        u = (self._t[lo:hi] - tq) / scale
+        vander = np.vander(u, degree + 1, increasing=True)
+        coef, *_ = np.linalg.lstsq(vander, self._values[lo:hi], rcond=None)
+        velocity = coef[1] / scale if degree >= 1 else np.zeros(4)
+        acceleration = 2.0 * coef[2] / scale**2 if degree >= 2 else np.zeros(4)
+        x, y, z, yaw = (float(v) for v in coef[0])
+        return EgoSample(
+            x, y, z, yaw, float(velocity[0]), float(velocity[1]), float(acceleration[0]),
+            float(acceleration[1]), float(velocity[3]),
+        )  # fmt: skip
+
+
+def yaw_of_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Heading about +z; the unnormalised form, so a quaternion off unit length still works."""
+    return math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
+
+
+@dataclass(frozen=True)
+class EgoFrameStates:
+    """One frame's past and future in its own base_link, and its pose in the world."""
+
+    sample: EgoSample
+    past: TrajectoryStates
+    future: TrajectoryStates | None
+
+
+def frame_states(track: EgoTrack, t_ns: int, with_future: bool) -> EgoFrameStates:
+    """Positions, velocities and accelerations at ``t_ns + k * 0.25 s`` (k = -15 ... 0), and
+    future positions (k = 1 ... 20), rotated and translated into the ego frame at ``t_ns``."""
+    now = track.sample(t_ns)
+    c, s = math.cos(now.yaw), math.sin(now.yaw)
+
+    def to_ego(dx: np.ndarray, dy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return c * dx + s * dy, -s * dx + c * dy
+
+    past = [track.sample(t_ns + k * STATE_STEP_NS) for k in range(-(PAST_STEPS - 1), 1)]
+    px, py = to_ego(np.array([p.x - now.x for p in past]), np.array([p.y - now.y for p in past]))
+    vx, vy = to_ego(np.array([p.vx for p in past]), np.array([p.vy for p in past]))
+    ax, ay = to_ego(np.array([p.ax for p in past]), np.array([p.ay for p in past]))
+    states = TrajectoryStates(pos_x=px, pos_y=py, vel_x=vx, vel_y=vy, accel_x=ax, accel_y=ay)
+    future = None
+    if with_future:
+        ahead = [track.sample(t_ns + k * STATE_STEP_NS) for k in range(1, FUTURE_STEPS + 1)]
+        fx, fy = to_ego(
+            np.array([p.x - now.x for p in ahead]), np.array([p.y - now.y for p in ahead])
+        )
+        future = TrajectoryStates(pos_x=fx, pos_y=fy, pos_z=np.array([p.z - now.z for p in ahead]))
+    return EgoFrameStates(now, states, future)
+
+
+# --- pass 1: what everything but the images says ----------------------------------------------
+
+
+@dataclass
+class _Scan:
+    ego_t: list[int] = field(default_factory=list)
+    ego_xyz: list[tuple[float, float, float]] = field(default_factory=list)
+    ego_yaw: list[float] = field(default_factory=list)
+    world_frame: str = ""
+    ego_child_frame: str = ""
+    # per camera: (stamp, message ordinal in the stream) of every image
+    camera_times: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
+    camera_frames: dict[str, str] = field(default_factory=dict)  # the images' header.frame_id
+    camera_infos: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
+    routes: list[tuple[int, RouteIntent]] = field(default_factory=list)
+    static: dict[str, tuple[str, str, Any]] = field(default_factory=dict)  # child -> transform
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+class _Context:
+    """What both passes share about one bag."""
+
+    def __init__(self, reader: AnyReader, mapping: BagMapping, label: str) -> None:
+        self.reader = reader
+        self.mapping = mapping
+        self.label = label
+        self.camera_of_topic = {c.topic: c.name for c in mapping.cameras}
+        self.info_of_topic = {c.camera_info: c.name for c in mapping.cameras if c.camera_info}
+
+    def stamp(self, message: Any, connection: Connection, receive_ns: int) -> int:
+        """The message's time: header.stamp (default) or the bag's receive time."""
+        if self.mapping.stamps == "receive":
+            return receive_ns
+        stamp = message.header.stamp
+        t = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        if t <= 0:
+            raise BadMessageError(
+                f"{self.label}: {connection.topic} @ {_clock(receive_ns)} (receive time): "
+                "header.stamp is zero; set 'stamps: receive' in the mapping to order messages "
+                "by the bag's receive time"
+            )
+        return t
+
+    def deserialize(self, raw: bytes, connection: Connection, t_ns: int) -> Any:
+        return _deserialize(self.reader, raw, connection, t_ns, self.label)
+
+
+def _scan(context: _Context, connections: list[Connection], progress: ImportProgress) -> _Scan:
+    mapping = context.mapping
+    scan = _Scan(camera_times={c.name: [] for c in mapping.cameras})
+    scan.camera_infos = {name: [] for name in context.info_of_topic.values()}
+    raw_headers = mapping.stamps == "receive"
+    for ordinal, (connection, receive_ns, raw) in enumerate(
+        _messages(context.reader, connections, context.label)
+    ):
+        topic = connection.topic
+        scan.counts[topic] = scan.counts.get(topic, 0) + 1
+        camera = context.camera_of_topic.get(topic)
+        if camera is not None:
+            # In receive mode only the first image is decoded, for its frame id.
+            if raw_headers and camera in scan.camera_frames:
+                scan.camera_times[camera].append((receive_ns, ordinal))
+            else:
+                image = context.deserialize(raw, connection, receive_ns)
+                scan.camera_frames.setdefault(camera, _frame_id(image.header.frame_id))
+                stamp = context.stamp(image, connection, receive_ns)
+                scan.camera_times[camera].append((stamp, ordinal))
+        elif topic == mapping.ego_topic:
+            _scan_ego(context, scan, connection, receive_ns, raw)
+        elif topic in context.info_of_topic:
+            info = context.deserialize(raw, connection, receive_ns)
+            name = context.info_of_topic[topic]
+            cdr = serialize(camera_info(info, topics.camera_frame(name)), topics.CAMERA_INFO_TYPE)
+            scan.camera_infos[name].append((context.stamp(info, connection, receive_ns), cdr))
+        elif topic == mapping.route:
+            message = context.deserialize(raw, connection, receive_ns)
+            scan.routes.append((receive_ns, _route(message.data, context.label, topic, receive_ns)))
+        elif topic == mapping.tf_static:
+            message = context.deserialize(raw, connection, receive_ns)
+            for transform in message.transforms:
+                child = _frame_id(transform.child_frame_id)
+                scan.static[child] = (_frame_id(transform.header.frame_id), child, transform)
+        if ordinal % 256 == 255:
+            progress.messages_done(256)
+    progress.messages_done(sum(scan.counts.values()) % 256)
+    for topic in {c.topic for c in connections}:
+        if scan.counts.get(topic, 0) == 0:
+            raise MissingTopicError(f"{context.label}: topic {topic} has no messages")
+    if len(scan.ego_t) < 2:
+        raise BagTooShortError(
+            f"{context.label}: {mapping.ego_topic} has {len(scan.ego_t)} message(s); the ego "
+            "motion needs a stream of poses"
+        )
+    return scan
+
+
+def _scan_ego(
+    context: _Context, scan: _Scan, connection: Connection, receive_ns: int, raw: bytes
+) -> None:
+    message = context.deserialize(raw, connection, receive_ns)
+    t = context.stamp(message, connection, receive_ns)
+    pose = message.pose.pose if context.mapping.odometry else message.pose
+    p, q = pose.position, pose.orientation
+    values = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+    where = f"{context.label}: {connection.topic} @ {_clock(t)}"
+    if not all(math.isfinite(v) for v in values):
+        raise BadMessageError(f"{where}: the pose is not finite")
+    if q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12:
+        raise BadMessageError(f"{where}: the orientation quaternion is zero, not a rotation")
+    world = _frame_id(message.header.frame_id)
+    if not scan.ego_t:
+        scan.world_frame = world
+        scan.ego_child_frame = _frame_id(getattr(message, "child_frame_id", ""))
+    elif world != scan.world_frame:
+        raise BadMessageError(
+            f"{where}: the pose is in frame {world!r}, earlier ones in {scan.world_frame!r}; "
+            "the ego motion must stay in one fixed frame"
+        )
+    scan.ego_t.append(t)
+    scan.ego_xyz.append((float(p.x), float(p.y), float(p.z)))
+    scan.ego_yaw.append(yaw_of_quaternion(q.x, q.y, q.z, q.w))
+
+
+def _frame_id(name: str) -> str:
+    return str(name).strip().lstrip("/")  # ROS 1 tf frames may carry a leading slash
+
+
+_ROUTE_NAMES = {
+    **{r.name: r for r in RouteIntent},
+    "STRAIGHT": RouteIntent.GO_STRAIGHT,
+    "LEFT": RouteIntent.GO_LEFT,
+    "RIGHT": RouteIntent.GO_RIGHT,
+    **{str(int(r)): r for r in RouteIntent},
+}
+
+
+def _route(text: str, label: str, topic: str, t_ns: int) -> RouteIntent:
+    key = str(text).strip().upper().replace("-", "_").replace(" ", "_")
+    route = _ROUTE_NAMES.get(key)
+    if route is None:
+        raise BadMessageError(
+            f"{label}: {topic} @ {_clock(t_ns)}: route {text!r} is not a routing command "
+            f"(use {', '.join(r.name for r in RouteIntent)})"
+        )
+    return route
+
+
+def camera_info(info: Any, frame_id: str) -> object:
+    """A ROS 2 CameraInfo from a ROS 1 (``D``, ``K``, ``R``, ``P``) or ROS 2 one."""
+
+    def pick(name: str) -> np.ndarray:
+        value = getattr(info, name, None)
+        if value is None:
+            value = getattr(info, name.upper())
+        return np.asarray(value, dtype=np.float64)
+
+    roi = info.roi
+    return message_class(topics.CAMERA_INFO_TYPE)(
+        header=ros.header(0, frame_id),
+        height=int(info.height),
+        width=int(info.width),
+        distortion_model=str(info.distortion_model),
+        d=pick("d"),
+        k=pick("k"),
+        r=pick("r"),
+        p=pick("p"),
+        binning_x=int(info.binning_x),
+        binning_y=int(info.binning_y),
+        roi=message_class("sensor_msgs/msg/RegionOfInterest")(
+            x_offset=int(roi.x_offset),
+            y_offset=int(roi.y_offset),
+            height=int(roi.height),
+            width=int(roi.width),
+            do_rectify=bool(roi.do_rectify),
+        ),
+    )
+
+
+# --- the frames -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Frame:
+    index: int
+    source_ns: int  # the frame time in the bag's time base
+    images: dict[str, int]  # camera -> ordinal of its message in the stream
+    image_stamps: dict[str, int]
+    has_future: bool
+
+    @property
+    def is_clip(self) -> bool:
+        # Every written frame has its full past; on the grid it anchors a clip, with or without
+        # a future, exactly where `silog annotate` would put one.
+        return self.index % CLIP_PERIOD_FRAMES == 0
+
+
+@dataclass(frozen=True)
+class _Plan:
+    start_ns: int  # frame index 0 / log time 0 in the bag's time base
+    period_ns: int
+    frames: list[_Frame]
+    without_past: int
+    issues: list[ImportIssue]
+
+    def log_time(self, source_ns: int) -> int:
+        return source_ns - self.start_ns
+
+
+def _plan_frames(
+    mapping: BagMapping, scan: _Scan, track: EgoTrack, label: str, sequence_id: str
+) -> _Plan:
+    """The frame grid: clocked by one camera, each camera's nearest image within half a period
+    of each grid time, and which frames have a full past and future."""
+    period = round(1e9 / mapping.frame_rate_hz)
+    clock = np.array(sorted(scan.camera_times[mapping.clock_camera]), dtype=np.int64)
+    start = int(clock[0, 0])
+    count = round((int(clock[-1, 0]) - start) / period) + 1
+    grid = start + np.arange(count, dtype=np.int64) * period
+    chosen = {c.name: _nearest(scan.camera_times[c.name], grid, period) for c in mapping.cameras}
+    steps = np.arange(-(PAST_STEPS - 1), FUTURE_STEPS + 1, dtype=np.int64) * STATE_STEP_NS
+    covered = track.covered((grid[:, None] + steps[None, :]).reshape(-1)).reshape(count, -1)
+    has_past = covered[:, :PAST_STEPS].all(axis=1)
+    has_future = covered[:, PAST_STEPS:].all(axis=1)
+    has_clock = chosen[mapping.clock_camera][0] >= 0
+
+    issues: list[ImportIssue] = []
+    frames: list[_Frame] = []
+    written = np.flatnonzero(has_past & has_clock)
+    for k in range(count):
+        if not has_past[k]:
+            continue
+        name = frame_name(sequence_id, k)
+        if not has_clock[k]:
+            if len(written) and written[0] < k < written[-1]:
+                issues.append(
+                    ImportIssue(
+                        "frame_without_clock_image",
+                        mapping.camera(mapping.clock_camera).topic,
+                        f"no image within half a frame period; frame {k} left out",
+                        (grid[k] - start) / 1e9,
+                        name,
+                    )
+                )
+            continue
+        images, stamps = {}, {}
+        for camera in mapping.cameras:
+            ordinal, stamp = chosen[camera.name][0][k], chosen[camera.name][1][k]
+            if ordinal < 0:
+                issues.append(
+                    ImportIssue(
+                        "missing_image",
+                        camera.topic,
+                        f"no image within half a frame period; frame {k} has no {camera.name}",
+                        (grid[k] - start) / 1e9,
+                        name,
+                    )
+                )
+                continue
+            images[camera.name] = int(ordinal)
+            stamps[camera.name] = int(stamp)
+        frames.append(_Frame(k, int(grid[k]), images, stamps, bool(has_future[k])))
+    for gap_start, gap_end in track.gaps():
+        issues.append(
+            ImportIssue(
+                "ego_gap",
+                mapping.ego_topic,
+                f"no ego motion for {(gap_end - gap_start) / 1e9:.3f} s; frames whose past or "
+                "future crosses the gap lose it",
+                (gap_start - start) / 1e9,
+            )
+        )
+    without_past = int((has_clock & ~has_past).sum())
+    if not any(f.is_clip and f.has_future for f in frames):
+        raise BagTooShortError(
+            f"{label}: no clip with kinematics: that needs a frame on the "
+            f"{CLIP_PERIOD_FRAMES}-frame grid with {PAST_NS / 1e9:.2f} s of ego motion before "
+            f"it and {FUTURE_NS / 1e9:.0f} s after it; {mapping.ego_topic} covers "
+            f"{track.span_s:.2f} s and the frame clock "
+            f"{mapping.camera(mapping.clock_camera).topic} {(clock[-1, 0] - start) / 1e9:.2f} s"
+        )
+    return _Plan(start, period, frames, without_past, issues)
+
+
+def _nearest(
+    times: list[tuple[int, int]], grid: np.ndarray, period: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per grid time, (ordinal, stamp) of the message nearest to it within [-P/2, P/2), or
+    (-1, 0): the window is half open, so no message serves two frames."""
+    ordinals = np.full(len(grid), -1, dtype=np.int64)
+    stamps = np.zeros(len(grid), dtype=np.int64)
+    if not times:
+        return ordinals, stamps
+    table = np.array(sorted(times), dtype=np.int64)
+    t = table[:, 0]
+    after = np.clip(np.searchsorted(t, grid), 0, len(t) - 1)
+    before = np.clip(after - 1, 0, len(t) - 1)
+    pick = np.where(np.abs(t[before] - grid) < np.abs(t[after] - grid), before, after)
+    offset = t[pick] - grid
+    ok = (offset >= -(period // 2)) & (offset < period - period // 2)
+    ordinals[ok] = table[pick[ok], 1]
+    stamps[ok] = t[pick[ok]]
+    return ordinals, stamps
+
+
+# --- pass 2: writing ---------------------------------------------------------------------------
+
+
+class _TfRenamer:
+    """Frame ids of the bag's tf tree in the log: the ego motion's world frame becomes ``odom``
+    and its ego frame ``base_link``; another frame already called so gets a ``src_`` prefix."""
+
+    def __init__(self, world: str, ego: str) -> None:
+        self.world = world
+        self.ego = ego
+
+    def __call__(self, name: str) -> str:
+        name = _frame_id(name)
+        if name == self.world:
+            return topics.ODOM_FRAME
+        if name == self.ego:
+            return topics.BASE_FRAME
+        if name in (topics.ODOM_FRAME, topics.BASE_FRAME):
+            return f"src_{name}"
+        return name
+
+    def copy(self, transform: Any, t_ns: int) -> object | None:
+        """The transform in the log's frames at log time ``t_ns``; None for the ego motion
+        itself (the child is the ego frame), which the mapped odometry replaces."""
+        child = _frame_id(transform.child_frame_id)
+        if child == self.ego:
+            return None
+        tr, q = transform.transform.translation, transform.transform.rotation
+        return ros.transform_stamped(
+            t_ns,
+            self(transform.header.frame_id),
+            self(child),
+            (float(tr.x), float(tr.y), float(tr.z)),
+            (float(q.x), float(q.y), float(q.z), float(q.w)),
+        )
+
+
+class _LogBuilder:
+    def __init__(
+        self,
+        log: LogWriter,
+        context: _Context,
+        scan: _Scan,
+        track: EgoTrack,
+        plan: _Plan,
+        sequence_id: str,
+        annotator_name: str,
+        report: ImportReport,
+    ) -> None:
+        self.log = log
+        self.context = context
+        self.mapping = context.mapping
+        self.scan = scan
+        self.track = track
+        self.plan = plan
+        self.sequence_id = sequence_id
+        self.report = report
+        annotator = AnnotatorChoice(annotator_name).for_sequence(sequence_id)
+        self.labels = ClipLabelWriter(log, annotator) if annotator is not None else None
+        ego_frame = self.mapping.ego_frame or scan.ego_child_frame or topics.BASE_FRAME
+        self.renamer = _TfRenamer(scan.world_frame, ego_frame)
+        self.templates = {
+            c.name: TrailingBytesTemplate(
+                serialize(
+                    message_class(topics.IMAGE_TYPE)(
+                        header=ros.header(0, topics.camera_frame(c.name)),
+                        format="jpeg",
+                        data=np.zeros(0, dtype=np.uint8),
+                    ),
+                    topics.IMAGE_TYPE,
+                )
+            )
+            for c in self.mapping.cameras
+        }
+        self.infos = {name: _changes(infos) for name, infos in scan.camera_infos.items()}
+        self.info_times = {
+            name: np.array([t for t, _ in infos], dtype=np.int64)
+            for name, infos in self.infos.items()
+        }
+        self.marker = serialize(ego_marker(0), topics.TYPES[topics.EGO_MARKER])
+        route_times = sorted(scan.routes, key=lambda r: r[0])
+        self.route_t = np.array([t for t, _ in route_times], dtype=np.int64)
+        self.route_v = [r for _, r in route_times]
+        self.first_index: int | None = None
+        self.last_index: int | None = None
+        self._tf_heap: list[tuple[int, int, object]] = []
+        self._tf_sequence = 0
+
+    # The second pass: images and /tf in, frames out in index order.
+
+    def run(self, connections: list[Connection], progress: ImportProgress) -> None:
+        frames = self.plan.frames
+        wanted = {o: (f.index, cam) for f in frames for cam, o in f.images.items()}
+        images: dict[int, dict[str, bytes]] = {}
+        next_frame = 0
+        window = (
+            self.plan.log_time(frames[0].source_ns),
+            self.plan.log_time(frames[-1].source_ns) + self.plan.period_ns,
+        )
+        ordinal = -1
+        for ordinal, (connection, receive_ns, raw) in enumerate(
+            _messages(self.context.reader, connections, self.context.label)
+        ):
+            if ordinal in wanted:
+                index, camera = wanted.pop(ordinal)
+                jpeg = self._jpeg(connection, receive_ns, raw)
+                images.setdefault(index, {})[camera] = jpeg
+            elif connection.topic == self.mapping.tf:
+                self._queue_tf(connection, receive_ns, raw, window)
+            while next_frame < len(frames) and self._ready(frames[next_frame], images, receive_ns):
+                frame = frames[next_frame]
+                self._write_frame(frame, images.pop(frame.index, {}))
+                next_frame += 1
+            if ordinal % 256 == 255:
+                progress.messages_done(256)
+        progress.messages_done((ordinal + 1) % 256)
+        for frame in frames[next_frame:]:
+            missing = set(frame.images) - set(images.get(frame.index, {}))
+            if missing:  # the bag changed between the passes
+                raise BagReadError(
+                    f"{self.context.label}: the images of frame {frame.index} "
+                    f"({', '.join(sorted(missing))}) were not found again"
+                )
+            self._write_frame(frame, images.pop(frame.index, {}))
+        self._flush_tf(None)
+        if self.labels is not None:
+            self.labels.finish()
+
+    def _ready(self, frame: _Frame, images: dict[int, dict[str, bytes]], receive_ns: int) -> bool:
+        if len(images.get(frame.index, {})) < len(frame.images):
+            return False
+        if not self.mapping.tf:
+            return True
+        waiting = sum(1 for i in images if i >= frame.index)
+        return receive_ns - frame.source_ns >= TF_LATENESS_NS or waiting > MAX_WAITING_FRAMES
+
+    def _jpeg(self, connection: Connection, receive_ns: int, raw: bytes) -> bytes:
+        message = self.context.deserialize(raw, connection, receive_ns)
+        where = f"{self.context.label}: {connection.topic} @ {_clock(receive_ns)}"
+        if connection.msgtype == "sensor_msgs/msg/CompressedImage":
+            data = bytes(message.data)
+            if data[:2] == b"\xff\xd8":  # JPEG already: passed through byte for byte
+                return data
+            try:
+                with Image.open(BytesIO(data)) as decoded:
+                    picture = decoded.convert("RGB")
+            except (UnidentifiedImageError, OSError, ValueError) as exc:
+                raise BadMessageError(
+                    f"{where}: compressed image ({message.format!r}) cannot be decoded: {exc}"
+                ) from exc
+        else:
+            picture = raw_image(message, where)
+        self.report.images_encoded += 1
+        out = BytesIO()
+        picture.save(out, format="JPEG", quality=self.mapping.jpeg_quality)
+        return out.getvalue()
+
+    def _queue_tf(
+        self, connection: Connection, receive_ns: int, raw: bytes, window: tuple[int, int]
+    ) -> None:
+        message = self.context.deserialize(raw, connection, receive_ns)
+        if not message.transforms:
+            return
+        if self.mapping.stamps == "receive":
+            t = self.plan.log_time(receive_ns)
+            stamps = [t] * len(message.transforms)
+        else:
+            stamps = [
+                max(0, self.plan.log_time(self.context.stamp(tr, connection, receive_ns)))
+                for tr in message.transforms
+            ]
+            t = stamps[0]
+        if not window[0] <= t < window[1]:
+            return
+        copied = [
+            c
+            for tr, s in zip(message.transforms, stamps, strict=True)
+            if (c := self.renamer.copy(tr, s)) is not None
+        ]
+        if copied:
+            heapq.heappush(self._tf_heap, (t, self._tf_sequence, ros.tf_message(copied)))
+            self._tf_sequence += 1
+
+    def _flush_tf(self, until: int | None) -> None:
+        while self._tf_heap and (until is None or self._tf_heap[0][0] <= until):
+            t, _, message = heapq.heappop(self._tf_heap)
+            self.log.write(topics.TF, topics.TYPES[topics.TF], t, message)
+            self.report.tf_messages += 1
+
+    def _write_frame(self, frame: _Frame, images: dict[str, bytes]) -> None:
+        t = self.plan.log_time(frame.source_ns)
+        name = frame_name(self.sequence_id, frame.index)
+        self._flush_tf(t)
+        for camera in self.mapping.cameras:
+            jpeg = images.get(camera.name)
+            if jpeg is None:
+                continue
+            self.log.write_raw(
+                topics.camera_image_topic(camera.name),
+                topics.IMAGE_TYPE,
+                t,
+                self.templates[camera.name].fill(t, jpeg),
+            )
+            info = self._camera_info(camera.name, frame.image_stamps[camera.name])
+            if info is not None:
+                self.log.write_raw(
+                    topics.camera_info_topic(camera.name),
+                    topics.CAMERA_INFO_TYPE,
+                    t,
+                    restamp(info, t),
+                )
+            self.report.images += 1
+        if self.first_index is None and (self.mapping.tf or self.mapping.tf_static):
+            self._write_static(t)
+        states = frame_states(self.track, frame.source_ns, frame.has_future)
+        now = states.sample
+        self.log.write(
+            topics.TF,
+            topics.TYPES[topics.TF],
+            t,
+            ros.tf_message(
+                [
+                    ros.transform_stamped(
+                        t,
+                        topics.ODOM_FRAME,
+                        topics.BASE_FRAME,
+                        (now.x, now.y, 0.0),
+                        ros.quaternion_from_yaw(_wrap(now.yaw)),
+                    )
+                ]
+            ),
+        )
+        self.log.write(
+            topics.EGO_STATE,
+            topics.TYPES[topics.EGO_STATE],
+            t,
+            ego_state_message(states, t, name, frame.index),
+        )
+        route = self._route(frame.source_ns)
+        self.log.write(
+            topics.WOD_ROUTE,
+            topics.TYPES[topics.WOD_ROUTE],
+            t,
+            message_class(topics.TYPES[topics.WOD_ROUTE])(
+                header=ros.header(t, topics.BASE_FRAME), command=int(route), name=route.name
+            ),
+        )
+        if states.future is not None:
+            future = states.future
+            self.log.write(
+                topics.EGO_FUTURE,
+                topics.TYPES[topics.EGO_FUTURE],
+                t,
+                ego_trajectory(future, t, time_offset=1.0 / STATE_RATE_HZ),
+            )
+            self.log.write(
+                topics.EGO_FUTURE_PATH,
+                topics.TYPES[topics.EGO_FUTURE_PATH],
+                t,
+                ros.path(
+                    t, topics.BASE_FRAME, future.pos_x, future.pos_y, future.pos_z, STATE_STEP_NS
+                ),
+            )
+            self.report.frames_with_future += 1
+        self.log.write_raw(
+            topics.EGO_MARKER, topics.TYPES[topics.EGO_MARKER], t, restamp(self.marker, t)
+        )
+        if self.labels is not None and frame.is_clip:
+            front = {c: images[c] for c in FRONT_CAMERAS if c in images}
+            self.labels.add_clip(
+                t,
+                self.sequence_id,
+                name,
+                frame.index,
+                route.name,
+                states.past,
+                states.future if states.future is not None else TrajectoryStates(),
+                front,
+            )
+        self.first_index = frame.index if self.first_index is None else self.first_index
+        self.last_index = frame.index
+        self.report.frames += 1
+
+    def _camera_info(self, camera: str, image_stamp: int) -> bytes | None:
+        """The latest camera info at or before the image (else the first one after it)."""
+        times = self.info_times.get(camera)
+        if times is None or not len(times):
+            return None
+        at = max(int(np.searchsorted(times, image_stamp, side="right")) - 1, 0)
+        return self.infos[camera][at][1]
+
+    def _route(self, source_ns: int) -> RouteIntent:
+        at = int(np.searchsorted(self.route_t, source_ns, side="right")) - 1
+        return self.route_v[at] if at >= 0 else RouteIntent.UNKNOWN
+
+    def _write_static(self, t: int) -> None:
+        """All static transforms in one message, so a reader keeping only the latest
+        /tf_static still has every one: the bag's, and each camera's image frame linked to the
+        log's ``camera_<name>_optical`` (the same frame, renamed)."""
+        transforms = [
+            c
+            for _, _, transform in sorted(self.scan.static.values(), key=lambda v: v[:2])
+            if (c := self.renamer.copy(transform, t)) is not None
+        ]
+        for camera in self.mapping.cameras:
+            source = self.scan.camera_frames.get(camera.name, "")
+            target = topics.camera_frame(camera.name)
+            if source and self.renamer(source) != target:
+                transforms.append(
+                    ros.transform_stamped(
+                        t, self.renamer(source), target, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+                    )
+                )
+        if transforms:
+            self.log.write(
+                topics.TF_STATIC, topics.TYPES[topics.TF_STATIC], t, ros.tf_message(transforms)
+            )
+
+
+def _changes(infos: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+    """Camera infos in time order, each kept only where it differs from the one before: a
+    calibration rarely changes, and a long bag repeats it thousands of times."""
+    kept: list[tuple[int, bytes]] = []
+    for t, cdr in sorted(infos, key=lambda info: info[0]):
+        if not kept or kept[-1][1] != cdr:
+            kept.append((t, cdr))
+    return kept
+
+
+def _wrap(angle: float) -> float:
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+def ego_state_message(states: EgoFrameStates, t: int, name: str, index: int) -> object:
+    """``/ego/state``: speed and forward acceleration at the frame, the yaw rate of the fitted
+    heading, and the 16-step past."""
+    past = states.past
+    return message_class(topics.TYPES[topics.EGO_STATE])(
+        header=ros.header(t, topics.BASE_FRAME),
+        frame_name=name,
+        frame_index=index,
+        speed=float(math.hypot(past.vel_x[-1], past.vel_y[-1])),
+        accel=float(past.accel_x[-1]),
+        yaw_rate=float(states.sample.yaw_rate),
+        past=ego_trajectory(past, t, time_offset=-(PAST_STEPS - 1) / STATE_RATE_HZ),
+    )
+
+
+_RAW_ENCODINGS = {
+    "rgb8": ("RGB", 3, None),
+    "bgr8": ("RGB", 3, [2, 1, 0]),
+    "8uc3": ("RGB", 3, [2, 1, 0]),  # OpenCV's default channel order
+    "rgba8": ("RGB", 4, [0, 1, 2]),
+    "bgra8": ("RGB", 4, [2, 1, 0]),
+    "mono8": ("L", 1, None),
+    "8uc1": ("L", 1, None),
+}
+
+
+def raw_image(message: Any, where: str) -> Image.Image:
+    """A sensor_msgs/Image (8-bit RGB, BGR, RGBA, BGRA or mono, or 16-bit mono) as a picture."""
+    encoding = str(message.encoding).lower()
+    height, width, step = int(message.height), int(message.width), int(message.step)
+    data = np.asarray(message.data, dtype=np.uint8)
+    if encoding in ("mono16", "16uc1"):
+        if step < 2 * width or len(data) < step * height:
+            raise BadMessageError(f"{where}: {width}x{height} {encoding} image with {len(data)} B")
+        dtype = ">u2" if message.is_bigendian else "<u2"
+        rows = data[: step * height].reshape(height, step)[:, : 2 * width]
+        wide = rows.copy().view(dtype).reshape(height, width)
+        return Image.fromarray((wide >> 8).astype(np.uint8), mode="L")
+    known = _RAW_ENCODINGS.get(encoding)
+    if known is None:
+        raise BadMessageError(
+            f"{where}: image encoding {message.encoding!r} is not supported "
+            f"(use {', '.join(sorted(_RAW_ENCODINGS))}, mono16, or a CompressedImage topic)"
+        )
+    mode, channels, order = known
+    if height <= 0 or width <= 0 or step < channels * width or len(data) < step * height:
+        raise BadMessageError(
+            f"{where}: {width}x{height} {encoding} image with step {step} and {len(data)} B"
+        )
+    pixels = data[: step * height].reshape(height, step)[:, : channels * width]
+    pixels = pixels.reshape(height, width, channels) if channels > 1 else pixels
+    if order is not None:
+        pixels = pixels[:, :, order]
+    return Image.fromarray(np.ascontiguousarray(pixels), mode=mode)
+
+
+# --- the whole import -------------------------------------------------------------------------
+
+
+def import_bag(
+    bag: Path, options: ImportOptions, progress: ImportProgress | None = None
+) -> ImportReport:
+    """Convert ``bag`` into one silog log; see the module docstring."""
+    progress = progress or ImportProgress()
+    started = time.monotonic()
+    paths, bag_format = bag_paths(Path(bag))
+    label = str(bag)
+    mapping = options.mapping
+    sequence_id = mapping.sequence_id or sanitized_sequence_id(
+        Path(bag).stem if Path(bag).is_file() else Path(bag).resolve().name
+    )
+    target = options.out / f"{sequence_id}.mcap" if options.out.is_dir() else options.out
+    report = ImportReport(bag=str(bag), bag_format=bag_format, sequence_id=sequence_id)
+    with _open_bag(paths, label) as reader:
+        context = _Context(reader, mapping, label)
+        connections = _mapped_connections(reader, mapping, label)
+        total = sum(c.msgcount for c in connections)
+        progress.pass_started("scan bag", total)
+        scan = _scan(context, connections, progress)
+        track = EgoTrack(
+            np.array(scan.ego_t, dtype=np.int64),
+            np.array(scan.ego_xyz, dtype=np.float64),
+            np.array(scan.ego_yaw, dtype=np.float64),
+        )
+        plan = _plan_frames(mapping, scan, track, label, sequence_id)
+        report.frames_without_past = plan.without_past
+        report.issues.extend(plan.issues)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        progress.pass_started("write log", total)
+        with LogWriter(target, compression=options.compression) as log:
+            builder = _LogBuilder(
+                log, context, scan, track, plan, sequence_id, options.annotator, report
+            )
+            builder.run(connections, progress)
+            metadata = _metadata(options, bag, bag_format, sequence_id, scan, track, plan, builder)
+            for name, data in metadata.items():
+                log.add_metadata(name, data)
+    if builder.labels is not None:
+        report.clips = builder.labels.clip_count
+        report.label_counts = dict(builder.labels.counts)
+    report.log = str(target)
+    report.output_bytes = target.stat().st_size
+    report.seconds = time.monotonic() - started
+    return report
+
+
+def _metadata(
+    options: ImportOptions,
+    bag: Path,
+    bag_format: str,
+    sequence_id: str,
+    scan: _Scan,
+    track: EgoTrack,
+    plan: _Plan,
+    builder: _LogBuilder,
+) -> dict[str, dict[str, str]]:
+    mapping = options.mapping
+    metadata = {
+        "silog": {
+            "silog_version": __version__,
+            "log_format": "silog/1",
+            "converter": CONVERTER,
+            "sequence_id": sequence_id,
+            "source_bag": Path(bag).name,
+            "frame_count": str(builder.report.frames),
+            "first_frame_index": str(builder.first_index),
+            "last_frame_index": str(builder.last_index),
+            "rated_frames": "0",
+            "odometry_breaks": str(len(track.gaps())),
+            "cameras": ",".join(c.name for c in mapping.cameras),
+        },
+        "rosbag": {
+            "source_bag": str(Path(bag).resolve()),
+            "bag_format": bag_format,
+            "mapping": mapping.to_json(),
+            "mapping_file": str(options.mapping_path) if options.mapping_path else "",
+            "frame_rate_hz": repr(mapping.frame_rate_hz),
+            "clock_camera": mapping.clock_camera,
+            "stamps": mapping.stamps,
+            "start_time_ns": str(plan.start_ns),
+            "ego_topic": mapping.ego_topic,
+            "ego_type": mapping.ego_type,
+            "world_frame": scan.world_frame,
+            "ego_frame": builder.renamer.ego,
+        },
+    }
+    if builder.labels is not None:
+        metadata["annotation"] = builder.labels.metadata()
+    return metadata
