@@ -59,6 +59,19 @@ from silog.cli.common import (
     help="Where messages go; none only schedules them.",
 )
 @click.option("--key-prefix", help="Zenoh key prefix (default silog/<first log's name>).")
+@click.option(
+    "--ros2",
+    is_flag=True,
+    help="Publish as a ROS 2 node on rmw_zenoh keys, with its attachment and liveliness "
+    "tokens (implies --publish zenoh; see docs/ROS2.md).",
+)
+@click.option(
+    "--domain",
+    type=int,
+    help="ROS 2 domain id for --ros2 (default $ROS_DOMAIN_ID, else 0).",
+)
+@click.option("--ros2-namespace", help="Namespace of the --ros2 node; topics go under it.")
+@click.option("--ros2-node-name", help="Node name for --ros2 (default silog_replay).")
 @click.option("--best-effort", is_flag=True, help="Drop instead of blocking when congested.")
 @click.option(
     "--wait-subscribers",
@@ -91,6 +104,10 @@ def replay(
     clock_hz: float | None,
     publish: str,
     key_prefix: str | None,
+    ros2: bool,
+    domain: int | None,
+    ros2_namespace: str | None,
+    ros2_node_name: str | None,
     best_effort: bool,
     wait_subscribers: float,
     zenoh_config: Path | None,
@@ -129,6 +146,11 @@ def replay(
         fail(str(exc))
     if plan != (checkpoint is not None):
         fail("--plan and --checkpoint go together", EXIT_USAGE)
+    ros2_settings = _ros2_settings(ros2, domain, ros2_namespace, ros2_node_name, best_effort)
+    if ros2_settings is not None:
+        if key_prefix:
+            fail("--key-prefix does not apply to --ros2: the keys are rmw_zenoh's", EXIT_USAGE)
+        publish = "zenoh"
     clock = ReplayClock(rate, paused=paused)
     read_filter = _with_clip_topics(topic_filter) if plan else topic_filter
     options = ReplayOptions(
@@ -136,7 +158,19 @@ def replay(
     )
     sink: Any = _NullSink()
     session = None
-    if publish == "zenoh":
+    if ros2_settings is not None:
+        session = zenoh_session(zenoh_config, listen, connect, allow_network)
+        sink = _ros2_sink(
+            session,
+            ros2_settings,
+            list(logs),
+            topic_filter,
+            round(1e9 / clock_hz) if clock_hz else None,
+        )
+        reported = set(sink.skipped)
+        if wait_subscribers and not sink.wait_for_subscribers(wait_subscribers):
+            err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
+    elif publish == "zenoh":
         from silog.replay.zenoh_sink import ZenohSink
 
         session = zenoh_session(zenoh_config, listen, connect, allow_network)
@@ -201,6 +235,11 @@ def replay(
                 time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
                 transport.close()
                 session.close()
+    if ros2_settings is not None:
+        for topic in set(transport.skipped) - reported:  # topics the planner added
+            err.print(f"[yellow]not published {topic}: {transport.skipped[topic]}[/]")
+        if transport.malformed:
+            err.print(f"[yellow]left out {transport.malformed} messages without a CDR header[/]")
     summary_json = report.to_json()
     if planning is not None:
         summary_json["plan"] = _plan_summary(planning, run_name)
@@ -224,6 +263,68 @@ def replay(
 
 
 LINGER_S = 0.5
+
+
+def _ros2_settings(
+    ros2: bool,
+    domain: int | None,
+    namespace: str | None,
+    node_name: str | None,
+    best_effort: bool,
+) -> Any:
+    """The --ros2 node's settings (None without --ros2); the domain falls back on
+    $ROS_DOMAIN_ID as in ROS 2."""
+    if not ros2:
+        if domain is not None or namespace is not None or node_name is not None:
+            fail("--domain, --ros2-namespace and --ros2-node-name need --ros2", EXIT_USAGE)
+        return None
+    from silog.replay.ros2_keys import Ros2NameError
+    from silog.replay.ros2_sink import DEFAULT_NODE_NAME, Ros2Settings
+
+    if domain is None:
+        text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        if text and not text.isdigit():
+            fail(f"ROS_DOMAIN_ID={text!r} is not a domain id", EXIT_USAGE)
+        domain = int(text) if text else 0
+    try:
+        return Ros2Settings(
+            domain=domain,
+            namespace=namespace or "/",
+            node_name=node_name or DEFAULT_NODE_NAME,
+            best_effort=best_effort,
+        )
+    except Ros2NameError as exc:
+        fail(str(exc), EXIT_USAGE)
+
+
+def _ros2_sink(
+    session: Any,
+    settings: Any,
+    logs: list[Path],
+    topic_filter: Any,
+    clock_period_ns: int | None,
+) -> Any:
+    """A Ros2Sink with every selected channel declared up front, so ROS 2 nodes see the whole
+    graph before the first message; channels that cannot be ROS 2 topics are reported."""
+    from silog.log_reader import read_summary
+    from silog.replay.ros2_sink import Ros2Sink
+
+    sink = Ros2Sink(session, settings, clock_period_ns=clock_period_ns)
+    for log in logs:
+        summary = read_summary(log)
+        for channel in summary.channels.values():
+            if topic_filter(channel.topic):
+                sink.declare(
+                    channel.topic, summary.schemas.get(channel.schema_id), channel.message_encoding
+                )
+    for topic, reason in sink.skipped.items():
+        err.print(f"[yellow]not publishing {topic}: {reason}[/]")
+    node = settings.namespace.rstrip("/") + "/" + settings.node_name
+    err.print(
+        f"publishing {len(sink.topics)} topics as ROS 2 node {node} on domain {settings.domain} "
+        f"(rmw_zenoh keys {settings.domain}/<topic>/<type>/<hash>)"
+    )
+    return sink
 
 
 def _with_clip_topics(topic_filter: Any) -> Any:
