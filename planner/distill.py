@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 
 from planner.checkpoint import Checkpoint, save_checkpoint
+from planner.config import TrainConfig, from_json
 from planner.dataset import ClipArrays, sequence_windows
 from planner.flow import guided_velocity
 from planner.intent_embedding import DistilledIntentEmbedder
@@ -191,7 +192,7 @@ def distill(
         reports.append(
             DistillReport(epoch + 1, total / steps_per_epoch, time.perf_counter() - started)
         )
-    gap = student_teacher_gap(model, builder.tokenizer, val_clips, teacher, device, config.seed)
+    gap = student_teacher_gap(model, val_clips, teacher, device, config.seed)
     sha = save_checkpoint(
         out,
         model,
@@ -216,9 +217,7 @@ def distill(
     )
 
 
-def _train_config(teacher: Checkpoint):
-    from planner.config import TrainConfig, from_json
-
+def _train_config(teacher: Checkpoint) -> TrainConfig:
     return from_json(TrainConfig, teacher.train_config) if teacher.train_config else TrainConfig()
 
 
@@ -234,7 +233,6 @@ def _distill_intents(
 @torch.no_grad()
 def student_teacher_gap(
     model: SIPlanner,
-    tokenizer: object,
     clips: ClipArrays,
     teacher: Checkpoint,
     device: torch.device,
@@ -254,12 +252,7 @@ def student_teacher_gap(
         batch = len(indices)
         intents = torch.arange(k, device=device).repeat(batch)
         rows = torch.arange(batch, device=device).repeat_interleave(k)
-        expanded = PrefixState(
-            state.cache.select_rows(rows),
-            state.valid[rows],
-            state.action_visible[rows],
-            state.hidden[rows],
-        )
+        expanded = state.select(rows)
         noise = torch.randn(
             (batch * k, model.config.horizon, model.config.action_dim), generator=generator
         ).to(device)
