@@ -6,9 +6,12 @@ side with a bare Zenoh put loop of the same payloads in the same run, and its sc
 Prints, for a log of many small messages with default-size synthetic images and for one with
 real-size images (~2 MB a frame, like WOD-E2E), the throughput (msgs/s, MB/s) a subscriber
 process receives from `silog replay --rate 1000`, from the in-process `replay()` + `ZenohSink`
-and from a bare loop of `put`s (BLOCK, reliable) of exactly the same payloads in the same order
-to the same keys; then the lag (actual publish - scheduled) of a ~10 s replay at rate 1.0, to a
-subscriber and with `--publish none`. Everything runs on loopback (tcp/127.0.0.1, no scouting).
+(at 1000x, and unpaced: the small log's 99.8 s take 99.8 ms at 1000x, a cap near the bare
+loop's pace) and from a bare loop of `put`s (BLOCK, reliable) of exactly the same payloads in
+the same order to the same keys; then the lag (actual publish - scheduled) of a ~10 s replay
+at rate 1.0, to a subscriber, with `--publish none`, and for a bare loop putting the same
+preloaded messages on the same schedule (the floor). Everything runs on loopback
+(tcp/127.0.0.1, no scouting).
 Targets (issue): replay >= 0.8x the bare put loop; lag p99 < 2 ms at rate 1.0.
 """
 
@@ -31,11 +34,11 @@ import zenoh  # noqa: E402
 from _cache import cached_folder  # noqa: E402
 
 from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
-from silog.replay.clock import ReplayClock  # noqa: E402
+from silog.replay.clock import SPIN_NS, ReplayClock  # noqa: E402
 from silog.replay.player import ReplayOptions, replay  # noqa: E402
 from silog.replay.source import merged_messages, time_range  # noqa: E402
 from silog.replay.zenoh_config import ZenohSettings, open_session  # noqa: E402
-from silog.replay.zenoh_sink import ZenohSink, topic_key  # noqa: E402
+from silog.replay.zenoh_sink import ZenohSink, attachment, topic_key  # noqa: E402
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 
 PREFIX = "silog/bench"
@@ -150,10 +153,15 @@ def make_log(work: Path, name: str, frames: int, size: tuple[int, int], noise: f
 
 def payloads(log: Path, end_s: float | None = None) -> list[tuple[str, bytes]]:
     """(key, payload) of every message the replay sends, in the replay's order."""
+    return [(key, data) for key, data, _, _ in sendings(log, end_s)]
+
+
+def sendings(log: Path, end_s: float | None = None) -> list[tuple[str, bytes, bytes, int]]:
+    """(key, payload, attachment, log time) of every message the replay sends, in order."""
     first, last = time_range([log])
     end = last if end_s is None else first + round(end_s * 1e9)
     return [
-        (topic_key(PREFIX, item.channel.topic), item.message.data)
+        (topic_key(PREFIX, item.channel.topic), item.message.data, attachment(item), item.log_time)
         for item in merged_messages([log], start_ns=first, end_ns=end)
     ]
 
@@ -189,6 +197,52 @@ def bare_loop(items: list[tuple[str, bytes]]) -> dict:
         publisher.undeclare()
     session.close()
     got["publisher_s"] = put_s
+    return got
+
+
+def bare_schedule(log: Path, seconds: float) -> dict:
+    """The floor for the schedule error: the replay's keys, payloads and attachments loaded
+    beforehand, put at rate 1.0 on the same clock rule (sleep, then spin the last 0.3 ms),
+    with the lag measured as the replay measures it (a message's includes the puts before it
+    at the same log time)."""
+    items = sendings(log, seconds)
+    subscriber = Subscriber(len(items))
+    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
+    publishers = {
+        key: session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        for key in dict.fromkeys(key for key, _, _, _ in items)
+    }
+    wait_matching(list(publishers.values()))
+    lags = []
+    first = items[0][3]
+    wall0 = time.monotonic_ns()
+    for key, data, meta, log_time in items:
+        due = wall0 + (log_time - first)
+        remaining = due - time.monotonic_ns()
+        if remaining > SPIN_NS:
+            time.sleep((remaining - SPIN_NS) / 1e9)
+        while time.monotonic_ns() < due:
+            pass
+        before = time.monotonic_ns()
+        publishers[key].put(data, attachment=meta)
+        lags.append((before - due) / 1e6)
+    got = subscriber.result()
+    for publisher in publishers.values():
+        publisher.undeclare()
+    session.close()
+    ordered = sorted(lags)
+    got["report"] = {
+        "messages": len(lags),
+        "lag_p50_ms": round(ordered[len(ordered) // 2], 3),
+        "lag_p99_ms": round(ordered[min(len(ordered) - 1, round(0.99 * (len(ordered) - 1)))], 3),
+        "lag_max_ms": round(ordered[-1], 3),
+        "blocked_puts": 0,
+        "topics": {},
+    }
     return got
 
 
@@ -302,11 +356,18 @@ def main() -> None:
             f"{len({k for k, _ in items})} keys",
             flush=True,
         )
-        runs: dict[str, list[dict]] = {"bare": [], "cli": [], "inproc": [], "read": []}
+        runs: dict[str, list[dict]] = {
+            "bare": [],
+            "cli": [],
+            "inproc": [],
+            "unpaced": [],
+            "read": [],
+        }
         for _ in range(args.repeats):  # interleaved, so drift in the machine hits all alike
             runs["bare"].append(bare_loop(items))
             runs["cli"].append(replay_cli(log, 1000, len(items)))
             runs["inproc"].append(replay_in_process(log, 1000, len(items)))
+            runs["unpaced"].append(replay_in_process(log, float("inf"), len(items)))
             runs["read"].append(read_only(log))
         for name, group in runs.items():
             for run in group:
@@ -330,12 +391,14 @@ def main() -> None:
         window = len(payloads(log, args.schedule_s))
         lag_rows.append((label, "zenoh", replay_cli(log, 1.0, window, *end)))
         lag_rows.append((label, "none", replay_cli(log, 1.0, 0, *end, publish=False)))
+        lag_rows.append((label, "bare", bare_schedule(log, args.schedule_s)))
 
     # -------------------------------------------------------------------------- the table
     names = {
         "bare": "bare put loop (BLOCK, reliable)",
         "cli": "silog replay --rate 1000",
         "inproc": "replay() + ZenohSink, in-process",
+        "unpaced": "the same, unpaced (no 1000x cap)",
         "read": "(log read alone, no publish)",
     }
     print(f"\nmax-rate throughput at the subscriber process (median of {args.repeats} runs)")
@@ -346,7 +409,7 @@ def main() -> None:
             print(label)
             current = label
         ratio = run["msgs_per_s"] / bare["msgs_per_s"]
-        verdict = met(ratio >= RATE_TARGET) if name in ("cli", "inproc") else ""
+        verdict = met(ratio >= RATE_TARGET) if name in ("cli", "inproc", "unpaced") else ""
         print(
             f"  {names[name]:32}{run['msgs_per_s']:9.0f}{run['mb_per_s']:9.1f}"
             f"{run['publisher_s']:7.2f}{ratio:7.2f}  {verdict}"
@@ -367,8 +430,13 @@ def main() -> None:
             print(label)
             current = label
         report = run["report"]
+        what = (
+            "bare put loop, same schedule"
+            if publish == "bare"
+            else f"silog replay --publish {publish}"
+        )
         print(
-            f"  {'silog replay --publish ' + publish:34}{report['messages']:7d}"
+            f"  {what:34}{report['messages']:7d}"
             f"{report['lag_p50_ms']:8.3f}{report['lag_p99_ms']:8.3f}{report['lag_max_ms']:8.3f}"
             f"{report['blocked_puts']:8d}  {met(report['lag_p99_ms'] < LAG_P99_TARGET_MS)}"
         )
@@ -376,6 +444,8 @@ def main() -> None:
         # includes the reads and puts of those before it at that instant: the first topic of
         # each instant shows the clock's own error, the latest the whole burst's.
         topics = report["topics"]
+        if not topics:
+            continue
         lead = min(topics, key=lambda t: (topics[t]["lag_p50_ms"], t))
         tail = max(topics, key=lambda t: (topics[t]["lag_p99_ms"], t))
         for role, topic in (("first:", lead), ("latest:", tail)):
@@ -387,6 +457,7 @@ def main() -> None:
     print(
         "(first: the first topic at each log time, the clock's own error; latest: the topic\n"
         " with the highest p99, which waits for the reads and puts before it at that time;\n"
+        " bare: preloaded payloads put on the same schedule in this process, the floor;\n"
         f" {os.cpu_count()} cores, shared by publisher, subscriber and Zenoh's threads)"
     )
 

@@ -2,12 +2,15 @@
 
 import json
 import os
+import pty
 import re
 import signal
 import socket
 import subprocess
 import sys
+import termios
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -163,9 +166,11 @@ def test_replay_keeps_the_real_clock(short_log: Path, rate: float) -> None:
     assert report.to_json()["lag_p99_ms"] < 50
 
 
-def _control(session: zenoh.Session, command: object) -> tuple[bool, dict]:
+def _control(
+    session: zenoh.Session, command: object, prefix: str = "silog/ctl"
+) -> tuple[bool, dict]:
     payload = command if isinstance(command, bytes) else json.dumps(command).encode()
-    for reply in session.get("silog/ctl/@control", payload=payload, timeout=5.0):
+    for reply in session.get(f"{prefix}/@control", payload=payload, timeout=5.0):
         if reply.ok is not None:
             return True, json.loads(reply.ok.payload.to_bytes())
         return False, json.loads(reply.err.payload.to_bytes())
@@ -212,6 +217,92 @@ def test_pause_step_seek_rate_and_malformed_control(tmp_path: Path, short_log: P
     report = json.loads(out)
     # Seeking to 1.5 s skipped the first 15 frames: fewer messages than the log has.
     assert 0 < report["messages"] < len(messages(short_log))
+
+
+def _wait_for(check: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not check():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def _canonical(fd: int) -> bool:
+    return bool(termios.tcgetattr(fd)[3] & termios.ICANON)
+
+
+def test_keyboard_controls_on_a_terminal(short_log: Path) -> None:
+    """Space, right arrow and up/down arrow typed on the replay's terminal (a pseudo-terminal
+    here), their effect read back through the control queryable."""
+    port = free_port()
+    master, terminal = pty.openpty()
+    player = subprocess.Popen(
+        serving_replay_command(short_log, "silog/kbd", port, "--paused", "--json"),
+        stdin=terminal,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    session = open_session(ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"]))
+
+    def status() -> dict:
+        try:
+            return _control(session, {"cmd": "status"}, "silog/kbd")[1]
+        except AssertionError:  # not serving yet
+            return {}
+
+    try:
+        # Keys count once the replay has put the terminal in cbreak mode (what it types before
+        # that is flushed); then it is paused with nothing played.
+        _wait_for(lambda: not _canonical(terminal), "the terminal in cbreak mode")
+        _wait_for(lambda: status().get("paused") is True, "the control queryable")
+        assert status()["t"] is None
+        os.write(master, b"\x1b[C")  # right arrow: one message
+        _wait_for(lambda: status()["t"] == 0.0, "a step")
+        assert status()["paused"] is True
+        os.write(master, b"\x1b[A\x1b[A")  # up, up: x4
+        _wait_for(lambda: status()["rate"] == 4.0, "the rate doubled twice")
+        os.write(master, b"\x1b")  # down, split across reads as a slow terminal may send it
+        time.sleep(0.3)
+        os.write(master, b"[B")
+        _wait_for(lambda: status()["rate"] == 2.0, "the rate halved")
+        assert status()["paused"] is True and status()["t"] == 0.0  # still one message out
+        os.write(master, b"x ")  # an unbound key is ignored; space resumes
+        _wait_for(lambda: status().get("paused") is False, "a resume")
+        out, err = player.communicate(timeout=30)
+    finally:
+        session.close()
+        if player.poll() is None:
+            player.kill()
+    assert player.returncode == 0, err
+    assert json.loads(out)["messages"] == len(messages(short_log))  # all played, none twice
+    assert _canonical(terminal)  # the terminal's settings were given back
+    os.close(master)
+    os.close(terminal)
+
+
+def test_space_resumes_a_paused_replay_without_publishing(short_log: Path) -> None:
+    master, terminal = pty.openpty()
+    player = subprocess.Popen(
+        [*SILOG, "replay", str(short_log), "--publish", "none", "--paused", "--json"],
+        stdin=terminal,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait_for(lambda: not _canonical(terminal), "the terminal in cbreak mode")
+        time.sleep(0.5)
+        assert player.poll() is None  # paused: it waits for a key
+        os.write(master, b"\x1b[C\x1b[A ")  # step, x2, resume
+        out, err = player.communicate(timeout=30)
+    finally:
+        if player.poll() is None:
+            player.kill()
+    assert player.returncode == 0, err
+    report = json.loads(out)
+    assert report["messages"] == len(messages(short_log))
+    os.close(master)
+    os.close(terminal)
 
 
 def test_a_late_subscriber_still_gets_schemas_and_static_topics(

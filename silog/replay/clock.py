@@ -30,6 +30,10 @@ class ReplayClock:
         self._steps = 0
         self._seek: int | None = None
         self._anchor: tuple[int, int] | None = None  # (log time, wall time) that coincide
+        # (log time, wall time, rate) while playing on an anchor, None after any control: the
+        # replay loop reads it without the lock, so a message that is due (or overdue at a
+        # high rate) costs no lock round trip. A control is seen from the next message on.
+        self._running: tuple[int, int, float] | None = None
         self._now_log: int | None = None
         self._changed = threading.Condition()
 
@@ -37,12 +41,14 @@ class ReplayClock:
     def pause(self) -> None:
         with self._changed:
             self._paused = True
+            self._running = None
             self._changed.notify_all()
 
     def resume(self) -> None:
         with self._changed:
             self._paused = False
             self._anchor = None  # the schedule restarts from the next message
+            self._running = None
             self._changed.notify_all()
 
     def toggle(self) -> None:
@@ -60,12 +66,14 @@ class ReplayClock:
         with self._changed:
             self._rate = rate
             self._anchor = None
+            self._running = None
             self._changed.notify_all()
 
     def seek(self, log_time_ns: int) -> None:
         with self._changed:
             self._seek = log_time_ns
             self._anchor = None
+            self._running = None
             self._changed.notify_all()
 
     def status(self) -> ClockStatus:
@@ -77,6 +85,7 @@ class ReplayClock:
         """Start the schedule afresh at the next message (a new segment or loop)."""
         with self._changed:
             self._anchor = None
+            self._running = None
 
     def take_seek(self) -> int | None:
         with self._changed:
@@ -86,6 +95,16 @@ class ReplayClock:
     def wait_until(self, log_time_ns: int) -> int | None:
         """Block until ``log_time_ns`` is due; returns the scheduled wall time (ns), or None when
         a seek arrived meanwhile (the caller restarts from there)."""
+        running = self._running
+        if running is not None:
+            log0, wall0, rate = running
+            due = wall0 + round((log_time_ns - log0) / rate)
+            now = time.monotonic_ns()
+            if due - now <= SPIN_NS:
+                while now < due:
+                    now = time.monotonic_ns()
+                self._now_log = log_time_ns
+                return due
         with self._changed:
             while True:
                 if self._seek is not None:
@@ -107,6 +126,7 @@ class ReplayClock:
                     # Wake early and re-check: controls may change the schedule meanwhile.
                     self._changed.wait(min((remaining - SPIN_NS) / 1e9, 0.1))
                     continue
+                self._running = (log0, wall0, self._rate)
                 break
         while time.monotonic_ns() < due:
             pass

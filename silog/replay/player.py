@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
 from silog.replay.clock import ReplayClock
 from silog.replay.source import LogMessage, TopicFilter, merged_messages, time_range
-from silog.replay.timing import TimingReport
+from silog.replay.timing import COMPACT_ROWS, TimingReport
 from silog.windows import Window, merge_overlapping
 
 
@@ -54,6 +57,13 @@ def plan_segments(paths: list[Path], options: ReplayOptions) -> list[Segment]:
 Progress = Callable[[int, int, int, float], None]  # (log time, segment start, end, lag ms)
 
 
+# The GIL switch interval while a replay runs. Python's 5 ms default lets any other thread
+# (the progress bar's refresh, Zenoh's query callbacks) keep the loop from waking on time for
+# up to 5 ms; at 0.2 ms the loop gets the interpreter back well inside the lag target.
+SWITCH_INTERVAL_S = 0.0002
+PROGRESS_NS = 10_000_000  # on_progress at most every 10 ms, not per message (a few % at max rate)
+
+
 def replay(
     paths: list[Path],
     sink: Sink,
@@ -66,15 +76,34 @@ def replay(
     report = TimingReport(drops_known=sink.drops_known)
     started = time.monotonic()
     segments = plan_segments(paths, options)
-    while True:
-        for segment in segments:
-            if not _play(segment, sink, clock, options, report, on_progress, should_stop):
-                report.wall_s = time.monotonic() - started
-                return report
-        if not options.loop:
-            break
-    report.wall_s = time.monotonic() - started
-    return report
+    try:
+        with _realtime():
+            while True:
+                for segment in segments:
+                    if not _play(segment, sink, clock, options, report, on_progress, should_stop):
+                        return report
+                if not options.loop:
+                    return report
+    finally:
+        report.wall_s = time.monotonic() - started
+
+
+@contextlib.contextmanager
+def _realtime() -> Iterator[None]:
+    """Interpreter settings for the replay loop, restored afterwards: a short GIL switch
+    interval, and everything allocated so far frozen out of the garbage collector, whose full
+    collections of a CLI's heap (rich, numpy, zenoh, click) take 10-15 ms, mid-frame as likely
+    as not; the replay's own short-lived objects stay collectable."""
+    switch_interval = sys.getswitchinterval()
+    already_frozen = gc.get_freeze_count()
+    sys.setswitchinterval(min(switch_interval, SWITCH_INTERVAL_S))
+    gc.freeze()
+    try:
+        yield
+    finally:
+        if not already_frozen:  # someone else's frozen objects are theirs to release
+            gc.unfreeze()
+        sys.setswitchinterval(switch_interval)
 
 
 def _play(
@@ -87,8 +116,17 @@ def _play(
     should_stop: Callable[[], bool],
 ) -> bool:
     """Play one segment; False when stopped."""
+    # This loop runs once per message and at max rate competes with put() itself: everything
+    # per topic is looked up once, and the bookkeeping is a tuple appended to a list.
     start = segment.start_ns
     clock.resume_schedule()
+    wait_until = clock.wait_until
+    publish = sink.publish
+    now = time.monotonic_ns
+    rows = report.rows
+    add_row = rows.append
+    indexes: dict[str, int] = {}
+    next_progress = 0
     while True:
         restarted = False
         for item in merged_messages(
@@ -96,23 +134,29 @@ def _play(
         ):
             if should_stop():
                 return False
-            due = clock.wait_until(item.log_time)
+            message = item.message
+            due = wait_until(message.log_time)
             if due is None:  # a seek: start over from there
                 target = clock.take_seek()
                 start = min(max(segment.start_ns, target or start), segment.end_ns)
                 restarted = True
                 break
-            before = time.monotonic_ns()
-            delivered = sink.publish(item)
-            after = time.monotonic_ns()
-            report.record(
-                item.channel.topic,
-                before - due,
-                after - before,
-                len(item.message.data),
-                not delivered,
-            )
-            if on_progress is not None:
-                on_progress(item.log_time, segment.start_ns, segment.end_ns, (before - due) / 1e6)
+            before = now()
+            delivered = publish(item)
+            after = now()
+            topic = item.channel.topic
+            index = indexes.get(topic)
+            if index is None:
+                index = indexes[topic] = report.topic_index(topic)
+            add_row((index, before - due, after - before, len(message.data)))
+            if not delivered:
+                report.drop(index)
+            if len(rows) >= COMPACT_ROWS:
+                report.compact()
+            if on_progress is not None and after >= next_progress:
+                next_progress = after + PROGRESS_NS
+                on_progress(
+                    message.log_time, segment.start_ns, segment.end_ns, (before - due) / 1e6
+                )
         if not restarted:
             return True

@@ -1,19 +1,23 @@
 """Messages of one or more logs in log-time order, with bounded read-ahead.
 
-Each log is read by the mcap reader chunk by chunk; logs are merged with a heap holding one
-message per log, so memory is a chunk per log however long the logs are. Ties in log time keep
-the order of the files on the command line, then the order within the file.
+Each log is read chunk by chunk; logs are merged with a heap holding one message per log, so
+memory is a chunk per log however long the logs are. Ties in log time keep the order of the
+files on the command line, then the order within the file.
 """
 
 from __future__ import annotations
 
 import heapq
+import mmap
 import re
 import struct
+from bisect import bisect_left
 from collections.abc import Iterator
 from dataclasses import dataclass
+from itertools import chain
+from operator import itemgetter
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, NamedTuple
 
 from mcap.reader import make_reader
 from mcap.records import Channel, ChunkIndex, Message, Schema
@@ -35,8 +39,9 @@ class TopicFilter:
         return not (self.exclude is not None and self.exclude.search(topic))
 
 
-@dataclass(frozen=True)
-class LogMessage:
+class LogMessage(NamedTuple):
+    # A tuple rather than a frozen dataclass: one is built per message, and a frozen
+    # dataclass's __init__ costs as much as the rest of the reading.
     log_index: int
     schema: Schema | None
     channel: Channel
@@ -64,36 +69,67 @@ def merged_messages(
     end_ns: int | None = None,
     topics: TopicFilter | None = None,
 ) -> Iterator[LogMessage]:
-    """All messages of ``paths`` with ``start_ns <= log time <= end_ns`` in time order."""
+    """All messages of ``paths`` with ``start_ns <= log time <= end_ns`` in time order.
+
+    Each file is closed when its messages run out or the iterator is dropped."""
     topics = topics or TopicFilter()
-    streams = [open(p, "rb") for p in paths]  # noqa: SIM115 - closed below
-    try:
-        iterators = [
-            _tagged(number, _ordered_messages(stream, start_ns, end_ns), topics)
-            for number, stream in enumerate(streams)
-        ]
-        for _, _, _, item in heapq.merge(*iterators):
-            yield item
-    finally:
-        for stream in streams:
-            stream.close()
+    files = [_file_batches(n, p, start_ns, end_ns, topics) for n, p in enumerate(paths)]
+    if len(files) == 1:
+        # Nothing to merge: the batches are flattened in C, with no generator step (or heap
+        # tuple) per message.
+        return chain.from_iterable(files[0])
+    return _merge([_keyed(chain.from_iterable(f), n) for n, f in enumerate(files)])
 
 
-def _ordered_messages(
-    stream: BinaryIO, start_ns: int | None, end_ns: int | None
-) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """One file's messages in log-time order, ties in file order.
+def _merge(iterators: list[Iterator[tuple[int, int, int, LogMessage]]]) -> Iterator[LogMessage]:
+    for _, _, _, item in heapq.merge(*iterators):
+        yield item
 
-    Chunks are opened lazily in order of their first message time and their messages merged on
-    a heap of plain tuples (compared in C, several times faster than the mcap reader's ordered
-    queue), so only the chunks that overlap the current time are in memory. Files without a
-    chunk index go through the mcap reader instead.
+
+def _keyed(
+    messages: Iterator[LogMessage], number: int
+) -> Iterator[tuple[int, int, int, LogMessage]]:
+    for order, item in enumerate(messages):
+        yield item.message.log_time, number, order, item
+
+
+_Pending = list[tuple[int, int, int, LogMessage]]  # (log time, chunk offset, order, message)
+
+
+def _file_batches(
+    number: int, path: Path, start_ns: int | None, end_ns: int | None, topics: TopicFilter
+) -> Iterator[list[LogMessage]]:
+    with open(path, "rb") as stream:
+        yield from _ordered_batches(number, stream, start_ns, end_ns, topics)
+
+
+def _ordered_batches(
+    number: int, stream: BinaryIO, start_ns: int | None, end_ns: int | None, topics: TopicFilter
+) -> Iterator[list[LogMessage]]:
+    """One file's messages in log-time order, ties in file order, in runs of consecutive
+    messages.
+
+    Chunks are opened lazily in order of their first message time, so only the chunks that
+    overlap the current time are in memory. Their messages are kept in one list sorted by
+    (log time, chunk offset, order): a chunk's messages are nearly sorted already, so sorting
+    after each load costs little, and everything before the next chunk's start goes out as one
+    run. Files without a chunk index go through the mcap reader instead.
     """
     reader = make_reader(stream)
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes:
-        yield from reader.iter_messages(starting_at=start_ns, ending_at=end_ns, log_time_order=True)
+        for schema, channel, message in reader.iter_messages(
+            starting_at=start_ns, ending_at=end_ns, log_time_order=True
+        ):
+            if topics(channel.topic):
+                yield [LogMessage(number, schema, channel, message)]
         return
+    # The filter is decided once per channel, not once per message.
+    channels = {
+        channel_id: (number, summary.schemas.get(channel.schema_id), channel)
+        for channel_id, channel in summary.channels.items()
+        if topics(channel.topic)
+    }
     lo = start_ns if start_ns is not None else -1
     hi = end_ns if end_ns is not None else 1 << 63
     chunks = sorted(
@@ -104,67 +140,125 @@ def _ordered_messages(
         ),
         key=lambda c: (c.message_start_time, c.chunk_start_offset),
     )
-    pending: list[tuple[int, int, int, Message]] = []
-    opened = 0
-    while pending or opened < len(chunks):
-        while opened < len(chunks) and (
-            not pending or chunks[opened].message_start_time <= pending[0][0]
-        ):
-            _load_chunk(stream, chunks[opened], lo, hi, pending)
-            opened += 1
-        if not pending:
-            continue
-        message = heapq.heappop(pending)[3]
-        channel = summary.channels[message.channel_id]
-        yield summary.schemas.get(channel.schema_id), channel, message
+    if not channels or not chunks:
+        return
+    with _ChunkBodies(stream) as bodies:
+        pending: _Pending = []
+        at = 0  # pending[:at] has gone out
+        opened = 0
+        while True:
+            # Open every chunk that starts at or before the next message, so that its messages
+            # at that time take their place among the others.
+            while opened < len(chunks) and (
+                at == len(pending) or chunks[opened].message_start_time <= pending[at][0]
+            ):
+                del pending[:at]
+                at = 0
+                _load_chunk(bodies, chunks[opened], lo, hi, channels, pending)
+                pending.sort()
+                opened += 1
+            if at == len(pending):
+                return
+            if opened < len(chunks):
+                # Up to (not including) the next chunk's first time; (t,) sorts before (t, ...).
+                until = bisect_left(pending, (chunks[opened].message_start_time,), at)
+            else:
+                until = len(pending)
+            batch = list(map(_message_of, pending[at:until]))
+            at = until
+            yield batch
+
+
+class _ChunkBodies:
+    """A file's chunk records, from a memory map where the file allows one: the message bytes
+    are then copied once, straight out of the page cache, instead of read into a chunk buffer
+    and copied again (for uncompressed chunks, the common case, that halves the copying)."""
+
+    def __init__(self, stream: BinaryIO) -> None:
+        self._stream = stream
+        self._map: mmap.mmap | None = None
+        try:
+            self._map = mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
+        except (OSError, ValueError):  # not a mappable file: read each chunk instead
+            self._map = None
+
+    def __enter__(self) -> _ChunkBodies:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        if self._map is not None:
+            self._map.close()
+
+    def read(self, offset: int, length: int) -> tuple[mmap.mmap | bytes, int]:
+        """A buffer holding the file's bytes ``offset .. offset + length``, and where in the
+        buffer they start."""
+        if self._map is not None:
+            return self._map, offset
+        self._stream.seek(offset)
+        return self._stream.read(length), 0
 
 
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _MESSAGE_OPCODE = 0x05
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # both at once: a message record's whole head
+_message_of = itemgetter(3)
+_new_tuple = tuple.__new__  # LogMessage(...) without its keyword handling, once per message
 
 
 def _load_chunk(
-    stream: BinaryIO,
+    bodies: _ChunkBodies,
     index: ChunkIndex,
     lo: int,
     hi: int,
-    pending: list[tuple[int, int, int, Message]],
+    channels: dict[int, tuple[int, Schema | None, Channel]],
+    pending: _Pending,
 ) -> None:
-    """Push a chunk's messages onto ``pending``, parsing the records directly: the mcap
-    reader's generic record reader costs more than everything else in a replay."""
-    stream.seek(index.chunk_start_offset + _RECORD_HEAD.size)
-    body = stream.read(index.chunk_length - _RECORD_HEAD.size)
-    _, _, size, _, name_length = _CHUNK_HEAD.unpack_from(body)
-    compression = body[_CHUNK_HEAD.size : _CHUNK_HEAD.size + name_length].decode()
-    records_at = _CHUNK_HEAD.size + name_length + 8
-    records = _decompress(compression, memoryview(body)[records_at:], size)
-    position = 0
+    """Append a chunk's selected messages to ``pending``, parsing the records directly: the
+    mcap reader's generic record reader costs more than everything else in a replay."""
+    body_at = index.chunk_start_offset + _RECORD_HEAD.size
+    body_length = index.chunk_length - _RECORD_HEAD.size
+    buffer, base = bodies.read(body_at, body_length)
+    _, _, size, _, name_length = _CHUNK_HEAD.unpack_from(buffer, base)
+    compression = bytes(buffer[base + _CHUNK_HEAD.size : base + _CHUNK_HEAD.size + name_length])
+    records_at = base + _CHUNK_HEAD.size + name_length + 8
+    records_end = base + body_length
+    if compression:
+        records = _decompress(compression.decode(), buffer[records_at:records_end], size)
+        position, end = 0, len(records)
+    else:
+        records, position, end = buffer, records_at, records_end
+    chunk_offset = index.chunk_start_offset
+    append = pending.append
+    unpack_head = _MESSAGE_RECORD.unpack_from
+    record_head = _RECORD_HEAD.size
+    data_at = _MESSAGE_RECORD.size
     order = 0
-    end = len(records)
     while position < end:
-        opcode, length = _RECORD_HEAD.unpack_from(records, position)
-        start = position + _RECORD_HEAD.size
-        if opcode == _MESSAGE_OPCODE:
-            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(records, start)
-            if lo <= log_time <= hi:
-                data = bytes(records[start + _MESSAGE_HEAD.size : start + length])
-                message = Message(
-                    channel_id=channel_id,
-                    log_time=log_time,
-                    data=data,
-                    publish_time=publish_time,
-                    sequence=sequence,
-                )
-                heapq.heappush(pending, (log_time, index.chunk_start_offset, order, message))
+        try:
+            # Read as if every record were a message (they nearly all are) and check after.
+            opcode, length, channel_id, sequence, log_time, publish_time = unpack_head(
+                records, position
+            )
+        except struct.error:  # a short record at the very end, which is no message
+            opcode, length = _RECORD_HEAD.unpack_from(records, position)
+        start = position
+        position += record_head + length
         order += 1
-        position = start + length
+        if opcode != _MESSAGE_OPCODE:
+            continue
+        found = channels.get(channel_id)
+        if found is None or not lo <= log_time <= hi:
+            continue
+        # Slices of an mmap or of bytes are copies: the message owns its bytes.
+        message = Message(
+            channel_id, log_time, records[start + data_at : position], publish_time, sequence
+        )
+        append((log_time, chunk_offset, order, _new_tuple(LogMessage, (*found, message))))
 
 
-def _decompress(compression: str, data: memoryview, size: int) -> memoryview | bytes:
-    if compression == "":
-        return data
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "lz4":
         import lz4.frame
 
@@ -174,11 +268,3 @@ def _decompress(compression: str, data: memoryview, size: int) -> memoryview | b
 
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     raise LogError(f"unsupported chunk compression {compression!r}")
-
-
-def _tagged(
-    number: int, messages: Iterator[tuple[Schema | None, Channel, Message]], topics: TopicFilter
-) -> Iterator[tuple[int, int, int, LogMessage]]:
-    for order, (schema, channel, message) in enumerate(messages):
-        if topics(channel.topic):
-            yield message.log_time, number, order, LogMessage(number, schema, channel, message)

@@ -36,14 +36,27 @@ def topic_key(prefix: str, topic: str) -> str:
 
 
 def attachment(item: LogMessage) -> bytes:
-    # The JSON of {"t", "seq", "schema"}, formatted directly: json.dumps per message costs
-    # about as much as the put. Schema names are ROS type names, which need no escaping.
-    schema = item.schema.name if item.schema else ""
-    return b'{"t": %d, "seq": %d, "schema": "%s"}' % (
-        item.log_time,
-        item.message.sequence,
-        schema.encode(),
-    )
+    return attachment_template(item.schema) % (item.log_time, item.message.sequence)
+
+
+def attachment_template(schema: Schema | None) -> bytes:
+    """The attachment JSON ``{"t", "seq", "schema"}`` with the schema name filled in, for
+    ``% (log time, sequence)``: json.dumps per message costs about as much as the put. Schema
+    names are ROS type names, which need no JSON escaping."""
+    name = schema.name.encode().replace(b"%", b"%%") if schema is not None else b""
+    return b'{"t": %%d, "seq": %%d, "schema": "%s"}' % name
+
+
+class _Route:
+    """What publishing on one topic needs, looked up once instead of per message."""
+
+    __slots__ = ("latched", "put", "schema", "template")
+
+    def __init__(self, publisher: zenoh.Publisher, topic: str, schema: Schema | None) -> None:
+        self.put = publisher.put
+        self.schema = schema
+        self.template = attachment_template(schema)
+        self.latched = topic.endswith(LATCHED_SUFFIXES)
 
 
 class ZenohSink:
@@ -65,6 +78,7 @@ class ZenohSink:
         self.drops_known = not best_effort
         self.start_ns = start_ns
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._routes: dict[str, _Route] = {}
         self._schemas: dict[str, dict[str, str]] = {}
         self._latched: dict[str, tuple[bytes, bytes]] = {}
         # /clock (rosgraph_msgs/Clock) every clock_period_ns of log time, for ROS-style nodes.
@@ -80,18 +94,28 @@ class ZenohSink:
 
     def publish(self, item: LogMessage) -> bool:
         topic = item.channel.topic
+        route = self._routes.get(topic)
+        if route is None or route.schema is not item.schema:
+            route = self._route(topic, item)
+        message = item.message
+        if self.clock_period_ns is not None:
+            self._publish_clock(message.log_time)
+        data = message.data
+        meta = route.template % (message.log_time, message.sequence)
+        if route.latched:
+            with self._lock:
+                self._latched[topic] = (data, meta)
+        route.put(data, attachment=meta)
+        return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
+
+    def _route(self, topic: str, item: LogMessage) -> _Route:
+        # Each read of a log has its own schema objects (a seek or loop reads it again), and
+        # logs may disagree on a topic's schema: the attachment follows the message's own.
         publisher = self._publishers.get(topic)
         if publisher is None:
             publisher = self.declare(topic, item.schema, item.channel.message_encoding)
-        if self.clock_period_ns is not None:
-            self._publish_clock(item.log_time)
-        data = item.message.data
-        meta = attachment(item)
-        if topic.endswith(LATCHED_SUFFIXES):
-            with self._lock:
-                self._latched[topic] = (data, meta)
-        publisher.put(data, attachment=meta)
-        return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
+        route = self._routes[topic] = _Route(publisher, topic, item.schema)
+        return route
 
     def _publish_clock(self, log_time: int) -> None:
         if self._last_clock is not None and log_time - self._last_clock < self.clock_period_ns:
