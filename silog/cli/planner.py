@@ -355,6 +355,45 @@ def distill(
         )
 
 
+def open_plan_run(
+    checkpoint: Path,
+    run_name: str,
+    device: str | None,
+    config_extra: dict[str, Any],
+    **overrides: Any,
+) -> tuple[Any, Any, Any, str]:
+    """The checkpoint, plan settings and run provenance of a plan run (silog plan and
+    replay --plan), validated up front: a bad checkpoint, run name or intent fails here."""
+    from planner.checkpoint import CheckpointError, load_checkpoint
+    from planner.config import default_device, to_json
+    from planner.inference import PlanSettings, StreamingPlanner
+    from planner.plan_log import PlanLogError, PlanRunInfo
+    from silog.topics import InvalidRunName
+
+    device = device or default_device()
+    try:
+        loaded = load_checkpoint(checkpoint, device)
+        settings = PlanSettings.from_checkpoint(loaded, **overrides)
+        StreamingPlanner(loaded, settings, device)  # checks distilled/forced intent
+        info = PlanRunInfo(
+            run=run_name,
+            checkpoint_hash=loaded.sha256,
+            checkpoint_path=str(loaded.path),
+            config={
+                "model": to_json(loaded.model.config),
+                "preset": loaded.preset,
+                "denoise_steps": settings.denoise_steps,
+                **config_extra,
+            },
+            guidance_scale=settings.guidance_scale,
+            distilled=settings.distilled,
+            forced_intent=settings.forced_intent,
+        )
+    except (CheckpointError, InvalidRunName, PlanLogError, ValueError) as exc:
+        fail(str(exc), EXIT_USAGE if isinstance(exc, InvalidRunName | PlanLogError) else 1)
+    return loaded, settings, info, device
+
+
 def _training_logs(checkpoint: Any) -> list[Path]:
     logs = checkpoint.stats.get("train_logs") or []
     paths = [Path(p) for p in logs if Path(p).is_file()]
@@ -401,42 +440,22 @@ def plan(
     as_json: bool,
 ) -> None:
     """Run the planner over each log's clips in order and write new logs with /plan/RUN/*."""
-    from planner.checkpoint import CheckpointError, load_checkpoint
-    from planner.config import default_device, to_json
-    from planner.inference import PlanSettings, StreamingPlanner
-    from planner.plan_log import PlanLogError, PlanRunInfo, write_plan_log
-    from silog.topics import InvalidRunName
+    from planner.inference import StreamingPlanner
+    from planner.plan_log import PlanLogError, write_plan_log
 
-    device = device or default_device()
-    try:
-        loaded = load_checkpoint(checkpoint, device)
-        settings = PlanSettings.from_checkpoint(
-            loaded,
-            guidance_scale=guidance_scale,
-            denoise_steps=steps,
-            distilled=distilled,
-            forced_intent=forced_intent,
-            sweep=intent_sweep,
-            seed=seed,
-        )
-        planner = StreamingPlanner(loaded, settings, device)
-        info = PlanRunInfo(
-            run=run_name,
-            checkpoint_hash=loaded.sha256,
-            checkpoint_path=str(loaded.path),
-            config={
-                "model": to_json(loaded.model.config),
-                "preset": loaded.preset,
-                "denoise_steps": settings.denoise_steps,
-                "seed": seed,
-                "intent_sweep": intent_sweep,
-            },
-            guidance_scale=settings.guidance_scale,
-            distilled=distilled,
-            forced_intent=forced_intent,
-        )
-    except (CheckpointError, InvalidRunName, PlanLogError, ValueError) as exc:
-        fail(str(exc), EXIT_USAGE if isinstance(exc, InvalidRunName | PlanLogError) else 1)
+    loaded, settings, info, device = open_plan_run(
+        checkpoint,
+        run_name,
+        device,
+        {"seed": seed, "intent_sweep": intent_sweep},
+        guidance_scale=guidance_scale,
+        denoise_steps=steps,
+        distilled=distilled,
+        forced_intent=forced_intent,
+        sweep=intent_sweep,
+        seed=seed,
+    )
+    planner = StreamingPlanner(loaded, settings, device)
     paths = log_paths(logs)
     clips = load_clip_arrays(paths, cache_dir, loaded.model.config.image_size)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -346,30 +346,18 @@ def _planning_sink(
     logs: list[Path],
     topic_filter: Any,
 ) -> Any:
-    from planner.checkpoint import CheckpointError, load_checkpoint
-    from planner.config import default_device, to_json
-    from planner.inference import PlanSettings, StreamingPlanner
+    from planner.inference import StreamingPlanner
     from planner.live import PlanningSink
-    from planner.plan_log import PlanLogError, PlanRunInfo
+    from silog.cli.planner import open_plan_run
 
-    device = device or default_device()
-    try:
-        loaded = load_checkpoint(checkpoint, device)
-        settings = PlanSettings.from_checkpoint(
-            loaded, distilled=distilled, forced_intent=forced_intent
-        )
-        StreamingPlanner(loaded, settings, device)  # validates the settings once, up front
-        info = PlanRunInfo(
-            run=run_name,
-            checkpoint_hash=loaded.sha256,
-            checkpoint_path=str(loaded.path),
-            config={"model": to_json(loaded.model.config), "preset": loaded.preset, "live": True},
-            guidance_scale=settings.guidance_scale,
-            distilled=distilled,
-            forced_intent=forced_intent,
-        )
-    except (CheckpointError, PlanLogError, ValueError) as exc:
-        fail(str(exc), EXIT_USAGE if isinstance(exc, PlanLogError) else 1)
+    loaded, settings, info, device = open_plan_run(
+        checkpoint,
+        run_name,
+        device,
+        {"live": True},
+        distilled=distilled,
+        forced_intent=forced_intent,
+    )
     err.print(f"planning live as run {run_name!r} with {loaded.path} ({loaded.sha256[:12]})")
     return PlanningSink(
         sink, lambda: StreamingPlanner(loaded, settings, device), info, logs, topic_filter

@@ -18,7 +18,6 @@ import zenoh
 import zenoh.ext
 from mcap.records import Schema
 
-from silog.messages import message_class, schema_text, serialize
 from silog.replay.ros2_keys import (
     NodeIdentity,
     Qos,
@@ -33,8 +32,7 @@ from silog.replay.ros2_keys import (
     type_hash,
 )
 from silog.replay.source import LogMessage
-from silog.replay.zenoh_sink import CLOCK_TOPIC, CLOCK_TYPE, LATCHED_SUFFIXES
-from silog.ros_builders import stamp
+from silog.replay.zenoh_sink import CLOCK_TOPIC, LATCHED_SUFFIXES, clock_cdr, clock_schema
 
 DEFAULT_NODE_NAME = "silog_replay"
 # rclcpp's default publisher QoS, and tf2_ros' static broadcaster QoS for the latched topics.
@@ -131,14 +129,9 @@ class Ros2Sink:
         self._last_clock = log_time
         entry = self.topics.get(CLOCK_TOPIC)
         if entry is None:
-            schema = Schema(
-                id=0, name=CLOCK_TYPE, encoding="ros2msg", data=schema_text(CLOCK_TYPE).encode()
-            )
-            entry = self.declare(CLOCK_TOPIC, schema, "cdr")
+            entry = self.declare(CLOCK_TOPIC, clock_schema(), "cdr")
         if entry is not None:
-            self._put(
-                entry, serialize(message_class(CLOCK_TYPE)(clock=stamp(log_time)), CLOCK_TYPE)
-            )
+            self._put(entry, clock_cdr(log_time))
 
     def declare(self, topic: str, schema: Schema | None, message_encoding: str) -> Ros2Topic | None:
         """The topic's publisher and token; None (and a reason in ``skipped``) when the topic

@@ -31,6 +31,15 @@ CLOCK_TOPIC = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 
 
+def clock_schema() -> Schema:
+    """The schema /clock is declared with (it is not a log topic, so no log carries it)."""
+    return Schema(id=0, name=CLOCK_TYPE, encoding="ros2msg", data=schema_text(CLOCK_TYPE).encode())
+
+
+def clock_cdr(log_time_ns: int) -> bytes:
+    return serialize(message_class(CLOCK_TYPE)(clock=stamp(log_time_ns)), CLOCK_TYPE)
+
+
 def topic_key(prefix: str, topic: str) -> str:
     return f"{prefix}/{topic.strip('/')}"
 
@@ -123,11 +132,8 @@ class ZenohSink:
         self._last_clock = log_time
         publisher = self._publishers.get(CLOCK_TOPIC)
         if publisher is None:
-            schema = Schema(
-                id=0, name=CLOCK_TYPE, encoding="ros2msg", data=schema_text(CLOCK_TYPE).encode()
-            )
-            publisher = self.declare(CLOCK_TOPIC, schema, "cdr")
-        data = serialize(message_class(CLOCK_TYPE)(clock=stamp(log_time)), CLOCK_TYPE)
+            publisher = self.declare(CLOCK_TOPIC, clock_schema(), "cdr")
+        data = clock_cdr(log_time)
         meta = json.dumps({"t": log_time, "seq": self._clock_sequence, "schema": CLOCK_TYPE})
         self._clock_sequence += 1
         publisher.put(data, attachment=meta.encode())
