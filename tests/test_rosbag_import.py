@@ -22,15 +22,14 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from converters.rosbag.import_bag import (
+from converters.rosbag.ego_track import EgoTrack
+from converters.rosbag.errors import (
     BagReadError,
     BagTooShortError,
-    EgoTrack,
-    ImportOptions,
     MessageTypeError,
     MissingTopicError,
-    import_bag,
 )
+from converters.rosbag.import_bag import ImportOptions, import_bag
 from converters.rosbag.mapping import MappingError, load_mapping, parse_mapping
 from silog.cli import main
 from tests.readback import read_log, read_metadata

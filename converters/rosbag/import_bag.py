@@ -7,8 +7,9 @@ steps, in that frame's ``base_link``.
 
 Two passes over the bag keep memory bounded: the first reads the ego motion, the camera message
 times, camera infos, the route and ``/tf_static``; the second reads the images (and ``/tf``) and
-writes each frame as soon as its images are in. Bad input raises a :class:`BagImportError` that
-names the bag, topic and time; the log appears under its final name only when complete.
+writes each frame as soon as its images are in. Bad input raises a
+:class:`~converters.rosbag.errors.BagImportError` that names the bag, topic and time; the log
+appears under its final name only when complete.
 """
 
 from __future__ import annotations
@@ -21,19 +22,44 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
-from io import BytesIO
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Connection
 from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, get_typestore
 
+from converters.rosbag.ego_track import (
+    FUTURE_NS,
+    FUTURE_STEPS,
+    PAST_NS,
+    PAST_STEPS,
+    STATE_STEP_NS,
+    EgoTrack,
+    frame_states,
+    wrap_angle,
+    yaw_of_quaternion,
+)
+from converters.rosbag.errors import (
+    BadMessageError,
+    BagReadError,
+    BagTooShortError,
+    MessageTypeError,
+    MissingTopicError,
+    clock_text,
+)
 from converters.rosbag.mapping import BagMapping, sanitized_sequence_id
+from converters.rosbag.ros_messages import (
+    TfRenamer,
+    bare_frame_id,
+    camera_info,
+    ego_state_message,
+    image_jpeg,
+    parse_route,
+)
 from converters.wod.frame import RouteIntent, frame_name
 from converters.wod.to_mcap import ego_marker
 from silog import __version__, topics
@@ -47,17 +73,6 @@ from silog.stamped_cdr import TrailingBytesTemplate, restamp
 from silog.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
 
 CONVERTER = "converters.rosbag"
-PAST_STEPS = 16  # t = -3.75 ... 0 s, as in WOD-E2E
-FUTURE_STEPS = 20  # t = 0.25 ... 5 s
-STATE_STEP_NS = int(1e9 / STATE_RATE_HZ)
-PAST_NS = (PAST_STEPS - 1) * STATE_STEP_NS
-FUTURE_NS = FUTURE_STEPS * STATE_STEP_NS
-# The local polynomial fit that derives positions, velocities and accelerations: samples within
-# half a state step of the query time, at least this many (sparse pose streams widen it).
-FIT_HALF_WINDOW_S = 0.5 / STATE_RATE_HZ
-FIT_MIN_SAMPLES = 6
-# Ego motion with a hole longer than this cannot be interpolated honestly across it.
-MAX_EGO_GAP_S = 0.5
 # A frame waits this long (in bag receive time) for /tf messages that arrive late, so the log's
 # messages stay in time order.
 TF_LATENESS_NS = 1_000_000_000
@@ -70,30 +85,6 @@ ODOMETRY_TYPES = ("nav_msgs/msg/Odometry",)
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped",)
 TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")  # the second: old ROS 1 bags
 ROUTE_TYPES = ("std_msgs/msg/String",)
-
-
-class BagImportError(Exception):
-    """A bag that cannot be converted; the message names the bag, and the topic and time."""
-
-
-class BagReadError(BagImportError):
-    """The bag cannot be opened or read (not a bag, corrupt, unsupported storage)."""
-
-
-class MissingTopicError(BagImportError):
-    """A mapped topic the bag does not have, or has no messages on."""
-
-
-class MessageTypeError(BagImportError):
-    """A mapped topic that carries another message type than its role needs."""
-
-
-class BadMessageError(BagImportError):
-    """A message whose content cannot be used (zero stamp, unknown encoding or route)."""
-
-
-class BagTooShortError(BagImportError):
-    """No frame has the 3.75 s of past and 5 s of future ego motion a clip needs."""
 
 
 @dataclass(frozen=True)
@@ -258,13 +249,9 @@ def _deserialize(
         return reader.deserialize(raw, connection.msgtype)
     except _READ_ERRORS as exc:
         raise BadMessageError(
-            f"{label}: {connection.topic} @ {_clock(t_ns)}: cannot decode "
+            f"{label}: {connection.topic} @ {clock_text(t_ns)}: cannot decode "
             f"{connection.msgtype}: {exc}"
         ) from exc
-
-
-def _clock(t_ns: int) -> str:
-    return f"t={t_ns / 1e9:.3f} s"
 
 
 # --- the mapped topics ------------------------------------------------------------------------
@@ -319,136 +306,6 @@ def _mapped_connections(reader: AnyReader, mapping: BagMapping, label: str) -> l
     return chosen
 
 
-# --- ego motion -------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class EgoSample:
-    """The ego motion at one instant, in the bag's world frame (yaw unwrapped)."""
-
-    x: float
-    y: float
-    z: float
-    yaw: float
-    vx: float
-    vy: float
-    ax: float
-    ay: float
-    yaw_rate: float
-
-
-class EgoTrack:
-    """A time series of planar poses and what a local cubic fit says at any covered instant.
-
-    Each query fits x, y, z and the unwrapped yaw over the samples within half a 4 Hz step of it
-    (at least :data:`FIT_MIN_SAMPLES`) and reads position, velocity and acceleration off the
-    polynomial: exact for motion up to cubic order, and unbiased by the sample phase, which a
-    finite difference between neighbouring samples is not.
-    """
-
-    def __init__(self, t_ns: np.ndarray, xyz: np.ndarray, yaw: np.ndarray) -> None:
-        order = np.argsort(t_ns, kind="stable")
-        t_sorted = np.asarray(t_ns, dtype=np.int64)[order]
-        _, first = np.unique(t_sorted, return_index=True)  # a repeated stamp: first one kept
-        keep = order[first]
-        self.t_ns = np.asarray(t_ns, dtype=np.int64)[keep]
-        self._ref = int(self.t_ns[0])
-        self._t = (self.t_ns - self._ref) / 1e9
-        self._values = np.column_stack([np.asarray(xyz, float)[keep], np.unwrap(yaw[keep])])
-        self._cache: dict[int, EgoSample] = {}
-
-    def __len__(self) -> int:
-        return len(self.t_ns)
-
-    @property
-    def span_s(self) -> float:
-        return float(self._t[-1])
-
-    def gaps(self) -> list[tuple[int, int]]:
-        """(start, end) of every hole longer than :data:`MAX_EGO_GAP_S`."""
-        steps = np.diff(self.t_ns)
-        holes = np.flatnonzero(steps > MAX_EGO_GAP_S * 1e9)
-        return [(int(self.t_ns[i]), int(self.t_ns[i + 1])) for i in holes]
-
-    def covered(self, t_ns: np.ndarray) -> np.ndarray:
-        """True where the samples bracket the instant no more than MAX_EGO_GAP_S apart."""
-        t_ns = np.asarray(t_ns, dtype=np.int64)
-        inside = (t_ns >= self.t_ns[0]) & (t_ns <= self.t_ns[-1])
-        after = np.clip(np.searchsorted(self.t_ns, t_ns, side="left"), 0, len(self) - 1)
-        before = np.clip(after - 1, 0, len(self) - 1)
-        exact = self.t_ns[after] == t_ns
-        bracket = self.t_ns[after] - self.t_ns[before]
-        return inside & (exact | (bracket <= MAX_EGO_GAP_S * 1e9))
-
-    def sample(self, t_ns: int) -> EgoSample:
-        cached = self._cache.get(t_ns)
-        if cached is None:
-            cached = self._cache[t_ns] = self._fit(t_ns)
-        return cached
-
-    def _fit(self, t_ns: int) -> EgoSample:
-        tq = (t_ns - self._ref) / 1e9
-        n = len(self._t)
-        lo = int(np.searchsorted(self._t, tq - FIT_HALF_WINDOW_S, side="left"))
-        hi = int(np.searchsorted(self._t, tq + FIT_HALF_WINDOW_S, side="right"))
-        if hi - lo < FIT_MIN_SAMPLES:
-            center = int(np.searchsorted(self._t, tq))
-            lo = max(0, center - FIT_MIN_SAMPLES // 2)
-            hi = min(n, lo + FIT_MIN_SAMPLES)
-            lo = max(0, hi - FIT_MIN_SAMPLES)
-        degree = min(3, hi - lo - 1)
-        # Times scaled to the window keep the Vandermonde matrix well conditioned.
-        scale = FIT_HALF_WINDOW_S
-        u = (self._t[lo:hi] - tq) / scale
-        vander = np.vander(u, degree + 1, increasing=True)
-        coef, *_ = np.linalg.lstsq(vander, self._values[lo:hi], rcond=None)
-        velocity = coef[1] / scale if degree >= 1 else np.zeros(4)
-        acceleration = 2.0 * coef[2] / scale**2 if degree >= 2 else np.zeros(4)
-        x, y, z, yaw = (float(v) for v in coef[0])
-        return EgoSample(
-            x, y, z, yaw, float(velocity[0]), float(velocity[1]), float(acceleration[0]),
-            float(acceleration[1]), float(velocity[3]),
-        )  # fmt: skip
-
-
-def yaw_of_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """Heading about +z; the unnormalised form, so a quaternion off unit length still works."""
-    return math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
-
-
-@dataclass(frozen=True)
-class EgoFrameStates:
-    """One frame's past and future in its own base_link, and its pose in the world."""
-
-    sample: EgoSample
-    past: TrajectoryStates
-    future: TrajectoryStates | None
-
-
-def frame_states(track: EgoTrack, t_ns: int, with_future: bool) -> EgoFrameStates:
-    """Positions, velocities and accelerations at ``t_ns + k * 0.25 s`` (k = -15 ... 0), and
-    future positions (k = 1 ... 20), rotated and translated into the ego frame at ``t_ns``."""
-    now = track.sample(t_ns)
-    c, s = math.cos(now.yaw), math.sin(now.yaw)
-
-    def to_ego(dx: np.ndarray, dy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return c * dx + s * dy, -s * dx + c * dy
-
-    past = [track.sample(t_ns + k * STATE_STEP_NS) for k in range(-(PAST_STEPS - 1), 1)]
-    px, py = to_ego(np.array([p.x - now.x for p in past]), np.array([p.y - now.y for p in past]))
-    vx, vy = to_ego(np.array([p.vx for p in past]), np.array([p.vy for p in past]))
-    ax, ay = to_ego(np.array([p.ax for p in past]), np.array([p.ay for p in past]))
-    states = TrajectoryStates(pos_x=px, pos_y=py, vel_x=vx, vel_y=vy, accel_x=ax, accel_y=ay)
-    future = None
-    if with_future:
-        ahead = [track.sample(t_ns + k * STATE_STEP_NS) for k in range(1, FUTURE_STEPS + 1)]
-        fx, fy = to_ego(
-            np.array([p.x - now.x for p in ahead]), np.array([p.y - now.y for p in ahead])
-        )
-        future = TrajectoryStates(pos_x=fx, pos_y=fy, pos_z=np.array([p.z - now.z for p in ahead]))
-    return EgoFrameStates(now, states, future)
-
-
 # --- pass 1: what everything but the images says ----------------------------------------------
 
 
@@ -486,7 +343,7 @@ class _Context:
         t = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
         if t <= 0:
             raise BadMessageError(
-                f"{self.label}: {connection.topic} @ {_clock(receive_ns)} (receive time): "
+                f"{self.label}: {connection.topic} @ {clock_text(receive_ns)} (receive time): "
                 "header.stamp is zero; set 'stamps: receive' in the mapping to order messages "
                 "by the bag's receive time"
             )
@@ -513,7 +370,7 @@ def _scan(context: _Context, connections: list[Connection], progress: ImportProg
                 scan.camera_times[camera].append((receive_ns, ordinal))
             else:
                 image = context.deserialize(raw, connection, receive_ns)
-                scan.camera_frames.setdefault(camera, _frame_id(image.header.frame_id))
+                scan.camera_frames.setdefault(camera, bare_frame_id(image.header.frame_id))
                 stamp = context.stamp(image, connection, receive_ns)
                 scan.camera_times[camera].append((stamp, ordinal))
         elif topic == mapping.ego_topic:
@@ -525,12 +382,14 @@ def _scan(context: _Context, connections: list[Connection], progress: ImportProg
             scan.camera_infos[name].append((context.stamp(info, connection, receive_ns), cdr))
         elif topic == mapping.route:
             message = context.deserialize(raw, connection, receive_ns)
-            scan.routes.append((receive_ns, _route(message.data, context.label, topic, receive_ns)))
+            scan.routes.append(
+                (receive_ns, parse_route(message.data, context.label, topic, receive_ns))
+            )
         elif topic == mapping.tf_static:
             message = context.deserialize(raw, connection, receive_ns)
             for transform in message.transforms:
-                child = _frame_id(transform.child_frame_id)
-                scan.static[child] = (_frame_id(transform.header.frame_id), child, transform)
+                child = bare_frame_id(transform.child_frame_id)
+                scan.static[child] = (bare_frame_id(transform.header.frame_id), child, transform)
         if ordinal % 256 == 255:
             progress.messages_done(256)
     progress.messages_done(sum(scan.counts.values()) % 256)
@@ -553,15 +412,15 @@ def _scan_ego(
     pose = message.pose.pose if context.mapping.odometry else message.pose
     p, q = pose.position, pose.orientation
     values = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-    where = f"{context.label}: {connection.topic} @ {_clock(t)}"
+    where = f"{context.label}: {connection.topic} @ {clock_text(t)}"
     if not all(math.isfinite(v) for v in values):
         raise BadMessageError(f"{where}: the pose is not finite")
     if q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12:
         raise BadMessageError(f"{where}: the orientation quaternion is zero, not a rotation")
-    world = _frame_id(message.header.frame_id)
+    world = bare_frame_id(message.header.frame_id)
     if not scan.ego_t:
         scan.world_frame = world
-        scan.ego_child_frame = _frame_id(getattr(message, "child_frame_id", ""))
+        scan.ego_child_frame = bare_frame_id(getattr(message, "child_frame_id", ""))
     elif world != scan.world_frame:
         raise BadMessageError(
             f"{where}: the pose is in frame {world!r}, earlier ones in {scan.world_frame!r}; "
@@ -570,61 +429,6 @@ def _scan_ego(
     scan.ego_t.append(t)
     scan.ego_xyz.append((float(p.x), float(p.y), float(p.z)))
     scan.ego_yaw.append(yaw_of_quaternion(q.x, q.y, q.z, q.w))
-
-
-def _frame_id(name: str) -> str:
-    return str(name).strip().lstrip("/")  # ROS 1 tf frames may carry a leading slash
-
-
-_ROUTE_NAMES = {
-    **{r.name: r for r in RouteIntent},
-    "STRAIGHT": RouteIntent.GO_STRAIGHT,
-    "LEFT": RouteIntent.GO_LEFT,
-    "RIGHT": RouteIntent.GO_RIGHT,
-    **{str(int(r)): r for r in RouteIntent},
-}
-
-
-def _route(text: str, label: str, topic: str, t_ns: int) -> RouteIntent:
-    key = str(text).strip().upper().replace("-", "_").replace(" ", "_")
-    route = _ROUTE_NAMES.get(key)
-    if route is None:
-        raise BadMessageError(
-            f"{label}: {topic} @ {_clock(t_ns)}: route {text!r} is not a routing command "
-            f"(use {', '.join(r.name for r in RouteIntent)})"
-        )
-    return route
-
-
-def camera_info(info: Any, frame_id: str) -> object:
-    """A ROS 2 CameraInfo from a ROS 1 (``D``, ``K``, ``R``, ``P``) or ROS 2 one."""
-
-    def pick(name: str) -> np.ndarray:
-        value = getattr(info, name, None)
-        if value is None:
-            value = getattr(info, name.upper())
-        return np.asarray(value, dtype=np.float64)
-
-    roi = info.roi
-    return message_class(topics.CAMERA_INFO_TYPE)(
-        header=ros.header(0, frame_id),
-        height=int(info.height),
-        width=int(info.width),
-        distortion_model=str(info.distortion_model),
-        d=pick("d"),
-        k=pick("k"),
-        r=pick("r"),
-        p=pick("p"),
-        binning_x=int(info.binning_x),
-        binning_y=int(info.binning_y),
-        roi=message_class("sensor_msgs/msg/RegionOfInterest")(
-            x_offset=int(roi.x_offset),
-            y_offset=int(roi.y_offset),
-            height=int(roi.height),
-            width=int(roi.width),
-            do_rectify=bool(roi.do_rectify),
-        ),
-    )
 
 
 # --- the frames -------------------------------------------------------------------------------
@@ -756,40 +560,6 @@ def _nearest(
 # --- pass 2: writing ---------------------------------------------------------------------------
 
 
-class _TfRenamer:
-    """Frame ids of the bag's tf tree in the log: the ego motion's world frame becomes ``odom``
-    and its ego frame ``base_link``; another frame already called so gets a ``src_`` prefix."""
-
-    def __init__(self, world: str, ego: str) -> None:
-        self.world = world
-        self.ego = ego
-
-    def __call__(self, name: str) -> str:
-        name = _frame_id(name)
-        if name == self.world:
-            return topics.ODOM_FRAME
-        if name == self.ego:
-            return topics.BASE_FRAME
-        if name in (topics.ODOM_FRAME, topics.BASE_FRAME):
-            return f"src_{name}"
-        return name
-
-    def copy(self, transform: Any, t_ns: int) -> object | None:
-        """The transform in the log's frames at log time ``t_ns``; None for the ego motion
-        itself (the child is the ego frame), which the mapped odometry replaces."""
-        child = _frame_id(transform.child_frame_id)
-        if child == self.ego:
-            return None
-        tr, q = transform.transform.translation, transform.transform.rotation
-        return ros.transform_stamped(
-            t_ns,
-            self(transform.header.frame_id),
-            self(child),
-            (float(tr.x), float(tr.y), float(tr.z)),
-            (float(q.x), float(q.y), float(q.z), float(q.w)),
-        )
-
-
 class _LogBuilder:
     def __init__(
         self,
@@ -813,7 +583,7 @@ class _LogBuilder:
         annotator = AnnotatorChoice(annotator_name).for_sequence(sequence_id)
         self.labels = ClipLabelWriter(log, annotator) if annotator is not None else None
         ego_frame = self.mapping.ego_frame or scan.ego_child_frame or topics.BASE_FRAME
-        self.renamer = _TfRenamer(scan.world_frame, ego_frame)
+        self.renamer = TfRenamer(scan.world_frame, ego_frame)
         self.templates = {
             c.name: TrailingBytesTemplate(
                 serialize(
@@ -891,24 +661,11 @@ class _LogBuilder:
 
     def _jpeg(self, connection: Connection, receive_ns: int, raw: bytes) -> bytes:
         message = self.context.deserialize(raw, connection, receive_ns)
-        where = f"{self.context.label}: {connection.topic} @ {_clock(receive_ns)}"
-        if connection.msgtype == "sensor_msgs/msg/CompressedImage":
-            data = bytes(message.data)
-            if data[:2] == b"\xff\xd8":  # JPEG already: passed through byte for byte
-                return data
-            try:
-                with Image.open(BytesIO(data)) as decoded:
-                    picture = decoded.convert("RGB")
-            except (UnidentifiedImageError, OSError, ValueError) as exc:
-                raise BadMessageError(
-                    f"{where}: compressed image ({message.format!r}) cannot be decoded: {exc}"
-                ) from exc
-        else:
-            picture = raw_image(message, where)
-        self.report.images_encoded += 1
-        out = BytesIO()
-        picture.save(out, format="JPEG", quality=self.mapping.jpeg_quality)
-        return out.getvalue()
+        where = f"{self.context.label}: {connection.topic} @ {clock_text(receive_ns)}"
+        jpeg, encoded = image_jpeg(message, connection.msgtype, where, self.mapping.jpeg_quality)
+        if encoded:  # raw sensor_msgs/Image (or non-JPEG) turned into JPEG
+            self.report.images_encoded += 1
+        return jpeg
 
     def _queue_tf(
         self, connection: Connection, receive_ns: int, raw: bytes, window: tuple[int, int]
@@ -980,7 +737,7 @@ class _LogBuilder:
                         topics.ODOM_FRAME,
                         topics.BASE_FRAME,
                         (now.x, now.y, 0.0),
-                        ros.quaternion_from_yaw(_wrap(now.yaw)),
+                        ros.quaternion_from_yaw(wrap_angle(now.yaw)),
                     )
                 ]
             ),
@@ -1080,66 +837,6 @@ def _changes(infos: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
         if not kept or kept[-1][1] != cdr:
             kept.append((t, cdr))
     return kept
-
-
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
-
-
-def ego_state_message(states: EgoFrameStates, t: int, name: str, index: int) -> object:
-    """``/ego/state``: speed and forward acceleration at the frame, the yaw rate of the fitted
-    heading, and the 16-step past."""
-    past = states.past
-    return message_class(topics.TYPES[topics.EGO_STATE])(
-        header=ros.header(t, topics.BASE_FRAME),
-        frame_name=name,
-        frame_index=index,
-        speed=float(math.hypot(past.vel_x[-1], past.vel_y[-1])),
-        accel=float(past.accel_x[-1]),
-        yaw_rate=float(states.sample.yaw_rate),
-        past=ego_trajectory(past, t, time_offset=-(PAST_STEPS - 1) / STATE_RATE_HZ),
-    )
-
-
-_RAW_ENCODINGS = {
-    "rgb8": ("RGB", 3, None),
-    "bgr8": ("RGB", 3, [2, 1, 0]),
-    "8uc3": ("RGB", 3, [2, 1, 0]),  # OpenCV's default channel order
-    "rgba8": ("RGB", 4, [0, 1, 2]),
-    "bgra8": ("RGB", 4, [2, 1, 0]),
-    "mono8": ("L", 1, None),
-    "8uc1": ("L", 1, None),
-}
-
-
-def raw_image(message: Any, where: str) -> Image.Image:
-    """A sensor_msgs/Image (8-bit RGB, BGR, RGBA, BGRA or mono, or 16-bit mono) as a picture."""
-    encoding = str(message.encoding).lower()
-    height, width, step = int(message.height), int(message.width), int(message.step)
-    data = np.asarray(message.data, dtype=np.uint8)
-    if encoding in ("mono16", "16uc1"):
-        if step < 2 * width or len(data) < step * height:
-            raise BadMessageError(f"{where}: {width}x{height} {encoding} image with {len(data)} B")
-        dtype = ">u2" if message.is_bigendian else "<u2"
-        rows = data[: step * height].reshape(height, step)[:, : 2 * width]
-        wide = rows.copy().view(dtype).reshape(height, width)
-        return Image.fromarray((wide >> 8).astype(np.uint8), mode="L")
-    known = _RAW_ENCODINGS.get(encoding)
-    if known is None:
-        raise BadMessageError(
-            f"{where}: image encoding {message.encoding!r} is not supported "
-            f"(use {', '.join(sorted(_RAW_ENCODINGS))}, mono16, or a CompressedImage topic)"
-        )
-    mode, channels, order = known
-    if height <= 0 or width <= 0 or step < channels * width or len(data) < step * height:
-        raise BadMessageError(
-            f"{where}: {width}x{height} {encoding} image with step {step} and {len(data)} B"
-        )
-    pixels = data[: step * height].reshape(height, step)[:, : channels * width]
-    pixels = pixels.reshape(height, width, channels) if channels > 1 else pixels
-    if order is not None:
-        pixels = pixels[:, :, order]
-    return Image.fromarray(np.ascontiguousarray(pixels), mode=mode)
 
 
 # --- the whole import -------------------------------------------------------------------------

@@ -235,11 +235,8 @@ def convert_rosbag_command(
 
     Exit codes: 0 written, 1 bad bag or mapping (nothing written), 3 written but some input was
     left out (frames without a clock image, missing images, gaps in the ego motion)."""
-    from converters.rosbag.import_bag import (
-        BagImportError,
-        ImportOptions,
-        import_bag,
-    )
+    from converters.rosbag.errors import BagImportError
+    from converters.rosbag.import_bag import ImportOptions, import_bag
     from converters.rosbag.mapping import MappingError, load_mapping
 
     try:
