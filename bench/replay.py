@@ -7,11 +7,12 @@ Prints, for a log of many small messages with default-size synthetic images and 
 real-size images (~2 MB a frame, like WOD-E2E), the throughput (msgs/s, MB/s) a subscriber
 process receives from `silog replay --rate 1000`, from the in-process `replay()` + `ZenohSink`
 (at 1000x, and unpaced: the small log's 99.8 s take 99.8 ms at 1000x, a cap near the bare
-loop's pace) and from a bare loop of `put`s (BLOCK, reliable) of exactly the same payloads in
-the same order to the same keys; then the lag (actual publish - scheduled) of a ~10 s replay
-at rate 1.0, to a subscriber, with `--publish none`, and for a bare loop putting the same
-preloaded messages on the same schedule (the floor). Everything runs on loopback
-(tcp/127.0.0.1, no scouting).
+loop's pace), from a bare loop of `put`s (BLOCK, reliable) of exactly the same payloads in the
+same order to the same keys, from the same loop with the replay's attachments, and from a loop
+that only reads the log and puts (the floor of any replay that reads while it publishes); then
+the lag (actual publish - scheduled) of a ~10 s replay at rate 1.0, to a subscriber, with
+`--publish none`, and for a bare loop putting the same preloaded messages on the same schedule
+(the floor). Everything runs on loopback (tcp/127.0.0.1, no scouting).
 Targets (issue): replay >= 0.8x the bare put loop; lag p99 < 2 ms at rate 1.0.
 """
 
@@ -38,7 +39,12 @@ from silog.replay.clock import SPIN_NS, ReplayClock  # noqa: E402
 from silog.replay.player import ReplayOptions, replay  # noqa: E402
 from silog.replay.source import merged_messages, time_range  # noqa: E402
 from silog.replay.zenoh_config import ZenohSettings, open_session  # noqa: E402
-from silog.replay.zenoh_sink import ZenohSink, attachment, topic_key  # noqa: E402
+from silog.replay.zenoh_sink import (  # noqa: E402
+    ZenohSink,
+    attachment,
+    attachment_template,
+    topic_key,
+)
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 
 PREFIX = "silog/bench"
@@ -151,11 +157,6 @@ def make_log(work: Path, name: str, frames: int, size: tuple[int, int], noise: f
     return log
 
 
-def payloads(log: Path, end_s: float | None = None) -> list[tuple[str, bytes]]:
-    """(key, payload) of every message the replay sends, in the replay's order."""
-    return [(key, data) for key, data, _, _ in sendings(log, end_s)]
-
-
 def sendings(log: Path, end_s: float | None = None) -> list[tuple[str, bytes, bytes, int]]:
     """(key, payload, attachment, log time) of every message the replay sends, in order."""
     first, last = time_range([log])
@@ -167,34 +168,63 @@ def sendings(log: Path, end_s: float | None = None) -> list[tuple[str, bytes, by
 
 
 # ----------------------------------------------------------------------------- the runs
-def wait_matching(publishers: list[zenoh.Publisher], timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not all(p.matching_status.matching for p in publishers):
-        if time.monotonic() > deadline:
-            raise SystemExit("no subscriber matched the bare publishers")
-        time.sleep(0.02)
-
-
-def bare_loop(items: list[tuple[str, bytes]]) -> dict:
-    """Declared publishers, then nothing but put() of the stored bytes."""
-    subscriber = Subscriber(len(items))
-    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
+def reliable_publishers(session: zenoh.Session, keys: list[str]) -> dict[str, zenoh.Publisher]:
+    """One publisher per key as the replay declares them (BLOCK, reliable), matched."""
     publishers = {
         key: session.declare_publisher(
             key,
             congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE,
         )
-        for key in dict.fromkeys(key for key, _ in items)
+        for key in dict.fromkeys(keys)
     }
-    wait_matching(list(publishers.values()))
+    deadline = time.monotonic() + 10.0
+    while not all(p.matching_status.matching for p in publishers.values()):
+        if time.monotonic() > deadline:
+            raise SystemExit("no subscriber matched the bare publishers")
+        time.sleep(0.02)
+    return publishers
+
+
+def bare_loop(items: list[tuple[str, bytes, bytes, int]], *, attached: bool) -> dict:
+    """Declared publishers, then nothing but put() of the stored bytes (and, when
+    ``attached``, the replay's attachments: the same samples the replay sends)."""
+    subscriber = Subscriber(len(items))
+    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
+    publishers = reliable_publishers(session, [key for key, _, _, _ in items])
     started = time.monotonic()
-    for key, data in items:
-        publishers[key].put(data)
+    if attached:
+        for key, data, meta, _ in items:
+            publishers[key].put(data, attachment=meta)
+    else:
+        for key, data, _, _ in items:
+            publishers[key].put(data)
     put_s = time.monotonic() - started
     got = subscriber.result()
-    for publisher in publishers.values():
-        publisher.undeclare()
+    session.close()
+    got["publisher_s"] = put_s
+    return got
+
+
+def read_put_loop(log: Path, keys: list[str]) -> dict:
+    """The floor of any replay that reads the log while it publishes: merged_messages and a
+    put with the attachment per message, nothing else (no clock, no bookkeeping)."""
+    subscriber = Subscriber(len(keys))  # a key per message, in order
+    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
+    publishers = reliable_publishers(session, keys)
+    routes: dict[int, tuple] = {}
+    started = time.monotonic()
+    for item in merged_messages([log]):
+        route = routes.get(item.channel.id)
+        if route is None:
+            route = routes[item.channel.id] = (
+                publishers[topic_key(PREFIX, item.channel.topic)].put,
+                attachment_template(item.schema),
+            )
+        message = item.message
+        route[0](message.data, attachment=route[1] % (message.log_time, message.sequence))
+    put_s = time.monotonic() - started
+    got = subscriber.result()
     session.close()
     got["publisher_s"] = put_s
     return got
@@ -208,15 +238,7 @@ def bare_schedule(log: Path, seconds: float) -> dict:
     items = sendings(log, seconds)
     subscriber = Subscriber(len(items))
     session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
-    publishers = {
-        key: session.declare_publisher(
-            key,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            reliability=zenoh.Reliability.RELIABLE,
-        )
-        for key in dict.fromkeys(key for key, _, _, _ in items)
-    }
-    wait_matching(list(publishers.values()))
+    publishers = reliable_publishers(session, [key for key, _, _, _ in items])
     lags = []
     first = items[0][3]
     wall0 = time.monotonic_ns()
@@ -231,8 +253,6 @@ def bare_schedule(log: Path, seconds: float) -> dict:
         publishers[key].put(data, attachment=meta)
         lags.append((before - due) / 1e6)
     got = subscriber.result()
-    for publisher in publishers.values():
-        publisher.undeclare()
     session.close()
     ordered = sorted(lags)
     got["report"] = {
@@ -348,23 +368,28 @@ def main() -> None:
     # -------------------------------------------------------------- max-rate throughput
     rows = []
     for label, log in cases:
-        items = payloads(log)
-        total_bytes = sum(len(d) for _, d in items)
+        items = sendings(log)
+        keys = [key for key, _, _, _ in items]
+        total_bytes = sum(len(d) for _, d, _, _ in items)
         total_mb = total_bytes / 1e6
         print(
             f"\n{label}: {log.name}, {len(items)} messages, {total_mb:.1f} MB, "
-            f"{len({k for k, _ in items})} keys",
+            f"{len(set(keys))} keys",
             flush=True,
         )
         runs: dict[str, list[dict]] = {
             "bare": [],
+            "attached": [],
+            "read_put": [],
             "cli": [],
             "inproc": [],
             "unpaced": [],
             "read": [],
         }
         for _ in range(args.repeats):  # interleaved, so drift in the machine hits all alike
-            runs["bare"].append(bare_loop(items))
+            runs["bare"].append(bare_loop(items, attached=False))
+            runs["attached"].append(bare_loop(items, attached=True))
+            runs["read_put"].append(read_put_loop(log, keys))
             runs["cli"].append(replay_cli(log, 1000, len(items)))
             runs["inproc"].append(replay_in_process(log, 1000, len(items)))
             runs["unpaced"].append(replay_in_process(log, float("inf"), len(items)))
@@ -374,8 +399,9 @@ def main() -> None:
                 if run["n"] != len(items) or run["bytes"] != total_bytes:
                     print(f"  [{name}] subscriber got {run['n']} of {len(items)} messages!")
         bare = median_run(runs["bare"], "msgs_per_s")
+        attached = median_run(runs["attached"], "msgs_per_s")
         for name, group in runs.items():
-            rows.append((label, bare, median_run(group, "msgs_per_s"), name))
+            rows.append((label, bare, attached, median_run(group, "msgs_per_s"), name))
         print(
             "  msgs/s per run: "
             + "; ".join(
@@ -388,7 +414,7 @@ def main() -> None:
     end = ("--end", f"{args.schedule_s:g}")
     lag_rows = []
     for label, log in cases:
-        window = len(payloads(log, args.schedule_s))
+        window = len(sendings(log, args.schedule_s))
         lag_rows.append((label, "zenoh", replay_cli(log, 1.0, window, *end)))
         lag_rows.append((label, "none", replay_cli(log, 1.0, 0, *end, publish=False)))
         lag_rows.append((label, "bare", bare_schedule(log, args.schedule_s)))
@@ -396,28 +422,36 @@ def main() -> None:
     # -------------------------------------------------------------------------- the table
     names = {
         "bare": "bare put loop (BLOCK, reliable)",
+        "attached": "bare puts + the attachments",
+        "read_put": "log read + put, nothing else",
         "cli": "silog replay --rate 1000",
         "inproc": "replay() + ZenohSink, in-process",
         "unpaced": "the same, unpaced (no 1000x cap)",
         "read": "(log read alone, no publish)",
     }
     print(f"\nmax-rate throughput at the subscriber process (median of {args.repeats} runs)")
-    print(f"{'':34}{'msgs/s':>9}{'MB/s':>9}{'pub s':>7}{'ratio':>7}  target >= {RATE_TARGET}")
+    print(
+        f"{'':34}{'msgs/s':>9}{'MB/s':>9}{'pub s':>7}{'ratio':>7}{'same':>7}"
+        f"  target >= {RATE_TARGET}"
+    )
     current = None
-    for label, bare, run, name in rows:
+    for label, bare, attached, run, name in rows:
         if label != current:
             print(label)
             current = label
         ratio = run["msgs_per_s"] / bare["msgs_per_s"]
+        same = run["msgs_per_s"] / attached["msgs_per_s"]
         verdict = met(ratio >= RATE_TARGET) if name in ("cli", "inproc", "unpaced") else ""
         print(
             f"  {names[name]:32}{run['msgs_per_s']:9.0f}{run['mb_per_s']:9.1f}"
-            f"{run['publisher_s']:7.2f}{ratio:7.2f}  {verdict}"
+            f"{run['publisher_s']:7.2f}{ratio:7.2f}{same:7.2f}  {verdict}"
         )
     print(
         "(msgs/s and MB/s as the subscriber process received them, first to last message;\n"
         " pub s: the publisher's own time for the whole log, the bare loop's puts only;\n"
-        " the log read alone is timed in this process: the most a replay of it could reach)"
+        " ratio: against the bare put loop (payloads only); same: against the bare loop of the\n"
+        " same samples, attachments included; read + put: the floor of any replay that reads\n"
+        " its log while it publishes; the log read alone is timed in this process)"
     )
     print(
         f"\nschedule error at rate 1.0 over the first {args.schedule_s:g} s "

@@ -1,5 +1,6 @@
 """Replay over Zenoh between OS processes on loopback: exactness, timing, control, late joiners."""
 
+import itertools
 import json
 import os
 import pty
@@ -470,7 +471,7 @@ def test_echo_decodes_through_the_served_schemas(short_log: Path) -> None:
 
 @pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
 def test_reader_order_matches_the_mcap_reader(tmp_path: Path, compression: str) -> None:
-    from silog.replay.source import TopicFilter, merged_messages
+    from silog.replay.source import TopicFilter, merged_batches, merged_messages
 
     convert_wod(
         write_shards(tmp_path / "in", sequence_frames(SEQ, 30), shards=2),
@@ -500,3 +501,33 @@ def test_reader_order_matches_the_mcap_reader(tmp_path: Path, compression: str) 
     # Time order across files; at equal times the first file's messages come first.
     assert twice == sorted(twice, key=lambda pair: (pair[1], pair[0]))
     assert len(twice) == 2 * len(ours)
+    for paths in ([log], [log, log]):
+        runs = list(merged_batches(paths))
+        assert len(runs) > 1 or len(paths) == 1  # merged runs are cut every few hundred
+        assert [m for run in runs for m in run] == list(merged_messages(paths))
+        # A run never ends inside an instant: the replay reads a burst whole before sending it.
+        assert all(a[-1].log_time != b[0].log_time for a, b in itertools.pairwise(runs))
+
+
+def test_replay_restores_the_interpreter_settings_it_tunes(short_log: Path) -> None:
+    import gc
+
+    class FailingSink:
+        drops_known = True
+
+        def __init__(self) -> None:
+            self.seen = 0
+
+        def publish(self, item: LogMessage) -> bool:
+            self.seen += 1
+            assert gc.get_threshold()[0] >= 50_000  # young collections are rarer meanwhile
+            if self.seen == 100:
+                raise RuntimeError("sink failed")
+            return True
+
+    before = (gc.get_threshold(), sys.getswitchinterval(), gc.get_freeze_count())
+    sink = FailingSink()
+    with pytest.raises(RuntimeError, match="sink failed"):
+        replay([short_log], sink, ReplayClock(1000.0), ReplayOptions(rate=1000.0))
+    assert sink.seen == 100
+    assert (gc.get_threshold(), sys.getswitchinterval(), gc.get_freeze_count()) == before

@@ -11,6 +11,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+_monotonic_ns = time.monotonic_ns  # a global lookup less per message
 SPIN_NS = 300_000  # the last 0.3 ms are spun: sleep() overshoots by more than the 2 ms target
 
 
@@ -30,9 +31,10 @@ class ReplayClock:
         self._steps = 0
         self._seek: int | None = None
         self._anchor: tuple[int, int] | None = None  # (log time, wall time) that coincide
-        # (log time, wall time, rate) while playing on an anchor, None after any control: the
-        # replay loop reads it without the lock, so a message that is due (or overdue at a
-        # high rate) costs no lock round trip. A control is seen from the next message on.
+        # (log time, wall time, wall ns per log ns) while playing on an anchor, None after any
+        # control: the replay loop reads it without the lock, so a message that is due (or
+        # overdue at a high rate) costs no lock round trip. A control is seen from the next
+        # message on.
         self._running: tuple[int, int, float] | None = None
         self._now_log: int | None = None
         self._changed = threading.Condition()
@@ -97,12 +99,12 @@ class ReplayClock:
         a seek arrived meanwhile (the caller restarts from there)."""
         running = self._running
         if running is not None:
-            log0, wall0, rate = running
-            due = wall0 + round((log_time_ns - log0) / rate)
-            now = time.monotonic_ns()
+            log0, wall0, scale = running
+            due = wall0 + int((log_time_ns - log0) * scale)
+            now = _monotonic_ns()
             if due - now <= SPIN_NS:
                 while now < due:
-                    now = time.monotonic_ns()
+                    now = _monotonic_ns()
                 self._now_log = log_time_ns
                 return due
         with self._changed:
@@ -120,13 +122,13 @@ class ReplayClock:
                 if self._anchor is None:
                     self._anchor = (log_time_ns, time.monotonic_ns())
                 log0, wall0 = self._anchor
-                due = wall0 + round((log_time_ns - log0) / self._rate)
+                due = wall0 + int((log_time_ns - log0) / self._rate)
                 remaining = due - time.monotonic_ns()
                 if remaining > SPIN_NS:
                     # Wake early and re-check: controls may change the schedule meanwhile.
                     self._changed.wait(min((remaining - SPIN_NS) / 1e9, 0.1))
                     continue
-                self._running = (log0, wall0, self._rate)
+                self._running = (log0, wall0, 1.0 / self._rate)
                 break
         while time.monotonic_ns() < due:
             pass

@@ -6,7 +6,7 @@ import contextlib
 import gc
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -61,6 +61,7 @@ Progress = Callable[[int, int, int, float], None]  # (log time, segment start, e
 # (the progress bar's refresh, Zenoh's query callbacks) keep the loop from waking on time for
 # up to 5 ms; at 0.2 ms the loop gets the interpreter back well inside the lag target.
 SWITCH_INTERVAL_S = 0.0002
+YOUNG_GC_THRESHOLD = 50_000
 PROGRESS_NS = 10_000_000  # on_progress at most every 10 ms, not per message (a few % at max rate)
 
 
@@ -91,16 +92,23 @@ def replay(
 @contextlib.contextmanager
 def _realtime() -> Iterator[None]:
     """Interpreter settings for the replay loop, restored afterwards: a short GIL switch
-    interval, and everything allocated so far frozen out of the garbage collector, whose full
+    interval; everything allocated so far frozen out of the garbage collector, whose full
     collections of a CLI's heap (rich, numpy, zenoh, click) take 10-15 ms, mid-frame as likely
-    as not; the replay's own short-lived objects stay collectable."""
+    as not; and young collections every YOUNG_GC_THRESHOLD allocations instead of 700. The
+    replay's own objects are acyclic and freed by reference counting, so at the default a
+    collection every few hundred messages only re-traverses the chunk being played (about a
+    tenth of the loop's time at max rate); collections still run, so cycles made elsewhere
+    (a planner, the progress bar) are still reclaimed."""
     switch_interval = sys.getswitchinterval()
+    thresholds = gc.get_threshold()
     already_frozen = gc.get_freeze_count()
     sys.setswitchinterval(min(switch_interval, SWITCH_INTERVAL_S))
     gc.freeze()
+    gc.set_threshold(max(thresholds[0], YOUNG_GC_THRESHOLD), *thresholds[1:])
     try:
         yield
     finally:
+        gc.set_threshold(*thresholds)
         if not already_frozen:  # someone else's frozen objects are theirs to release
             gc.unfreeze()
         sys.setswitchinterval(switch_interval)
@@ -116,10 +124,36 @@ def _play(
     should_stop: Callable[[], bool],
 ) -> bool:
     """Play one segment; False when stopped."""
-    # This loop runs once per message and at max rate competes with put() itself: everything
-    # per topic is looked up once, and the bookkeeping is a tuple appended to a list.
     start = segment.start_ns
     clock.resume_schedule()
+    while True:
+        messages = merged_messages(
+            segment.paths, start_ns=start, end_ns=segment.end_ns, topics=options.topics
+        )
+        outcome = _publish_all(messages, sink, clock, report, on_progress, should_stop, segment)
+        if outcome is not _SEEK:
+            return outcome
+        # A seek: start over from there.
+        target = clock.take_seek()
+        start = min(max(segment.start_ns, target or start), segment.end_ns)
+
+
+_SEEK = None  # what _publish_all returns when a seek interrupts it
+
+
+def _publish_all(
+    messages: Iterable[LogMessage],
+    sink: Sink,
+    clock: ReplayClock,
+    report: TimingReport,
+    on_progress: Progress | None,
+    should_stop: Callable[[], bool],
+    segment: Segment,
+) -> bool | None:
+    """Publish ``messages`` on the clock's schedule: True when they ran out, False when stopped,
+    ``_SEEK`` when a seek asks to start elsewhere."""
+    # This loop runs once per message and at max rate competes with put() itself: everything
+    # per topic is looked up once, and the bookkeeping is a tuple appended to a list.
     wait_until = clock.wait_until
     publish = sink.publish
     now = time.monotonic_ns
@@ -127,36 +161,26 @@ def _play(
     add_row = rows.append
     indexes: dict[str, int] = {}
     next_progress = 0
-    while True:
-        restarted = False
-        for item in merged_messages(
-            segment.paths, start_ns=start, end_ns=segment.end_ns, topics=options.topics
-        ):
-            if should_stop():
-                return False
-            message = item.message
-            due = wait_until(message.log_time)
-            if due is None:  # a seek: start over from there
-                target = clock.take_seek()
-                start = min(max(segment.start_ns, target or start), segment.end_ns)
-                restarted = True
-                break
-            before = now()
-            delivered = publish(item)
-            after = now()
-            topic = item.channel.topic
-            index = indexes.get(topic)
-            if index is None:
-                index = indexes[topic] = report.topic_index(topic)
-            add_row((index, before - due, after - before, len(message.data)))
-            if not delivered:
-                report.drop(index)
-            if len(rows) >= COMPACT_ROWS:
-                report.compact()
-            if on_progress is not None and after >= next_progress:
-                next_progress = after + PROGRESS_NS
-                on_progress(
-                    message.log_time, segment.start_ns, segment.end_ns, (before - due) / 1e6
-                )
-        if not restarted:
-            return True
+    for item in messages:
+        if should_stop():
+            return False
+        message = item.message
+        due = wait_until(message.log_time)
+        if due is None:
+            return _SEEK
+        before = now()
+        delivered = publish(item)
+        after = now()
+        topic = item.channel.topic
+        index = indexes.get(topic)
+        if index is None:
+            index = indexes[topic] = report.topic_index(topic)
+        add_row((index, before - due, after - before, len(message.data)))
+        if not delivered:
+            report.drop(index)
+        if len(rows) >= COMPACT_ROWS:
+            report.compact()
+        if on_progress is not None and after >= next_progress:
+            next_progress = after + PROGRESS_NS
+            on_progress(message.log_time, segment.start_ns, segment.end_ns, (before - due) / 1e6)
+    return True

@@ -12,9 +12,9 @@ import mmap
 import re
 import struct
 from bisect import bisect_left
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
-from itertools import chain
+from itertools import chain, islice
 from operator import itemgetter
 from pathlib import Path
 from typing import BinaryIO, NamedTuple
@@ -72,13 +72,52 @@ def merged_messages(
     """All messages of ``paths`` with ``start_ns <= log time <= end_ns`` in time order.
 
     Each file is closed when its messages run out or the iterator is dropped."""
+    return chain.from_iterable(
+        merged_batches(paths, start_ns=start_ns, end_ns=end_ns, topics=topics)
+    )
+
+
+MERGED_BATCH = 256  # messages per run when several logs are merged
+
+
+def merged_batches(
+    paths: list[Path],
+    *,
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    topics: TopicFilter | None = None,
+) -> Generator[list[LogMessage], None, None]:
+    """``merged_messages`` in runs of consecutive messages (about a chunk's worth) that end
+    between two log times: a run holds every message at its last time, so a replay, which
+    reads the next run before it waits for the run's first message, never reads in the middle
+    of an instant's burst of messages. One log's runs end there by construction (before the
+    first time of the next chunk to open); merged runs are cut to match."""
     topics = topics or TopicFilter()
     files = [_file_batches(n, p, start_ns, end_ns, topics) for n, p in enumerate(paths)]
     if len(files) == 1:
-        # Nothing to merge: the batches are flattened in C, with no generator step (or heap
-        # tuple) per message.
-        return chain.from_iterable(files[0])
-    return _merge([_keyed(chain.from_iterable(f), n) for n, f in enumerate(files)])
+        return files[0]
+    merged = _merge([_keyed(chain.from_iterable(f), n) for n, f in enumerate(files)])
+    return _whole_instants(iter(lambda: list(islice(merged, MERGED_BATCH)), []))
+
+
+def _whole_instants(
+    runs: Iterator[list[LogMessage]],
+) -> Generator[list[LogMessage], None, None]:
+    carried: list[LogMessage] = []
+    for run in runs:
+        if carried:
+            run = carried + run
+        last = run[-1].message.log_time
+        cut = len(run) - 1
+        while cut > 0 and run[cut - 1].message.log_time == last:
+            cut -= 1
+        if cut == 0:  # the whole run is one instant, which may go on in the next
+            carried = run
+            continue
+        carried = run[cut:]
+        yield run[:cut]
+    if carried:
+        yield carried
 
 
 def _merge(iterators: list[Iterator[tuple[int, int, int, LogMessage]]]) -> Iterator[LogMessage]:
