@@ -7,6 +7,7 @@ schedule instead of bursting through the messages that fell due while paused.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -22,11 +23,24 @@ class ClockStatus:
     log_time_ns: int | None
 
 
+MIN_RATE = 0.001
+MAX_RATE = 1000.0
+
+
+def check_rate(rate: float) -> float:
+    """``rate`` if it is a finite rate in [MIN_RATE, MAX_RATE], else ValueError (a rate of
+    1e-300 would put the next message centuries away; inf or nan break the schedule)."""
+    if not (math.isfinite(rate) and MIN_RATE <= rate <= MAX_RATE):
+        raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}], got {rate}")
+    return rate
+
+
 class ReplayClock:
+    """``rate`` is checked with check_rate, except that ``math.inf`` plays unpaced (for
+    benchmarks and tests: every message is due at once)."""
+
     def __init__(self, rate: float = 1.0, *, paused: bool = False) -> None:
-        if rate <= 0:
-            raise ValueError(f"rate must be positive, got {rate}")
-        self._rate = rate
+        self._rate = rate if rate == math.inf else check_rate(rate)
         self._paused = paused
         self._steps = 0
         self._seek: int | None = None
@@ -37,12 +51,14 @@ class ReplayClock:
         # message on.
         self._running: tuple[int, int, float] | None = None
         self._now_log: int | None = None
+        self._stopped = False
         self._changed = threading.Condition()
 
     # ---------------------------------------------------------------- controls (any thread)
     def pause(self) -> None:
         with self._changed:
             self._paused = True
+            self._steps = 0
             self._running = None
             self._changed.notify_all()
 
@@ -54,17 +70,29 @@ class ReplayClock:
             self._changed.notify_all()
 
     def toggle(self) -> None:
-        (self.resume if self._paused else self.pause)()
+        with self._changed:  # an RLock: pause/resume take it again
+            (self.resume if self._paused else self.pause)()
 
     def step(self) -> None:
-        """Release one message while paused."""
+        """Release one message while paused (while playing there is nothing to release: steps
+        do not pile up to burst out at the next pause)."""
         with self._changed:
-            self._steps += 1
-            self._changed.notify_all()
+            if self._paused:
+                self._steps += 1
+                self._changed.notify_all()
+
+    def stop(self) -> None:
+        """End the replay: a waiting replay loop returns within 0.1 s. Takes no lock, so a
+        signal handler may call it."""
+        self._stopped = True
+        self._running = None
+
+    @property
+    def stopped(self) -> bool:
+        return self._stopped
 
     def set_rate(self, rate: float) -> None:
-        if not 0 < rate <= 1000:
-            raise ValueError(f"rate must be in (0, 1000], got {rate}")
+        check_rate(rate)
         with self._changed:
             self._rate = rate
             self._anchor = None
@@ -74,6 +102,7 @@ class ReplayClock:
     def seek(self, log_time_ns: int) -> None:
         with self._changed:
             self._seek = log_time_ns
+            self._now_log = log_time_ns  # what status reports until the next message
             self._anchor = None
             self._running = None
             self._changed.notify_all()
@@ -96,7 +125,8 @@ class ReplayClock:
 
     def wait_until(self, log_time_ns: int) -> int | None:
         """Block until ``log_time_ns`` is due; returns the scheduled wall time (ns), or None when
-        a seek arrived meanwhile (the caller restarts from there)."""
+        the replay was stopped or a seek arrived meanwhile (``take_seek`` tells which: the
+        caller ends, or restarts from the seek's time)."""
         running = self._running
         if running is not None:
             log0, wall0, scale = running
@@ -109,7 +139,7 @@ class ReplayClock:
                 return due
         with self._changed:
             while True:
-                if self._seek is not None:
+                if self._seek is not None or self._stopped:
                     return None
                 if self._paused:
                     if self._steps:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+from silog.log_reader import read_summary
 from silog.replay.clock import ReplayClock
 from silog.replay.source import LogMessage, TopicFilter, merged_messages, time_range
 from silog.replay.timing import COMPACT_ROWS, TimingReport
@@ -42,15 +43,36 @@ class Segment:
     end_ns: int
 
 
+class ReplayRangeError(ValueError):
+    """--start/--end outside the logs, or given together with windows."""
+
+
 def plan_segments(paths: list[Path], options: ReplayOptions) -> list[Segment]:
-    """What to play: the logs between start and end, or each window on its own log."""
+    """What to play: the logs between start and end, or each window on its own log.
+
+    Raises LogError for a window's log that is missing or not MCAP, ReplayRangeError for a
+    range that holds nothing."""
     if options.windows:
-        return [
-            Segment([Path(w.log)], w.start_ns, w.end_ns) for w in merge_overlapping(options.windows)
-        ]
+        if options.start_s is not None or options.end_s is not None:
+            raise ReplayRangeError(
+                "--start/--end do not apply to --windows: each window has its own"
+            )
+        windows = merge_overlapping(options.windows)
+        for log in dict.fromkeys(w.log for w in windows):
+            read_summary(log)
+        return [Segment([Path(w.log)], w.start_ns, w.end_ns) for w in windows]
     first, last = time_range(paths)
     start = first + round((options.start_s or 0.0) * 1e9)
     end = last if options.end_s is None else first + round(options.end_s * 1e9)
+    length_s = (last - first) / 1e9
+    if start > last:
+        raise ReplayRangeError(
+            f"--start {options.start_s:g} s is past the end of the logs ({length_s:g} s long)"
+        )
+    if end < start:
+        raise ReplayRangeError(
+            f"--end {options.end_s:g} s is before --start {options.start_s or 0:g} s"
+        )
     return [Segment(paths, start, min(end, last))]
 
 
@@ -80,10 +102,12 @@ def replay(
     try:
         with _realtime():
             while True:
+                before = report.messages
                 for segment in segments:
                     if not _play(segment, sink, clock, options, report, on_progress, should_stop):
                         return report
-                if not options.loop:
+                # A pass that sent nothing (the topic filter matches nothing) would loop idle.
+                if not options.loop or report.messages == before or should_stop():
                     return report
     finally:
         report.wall_s = time.monotonic() - started
@@ -131,14 +155,15 @@ def _play(
             segment.paths, start_ns=start, end_ns=segment.end_ns, topics=options.topics
         )
         outcome = _publish_all(messages, sink, clock, report, on_progress, should_stop, segment)
-        if outcome is not _SEEK:
+        if outcome is not _INTERRUPTED:
             return outcome
-        # A seek: start over from there.
         target = clock.take_seek()
-        start = min(max(segment.start_ns, target or start), segment.end_ns)
+        if clock.stopped or target is None:
+            return False
+        start = min(max(segment.start_ns, target), segment.end_ns)  # start over from there
 
 
-_SEEK = None  # what _publish_all returns when a seek interrupts it
+_INTERRUPTED = None  # what _publish_all returns when the clock stops it or a seek arrives
 
 
 def _publish_all(
@@ -151,7 +176,7 @@ def _publish_all(
     segment: Segment,
 ) -> bool | None:
     """Publish ``messages`` on the clock's schedule: True when they ran out, False when stopped,
-    ``_SEEK`` when a seek asks to start elsewhere."""
+    ``_INTERRUPTED`` when the clock was stopped or a seek asks to start elsewhere."""
     # This loop runs once per message and at max rate competes with put() itself: everything
     # per topic is looked up once, and the bookkeeping is a tuple appended to a list.
     wait_until = clock.wait_until
@@ -167,7 +192,7 @@ def _publish_all(
         message = item.message
         due = wait_until(message.log_time)
         if due is None:
-            return _SEEK
+            return _INTERRUPTED
         before = now()
         delivered = publish(item)
         after = now()

@@ -264,7 +264,14 @@ def _load_chunk(
     records_at = base + _CHUNK_HEAD.size + name_length + 8
     records_end = base + body_length
     if compression:
-        records = _decompress(compression.decode(), buffer[records_at:records_end], size)
+        try:
+            records = _decompress(compression.decode(), buffer[records_at:records_end], size)
+        except LogError:
+            raise
+        except Exception as exc:  # zstandard.ZstdError, lz4's RuntimeError, a bad name
+            raise _corrupt(index, f"does not decompress ({exc})") from None
+        if len(records) != size:
+            raise _corrupt(index, f"decompresses to {len(records)} bytes, not {size}")
         position, end = 0, len(records)
     else:
         records, position, end = buffer, records_at, records_end
@@ -281,9 +288,14 @@ def _load_chunk(
                 records, position
             )
         except struct.error:  # a short record at the very end, which is no message
-            opcode, length = _RECORD_HEAD.unpack_from(records, position)
+            try:
+                opcode, length = _RECORD_HEAD.unpack_from(records, position)
+            except struct.error:
+                raise _corrupt(index, "ends inside a record header") from None
         start = position
         position += record_head + length
+        if position > end:
+            raise _corrupt(index, f"has a record running {position - end} bytes past its end")
         order += 1
         if opcode != _MESSAGE_OPCODE:
             continue
@@ -295,6 +307,10 @@ def _load_chunk(
             channel_id, log_time, records[start + data_at : position], publish_time, sequence
         )
         append((log_time, chunk_offset, order, _new_tuple(LogMessage, (*found, message))))
+
+
+def _corrupt(index: ChunkIndex, what: str) -> LogError:
+    return LogError(f"the chunk at byte {index.chunk_start_offset} {what}: the log is corrupt")
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:

@@ -42,6 +42,10 @@ class TimingReport:
         if len(self.rows) >= COMPACT_ROWS:
             self.compact()
 
+    @property
+    def messages(self) -> int:
+        return len(self.rows) + len(self._packed) // _FIELDS
+
     def compact(self) -> None:
         self._packed.extend(chain.from_iterable(self.rows))
         self.rows.clear()
