@@ -1,0 +1,226 @@
+"""The replay loop and its clock in one process: controls, ranges, loops and corrupt input.
+
+The cross-process behaviour (Zenoh, recorder, control queryable) is in test_replay.py; these
+drive `replay()` with a sink that keeps what it is given, so every message can be checked.
+"""
+
+import itertools
+import math
+import re
+import shutil
+import struct
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.log_reader import LogError
+from silog.replay.clock import ReplayClock, check_rate
+from silog.replay.player import ReplayOptions, ReplayRangeError, replay
+from silog.replay.source import LogMessage, TopicFilter, merged_messages
+from silog.windows import Window
+from tests.wod_builders import sequence_frames, write_shards
+
+SEQ = "f" * 32
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("loop")
+    convert_wod(
+        write_shards(tmp / "in", sequence_frames(SEQ, 21), shards=1),
+        ConvertOptions(out_dir=tmp / "logs"),
+    )
+    return log_path(tmp / "logs", SEQ)  # 2.0 s
+
+
+class Keeper:
+    """A sink that keeps every message's log time, and may act on the clock as messages pass."""
+
+    drops_known = True
+
+    def __init__(self, on_message=None) -> None:
+        self.times: list[int] = []
+        self.on_message = on_message
+
+    def publish(self, item: LogMessage) -> bool:
+        self.times.append(item.log_time)
+        if self.on_message is not None:
+            self.on_message(len(self.times), item)
+        return True
+
+
+def first_time(log: Path) -> int:
+    return next(iter(merged_messages([log]))).log_time
+
+
+def test_seek_back_to_the_very_start_is_honoured(log: Path) -> None:
+    clock = ReplayClock(1000.0)
+    start = first_time(log)
+    seeks = {50: start + 1_500_000_000, 80: start}  # the second seek is to t = 0
+
+    def act(count: int, _item: LogMessage) -> None:
+        if count in seeks:
+            clock.seek(seeks.pop(count))
+
+    sink = Keeper(act)
+    replay([log], sink, clock, ReplayOptions(rate=1000.0))
+    # After message 80 the replay starts over at the first message, not at 1.5 s.
+    assert sink.times[80] == start
+    assert sink.times[50] == start + 1_500_000_000
+    assert len(sink.times) > 80 + 400
+
+
+def test_stop_ends_a_paused_replay_promptly(log: Path) -> None:
+    clock = ReplayClock(1.0, paused=True)
+    sink = Keeper()
+    timer = threading.Timer(0.3, clock.stop)
+    timer.start()
+    started = time.monotonic()
+    report = replay([log], sink, clock, ReplayOptions())
+    assert time.monotonic() - started < 1.5
+    assert sink.times == [] and report.messages == 0
+    assert clock.stopped
+
+
+def test_stop_ends_a_replay_waiting_for_a_far_off_message(log: Path) -> None:
+    clock = ReplayClock(0.001)  # the second message is ~100 s away
+    sink = Keeper()
+    threading.Timer(0.3, clock.stop).start()
+    started = time.monotonic()
+    replay([log], sink, clock, ReplayOptions(rate=0.001))
+    assert time.monotonic() - started < 1.5
+    assert 0 < len(sink.times) < 100
+
+
+def test_steps_while_playing_do_not_pile_up(log: Path) -> None:
+    clock = ReplayClock(1000.0)
+    released: list[int] = []
+
+    def act(count: int, _item: LogMessage) -> None:
+        if count == 10:
+            for _ in range(50):
+                clock.step()  # playing: nothing to release
+            clock.pause()
+            threading.Timer(0.4, clock.stop).start()
+        elif count > 10:
+            released.append(count)
+
+    replay([log], Keeper(act), clock, ReplayOptions(rate=1000.0))
+    assert released == []
+
+
+@pytest.mark.parametrize("rate", [0.0, -1.0, 1e-300, 1001.0, math.inf, math.nan])
+def test_rates_outside_the_bounds_are_refused(rate: float) -> None:
+    with pytest.raises(ValueError, match="rate must be in"):
+        check_rate(rate)
+    with pytest.raises(ValueError, match="rate must be in"):
+        ReplayClock(1.0).set_rate(rate)
+    assert check_rate(0.001) == 0.001 and check_rate(1000.0) == 1000.0
+
+
+def test_ranges_that_hold_nothing_are_refused(log: Path) -> None:
+    clock = ReplayClock(1000.0)
+    with pytest.raises(ReplayRangeError, match="past the end"):
+        replay([log], Keeper(), clock, ReplayOptions(rate=1000.0, start_s=10.0))
+    with pytest.raises(ReplayRangeError, match="before --start"):
+        replay([log], Keeper(), clock, ReplayOptions(rate=1000.0, start_s=1.0, end_s=0.5))
+    window = Window(log=str(log), t_start=first_time(log) / 1e9, t_end=first_time(log) / 1e9 + 1)
+    with pytest.raises(ReplayRangeError, match="windows"):
+        replay([log], Keeper(), clock, ReplayOptions(windows=[window], start_s=0.5))
+    missing = Window(log=str(log.with_name("gone.mcap")), t_start=0.0, t_end=1.0)
+    with pytest.raises(LogError, match=r"gone\.mcap"):
+        replay([log], Keeper(), clock, ReplayOptions(windows=[missing]))
+
+
+def test_a_loop_over_nothing_ends_instead_of_spinning(log: Path) -> None:
+    nothing = TopicFilter(include=re.compile("^/no/such/topic$"))
+    started = time.monotonic()
+    report = replay(
+        [log], Keeper(), ReplayClock(1000.0), ReplayOptions(rate=1000.0, loop=True, topics=nothing)
+    )
+    assert report.messages == 0
+    assert time.monotonic() - started < 2.0
+
+
+def test_a_loop_plays_the_log_again(log: Path) -> None:
+    clock = ReplayClock(1000.0)
+    total = sum(1 for _ in merged_messages([log]))
+
+    def act(count: int, _item: LogMessage) -> None:
+        if count == 2 * total + 5:
+            clock.stop()
+
+    sink = Keeper(act)
+    replay([log], sink, clock, ReplayOptions(rate=1000.0, loop=True))
+    assert sink.times[:total] == sink.times[total : 2 * total]
+
+
+def test_a_corrupt_record_length_is_an_error_not_a_short_replay(tmp_path: Path, log: Path) -> None:
+    broken = tmp_path / "broken.mcap"
+    shutil.copy(log, broken)
+    data = bytearray(broken.read_bytes())
+    with open(log, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    chunk = summary.chunk_indexes[0]
+    # The first record inside the chunk's records: opcode (1) + length (8) past the chunk head.
+    head = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4
+    (name_length,) = struct.unpack_from("<I", data, head)
+    records = head + 4 + name_length + 8
+    struct.pack_into("<Q", data, records + 1, 1 << 40)  # a record "longer" than the file
+    broken.write_bytes(bytes(data))
+    with pytest.raises(LogError, match="corrupt"):
+        list(merged_messages([broken]))
+
+
+def test_reader_order_across_many_overlapping_chunks(tmp_path: Path, log: Path) -> None:
+    """A log rewritten with 2 KB chunks in file order (the clip labels, written last, overlap
+    every other chunk) comes out in the mcap reader's log-time order, ties in file order."""
+    small = tmp_path / "small_chunks.mcap"
+    with open(log, "rb") as source, open(small, "wb") as out:
+        reader = make_reader(source)
+        writer = Writer(out, chunk_size=2048, compression=CompressionType.NONE)
+        writer.start()
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in channel_ids:
+                if schema.id not in schema_ids:
+                    schema_ids[schema.id] = writer.register_schema(
+                        schema.name, schema.encoding, schema.data
+                    )
+                channel_ids[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_ids[schema.id]
+                )
+            writer.add_message(
+                channel_ids[channel.id],
+                message.log_time,
+                message.data,
+                message.publish_time,
+                message.sequence,
+            )
+        writer.finish()
+    with open(small, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+        chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        assert len(chunks) > 50
+        # Some chunk starts before an earlier-written one ends: the lazy opening is exercised.
+        assert any(b.message_start_time < a.message_end_time for a, b in itertools.pairwise(chunks))
+        stream.seek(0)
+        theirs = [
+            (c.topic, m.log_time, m.sequence, m.data)
+            for _, c, m in make_reader(stream).iter_messages(log_time_order=True)
+        ]
+    ours = [
+        (m.channel.topic, m.log_time, m.message.sequence, m.message.data)
+        for m in merged_messages([small])
+    ]
+    assert ours == theirs
+    start = theirs[0][1] + 500_000_000
+    end = start + 700_000_000
+    window = [m.log_time for m in merged_messages([small], start_ns=start, end_ns=end)]
+    assert window == [t for _, t, _, _ in theirs if start <= t <= end]
