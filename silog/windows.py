@@ -7,6 +7,7 @@ diff) read them. Extra keys (sequence_id, clip_index, frame_name, intent) ride a
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,12 @@ class WindowFileError(ValueError):
         super().__init__(f"{path}:{line}: {message}")
 
 
+# Seconds of epoch-scale log time (1.7e9 s) in a float64 are only good to ~0.24 us, so a
+# window that starts or ends exactly on a message could round past it: in nanoseconds, windows
+# reach half a microsecond further on both sides (log times are whole microseconds in WOD-E2E).
+BOUNDARY_SLACK_NS = 500
+
+
 @dataclass(frozen=True, order=True)
 class Window:
     log: str
@@ -27,11 +34,11 @@ class Window:
 
     @property
     def start_ns(self) -> int:
-        return round(self.t_start * 1e9)
+        return max(0, math.floor(self.t_start * 1e9) - BOUNDARY_SLACK_NS)
 
     @property
     def end_ns(self) -> int:
-        return round(self.t_end * 1e9)
+        return math.ceil(self.t_end * 1e9) + BOUNDARY_SLACK_NS
 
 
 def write_windows(path: Path, windows: list[dict[str, Any]]) -> None:
