@@ -44,22 +44,35 @@ class LogWriter:
             self._stream, chunk_size=chunk_size, compression=COMPRESSIONS[compression]
         )
         self._writer.start(profile="ros2", library=f"silog/{__version__}")
-        self._schemas: dict[tuple[str, bytes], int] = {}
+        self._schemas: dict[tuple[str, str, bytes], int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self.message_count = 0
 
-    def channel(self, topic: str, typename: str, schema_data: bytes | None = None) -> int:
+    def channel(
+        self,
+        topic: str,
+        typename: str,
+        schema_data: bytes | None = None,
+        *,
+        schema_encoding: str = "ros2msg",
+        message_encoding: str = "cdr",
+    ) -> int:
         """The channel of ``topic``, registered on first use with silog's schema of
-        ``typename`` or, when copying from another log, that log's ``schema_data``."""
+        ``typename`` or, when copying from another log or a stream, that one's ``schema_data``
+        and encodings (an empty name and schema encoding: a channel without a schema)."""
         channel_id = self._channels.get(topic)
         if channel_id is None:
             data = schema_data if schema_data is not None else schema_text(typename).encode()
-            schema_id = self._schemas.get((typename, data))
+            key = (typename, schema_encoding, data)
+            schema_id = self._schemas.get(key)
             if schema_id is None:
-                schema_id = self._writer.register_schema(typename, "ros2msg", data)
-                self._schemas[(typename, data)] = schema_id
-            channel_id = self._writer.register_channel(topic, "cdr", schema_id)
+                if not typename and not schema_encoding:
+                    schema_id = 0  # MCAP's "no schema"
+                else:
+                    schema_id = self._writer.register_schema(typename, schema_encoding, data)
+                self._schemas[key] = schema_id
+            channel_id = self._writer.register_channel(topic, message_encoding, schema_id)
             self._channels[topic] = channel_id
             self._sequence[channel_id] = 0
         return channel_id

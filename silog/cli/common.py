@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -166,7 +167,12 @@ def zenoh_session(
     connect: tuple[str, ...],
     allow_network: bool,
 ) -> Any:
-    from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, open_session
+    from silog.replay.zenoh_config import (
+        ZenohConfigError,
+        ZenohSettings,
+        describe_zenoh_error,
+        open_session,
+    )
 
     settings = ZenohSettings(list(listen), list(connect), zenoh_config, allow_network)
     try:
@@ -174,17 +180,25 @@ def zenoh_session(
     except ZenohConfigError as exc:
         fail(str(exc), EXIT_USAGE)
     except Exception as exc:  # zenoh's own errors: a port in use, a bad config file
-        fail(f"cannot open a Zenoh session: {exc}")
+        fail(f"cannot open a Zenoh session: {describe_zenoh_error(exc)}")
 
 
-def stop_on_signals() -> Any:
-    """A stop flag set by SIGINT/SIGTERM, so files are finished instead of cut off."""
+def stop_on_signals(*also: Callable[[], None]) -> Any:
+    """A stop flag set by SIGINT/SIGTERM, so files are finished instead of cut off. ``also``
+    are called too (ReplayClock.stop, so a paused or waiting replay ends): they run in the
+    signal handler, so they must not take a lock the interrupted code may hold."""
     import signal
     import threading
 
     stop = threading.Event()
+
+    def handle(*_: Any) -> None:
+        for callback in also:
+            callback()
+        stop.set()
+
     for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+        signal.signal(signum, handle)
     return stop
 
 

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
+import re
 import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,16 +27,42 @@ from silog.cli.common import (
     zenoh_options,
     zenoh_session,
 )
+from silog.replay.clock import MAX_RATE, MIN_RATE, check_rate
+
+
+def _rate(_ctx: Any, _param: Any, rate: float) -> float:
+    try:
+        return check_rate(rate)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+def _finite(_ctx: Any, _param: Any, value: float | None) -> float | None:
+    """click's FloatRange lets nan through, and nan or inf would break the schedule."""
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"{value} is not a finite number")
+    return value
 
 
 @main.command()
 @click.argument(
     "logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path)
 )
-@click.option("--rate", type=click.FloatRange(min=0.001, max=1000), default=1.0, show_default=True)
+@click.option(
+    "--rate",
+    type=float,
+    default=1.0,
+    show_default=True,
+    callback=_rate,
+    help=f"Speed, {MIN_RATE:g} to {MAX_RATE:g} times real time.",
+)
 @click.option("--loop", is_flag=True, help="Start over at the end.")
-@click.option("--start", "start_s", type=float, help="Seconds after the first message.")
-@click.option("--end", "end_s", type=float, help="Seconds after the first message.")
+@click.option(
+    "--start", "start_s", type=float, callback=_finite, help="Seconds after the first message."
+)
+@click.option(
+    "--end", "end_s", type=float, callback=_finite, help="Seconds after the first message."
+)
 @click.option("--topics", help="Only topics matching this regex.")
 @click.option("--exclude", help="Leave out topics matching this regex.")
 @click.option(
@@ -45,6 +76,7 @@ from silog.cli.common import (
     "--clock",
     "clock_hz",
     type=click.FloatRange(min=0.1, max=1000),
+    callback=_finite,
     is_flag=False,
     flag_value=100.0,
     default=None,
@@ -76,6 +108,7 @@ from silog.cli.common import (
 @click.option(
     "--wait-subscribers",
     type=click.FloatRange(min=0),
+    callback=_finite,
     default=0.0,
     help="Seconds to wait for a subscriber on every topic before playing.",
 )
@@ -124,12 +157,9 @@ def replay(
 ) -> None:
     """Replay logs in log-time order on a monotonic schedule, optionally onto Zenoh, and
     report the timing fidelity. Control it live through <prefix>/@control."""
-    import re
-    import time
-
-    from silog.log_reader import LogError, read_summary
+    from silog.log_reader import LogError
     from silog.replay.clock import ReplayClock
-    from silog.replay.player import ReplayOptions
+    from silog.replay.player import ReplayOptions, ReplayRangeError, plan_segments
     from silog.replay.player import replay as run_replay
     from silog.replay.source import TopicFilter, time_range
     from silog.windows import WindowFileError, read_windows
@@ -140,6 +170,9 @@ def replay(
         )
         windows = read_windows(windows_file) if windows_file else None
         first_ns, last_ns = time_range(list(logs))
+        for log in dict.fromkeys(w.log for w in windows or []):
+            if not Path(log).is_file():
+                fail(f"{windows_file}: the window log {log} does not exist")
     except re.error as exc:
         fail(f"bad topic regex: {exc}", EXIT_USAGE)
     except (WindowFileError, LogError) as exc:
@@ -156,90 +189,111 @@ def replay(
     options = ReplayOptions(
         rate=rate, loop=loop, start_s=start_s, end_s=end_s, topics=read_filter, windows=windows
     )
-    sink: Any = _NullSink()
-    session = None
-    if ros2_settings is not None:
-        session = zenoh_session(zenoh_config, listen, connect, allow_network)
-        sink = _ros2_sink(
-            session,
-            ros2_settings,
-            list(logs),
-            topic_filter,
-            round(1e9 / clock_hz) if clock_hz else None,
-        )
-        reported = set(sink.skipped)
-        if wait_subscribers and not sink.wait_for_subscribers(wait_subscribers):
-            err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
-    elif publish == "zenoh":
-        from silog.replay.zenoh_sink import ZenohSink
+    try:  # a range that holds nothing, or a window on a log that is not there, fails up front
+        plan_segments(list(logs), options)
+        channels = _channels(list(logs), topic_filter) if publish == "zenoh" else []
+    except ReplayRangeError as exc:
+        fail(str(exc), EXIT_USAGE)
+    except LogError as exc:
+        fail(str(exc))
+    prefix = None
+    if publish == "zenoh" and ros2_settings is None:
+        prefix = _key_prefix(key_prefix, logs[0], [topic for topic, _, _ in channels])
+    # Before the first wait: Ctrl-C ends a subscriber wait, a paused replay and a long gap.
+    stop = stop_on_signals(clock.stop)
+    clock_period_ns = round(1e9 / clock_hz) if clock_hz else None
+    # Every way out closes the publishers and the session: an open session with callback
+    # queryables would keep the process from exiting.
+    with contextlib.ExitStack() as resources:
+        sink: Any = _NullSink()
+        if publish == "zenoh":
+            session = zenoh_session(zenoh_config, listen, connect, allow_network)
+            resources.callback(session.close)
+            with _zenoh_errors("cannot publish on Zenoh"):
+                if ros2_settings is not None:
+                    from silog.replay.ros2_sink import Ros2Sink
 
-        session = zenoh_session(zenoh_config, listen, connect, allow_network)
-        prefix = key_prefix or f"silog/{logs[0].stem}"
-        sink = ZenohSink(
-            session,
-            prefix,
-            clock,
-            best_effort=best_effort,
-            start_ns=first_ns,
-            clock_period_ns=round(1e9 / clock_hz) if clock_hz else None,
-        )
-        for log in logs:
-            summary = read_summary(log)
-            for channel in summary.channels.values():
-                if topic_filter(channel.topic):
-                    sink.declare(
-                        channel.topic,
-                        summary.schemas.get(channel.schema_id),
-                        channel.message_encoding,
+                    sink = Ros2Sink(session, ros2_settings, clock_period_ns=clock_period_ns)
+                else:
+                    from silog.replay.zenoh_sink import ZenohSink
+
+                    sink = ZenohSink(
+                        session,
+                        prefix,
+                        clock,
+                        best_effort=best_effort,
+                        start_ns=first_ns,
+                        clock_period_ns=clock_period_ns,
                     )
-        err.print(f"publishing on {prefix}/** (control: {prefix}/@control)")
-        if wait_subscribers and not sink.wait_for_subscribers(wait_subscribers):
-            err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
-    planning = None
-    transport = sink
-    if checkpoint is not None:
-        planning = sink = _planning_sink(
-            sink, checkpoint, run_name, distilled, forced_intent, device, list(logs), topic_filter
-        )
-    stop = stop_on_signals()
-    total = max(last_ns - first_ns, 1)
-    with progress_bar() as bar:
-        task = bar.add_task("replay", total=round(total / 1e9, 1), rate="")
-
-        last_update = [0.0]
-
-        def on_progress(t: int, _start: int, _end: int, lag_ms: float) -> None:
-            now = time.monotonic()
-            if now - last_update[0] < 0.1:  # a bar update per message would cost ~10 %
-                return
-            last_update[0] = now
-            bar.update(
-                task,
-                completed=round((t - first_ns) / 1e9, 1),
-                rate=f"x{clock.status().rate:g} lag {lag_ms:5.1f} ms",
+                resources.callback(_close_transport, sink)
+                # Every channel up front, so subscribers (and ROS 2 nodes) see the whole graph
+                # before the first message.
+                for topic, schema, encoding in channels:
+                    sink.declare(topic, schema, encoding)
+            if ros2_settings is not None:
+                reported = set(sink.skipped)
+                _print_ros2_graph(sink, ros2_settings)
+            else:
+                err.print(f"publishing on {prefix}/** (control: {prefix}/@control)")
+            waited = (
+                _wait_for_subscribers(sink, wait_subscribers, stop) if wait_subscribers else True
             )
+            if not waited and not stop.is_set():
+                err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
+        planning = None
+        transport = sink
+        if checkpoint is not None:
+            planning = sink = _planning_sink(
+                sink,
+                checkpoint,
+                run_name,
+                distilled,
+                forced_intent,
+                device,
+                list(logs),
+                topic_filter,
+            )
+        total = max(last_ns - first_ns, 1)
+        with progress_bar() as bar:
+            task = bar.add_task("replay", total=round(total / 1e9, 1), rate="")
 
-        try:
-            with _keyboard_controls(clock):
-                report = run_replay(
-                    list(logs),
-                    sink,
-                    clock,
-                    options,
-                    on_progress=on_progress,
-                    should_stop=stop.is_set,
+            last_update = [0.0]
+
+            def on_progress(t: int, _start: int, _end: int, lag_ms: float) -> None:
+                now = time.monotonic()
+                if now - last_update[0] < 0.1:  # a bar update per message would cost ~10 %
+                    return
+                last_update[0] = now
+                bar.update(
+                    task,
+                    completed=round((t - first_ns) / 1e9, 1),
+                    rate=f"x{clock.status().rate:g} lag {lag_ms:5.1f} ms",
                 )
-        finally:
-            # An open session with callback queryables would keep the process from exiting.
-            if session is not None:
-                time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
-                transport.close()
-                session.close()
+
+            try:
+                with _zenoh_errors("publishing failed"), _keyboard_controls(clock):
+                    report = run_replay(
+                        list(logs),
+                        sink,
+                        clock,
+                        options,
+                        on_progress=on_progress,
+                        should_stop=stop.is_set,
+                    )
+            except ReplayRangeError as exc:
+                fail(str(exc), EXIT_USAGE)
+            except (LogError, ValueError) as exc:
+                fail(f"replay failed: {exc}")
     if ros2_settings is not None:
         for topic in set(transport.skipped) - reported:  # topics the planner added
             err.print(f"[yellow]not published {topic}: {transport.skipped[topic]}[/]")
         if transport.malformed:
             err.print(f"[yellow]left out {transport.malformed} messages without a CDR header[/]")
+    if report.messages == 0 and not stop.is_set():
+        err.print(
+            "[yellow]warning:[/] no message played: nothing in these logs matches the "
+            "--topics/--exclude, --start/--end or --windows given"
+        )
     summary_json = report.to_json()
     if planning is not None:
         summary_json["plan"] = _plan_summary(planning, run_name)
@@ -297,26 +351,98 @@ def _ros2_settings(
         fail(str(exc), EXIT_USAGE)
 
 
-def _ros2_sink(
-    session: Any,
-    settings: Any,
-    logs: list[Path],
-    topic_filter: Any,
-    clock_period_ns: int | None,
-) -> Any:
-    """A Ros2Sink with every selected channel declared up front, so ROS 2 nodes see the whole
-    graph before the first message; channels that cannot be ROS 2 topics are reported."""
+def _channels(logs: list[Path], topic_filter: Any) -> list[tuple[str, Any, str]]:
+    """(topic, schema, message encoding) of every selected channel, a topic's first kept."""
     from silog.log_reader import read_summary
-    from silog.replay.ros2_sink import Ros2Sink
 
-    sink = Ros2Sink(session, settings, clock_period_ns=clock_period_ns)
+    channels: dict[str, tuple[str, Any, str]] = {}
     for log in logs:
         summary = read_summary(log)
         for channel in summary.channels.values():
-            if topic_filter(channel.topic):
-                sink.declare(
-                    channel.topic, summary.schemas.get(channel.schema_id), channel.message_encoding
-                )
+            if topic_filter(channel.topic) and channel.topic not in channels:
+                schema = summary.schemas.get(channel.schema_id)
+                channels[channel.topic] = (channel.topic, schema, channel.message_encoding)
+    return list(channels.values())
+
+
+def _key_prefix(key_prefix: str | None, log: Path, topics: list[str]) -> str:
+    """The --key-prefix (default silog/<log name>), checked with every topic's key under it
+    before a session opens: zenoh would refuse a bad one only at its first declaration."""
+    from silog.replay.zenoh_sink import topic_key
+
+    if key_prefix is not None:
+        prefix = key_prefix.strip("/")
+        _check_key(prefix, f"--key-prefix {key_prefix!r}")
+    else:
+        prefix = f"silog/{log.stem}"
+        _check_key(prefix, f"the default key prefix {prefix!r} (from {log.name})", "--key-prefix")
+    for topic in topics:
+        _check_key(topic_key(prefix, topic), f"topic {topic!r}", "--exclude to leave it out")
+    return prefix
+
+
+def _check_key(key: str, what: str, remedy: str | None = None, *, wildcards: bool = False) -> None:
+    """``key`` as a Zenoh key expression (with ``wildcards``) or a plain key; else a usage
+    error naming ``what`` and the ``remedy``."""
+    import zenoh
+
+    from silog.replay.zenoh_config import describe_zenoh_error
+
+    try:
+        zenoh.KeyExpr(key)
+        problem = None if wildcards or "*" not in key else "a key to publish on has no wildcards"
+    except zenoh.ZError as exc:
+        problem = re.sub(r"^Invalid Key Expr `.*?`: ", "", describe_zenoh_error(exc))
+    if problem is not None:
+        hint = f"; pass {remedy}" if remedy else ""
+        fail(f"{what} is not a valid Zenoh key ({problem}){hint}", EXIT_USAGE)
+
+
+def _receiver_prefix(key_expr: str, prefix: str | None) -> str | None:
+    """Check KEY_EXPR and the replay's prefix of `silog record`/`silog echo` before a session
+    opens; the prefix as given (None: the Receiver derives it)."""
+    from silog.replay.record import prefix_of
+
+    _check_key(key_expr, f"KEY_EXPR {key_expr!r}", wildcards=True)
+    effective = (prefix or prefix_of(key_expr)).strip("/")
+    if not effective:
+        fail(f"cannot tell the replay's key prefix from {key_expr!r}: pass --prefix", EXIT_USAGE)
+    _check_key(effective, f"the key prefix {effective!r}", "--prefix")
+    return prefix
+
+
+@contextlib.contextmanager
+def _zenoh_errors(what: str) -> Iterator[None]:
+    """zenoh.ZError (a declaration or query zenoh refuses) as a one-line error."""
+    import zenoh
+
+    from silog.replay.zenoh_config import describe_zenoh_error
+
+    try:
+        yield
+    except zenoh.ZError as exc:
+        fail(f"{what}: {describe_zenoh_error(exc)}")
+
+
+def _close_transport(transport: Any) -> None:
+    time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
+    transport.close()
+
+
+def _wait_for_subscribers(sink: Any, timeout_s: float, stop: Any) -> bool:
+    """The sink's wait for subscribers, in slices, so a stop (Ctrl-C) ends it at once."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        remaining = deadline - time.monotonic()
+        if sink.wait_for_subscribers(max(min(remaining, 0.1), 0.0)):
+            return True
+        if remaining <= 0.1:
+            return False
+    return False
+
+
+def _print_ros2_graph(sink: Any, settings: Any) -> None:
+    """What a --ros2 replay publishes, and the channels that cannot be ROS 2 topics."""
     for topic, reason in sink.skipped.items():
         err.print(f"[yellow]not publishing {topic}: {reason}[/]")
     node = settings.namespace.rstrip("/") + "/" + settings.node_name
@@ -324,7 +450,6 @@ def _ros2_sink(
         f"publishing {len(sink.topics)} topics as ROS 2 node {node} on domain {settings.domain} "
         f"(rmw_zenoh keys {settings.domain}/<topic>/<type>/<hash>)"
     )
-    return sink
 
 
 def _with_clip_topics(topic_filter: Any) -> Any:
@@ -385,7 +510,6 @@ class _NullSink:
 
 def _keyboard_controls(clock: Any) -> Any:
     """Space pauses/resumes, right arrow steps, up/down double/halve the rate (on a tty)."""
-    import contextlib
     import threading
 
     if not sys.stdin.isatty():
@@ -463,20 +587,25 @@ def record(
     Ctrl-C finishes the file."""
     from silog.replay.record import record as run_record
 
-    session = zenoh_session(zenoh_config, listen, connect, allow_network)
+    prefix = _receiver_prefix(key_expr, prefix)
+    if not out.parent.is_dir():
+        fail(f"--out {out}: there is no folder {out.parent}", EXIT_USAGE)
     stop = stop_on_signals()
-    try:
-        count, missing = run_record(
-            session,
-            key_expr,
-            out,
-            idle_s=idle_s,
-            max_messages=max_messages,
-            stop=stop.is_set,
-            prefix=prefix,
-        )
-    finally:
-        session.close()
+    with contextlib.ExitStack() as resources, _zenoh_errors(f"cannot record {key_expr}"):
+        session = zenoh_session(zenoh_config, listen, connect, allow_network)
+        resources.callback(session.close)
+        try:
+            count, missing = run_record(
+                session,
+                key_expr,
+                out,
+                idle_s=idle_s,
+                max_messages=max_messages,
+                stop=stop.is_set,
+                prefix=prefix,
+            )
+        except OSError as exc:
+            fail(f"cannot write {out}: {exc}")
     gaps = f"; {missing} missing (gaps in sequence numbers)" if missing else ""
     err.print(f"{count} messages recorded into {out}{gaps}")
 
@@ -503,20 +632,24 @@ def echo(
     from silog.replay.record import Receiver, describe, fetch_schemas
     from silog.schema_decoder import SchemaDecoder
 
-    session = zenoh_session(zenoh_config, listen, connect, allow_network)
+    prefix = _receiver_prefix(key_expr, prefix)
     stop = stop_on_signals()
-    receiver = Receiver(session, key_expr, prefix=prefix)
-    schemas = dict(receiver.schemas)
-    decoder = SchemaDecoder()
-    shown = 0
-    try:
-        for item in receiver.messages(idle_s=None, stop=stop.is_set):
+    with contextlib.ExitStack() as resources, _zenoh_errors(f"cannot echo {key_expr}"):
+        session = zenoh_session(zenoh_config, listen, connect, allow_network)
+        resources.callback(session.close)
+        receiver = Receiver(session, key_expr, prefix=prefix)
+        resources.callback(receiver.close)
+        schemas = dict(receiver.schemas)
+        decoder = SchemaDecoder()
+        messages = receiver.messages(idle_s=None, stop=stop.is_set)
+        for shown, item in enumerate(messages, start=1):
             decoded = None
             if decode:
-                schema = schemas.get(item.topic) or fetch_schemas(session, receiver.prefix).get(
-                    item.topic
-                )
-                if schema:
+                if item.topic not in schemas:  # a topic that appeared after we started
+                    schemas[item.topic] = fetch_schemas(session, receiver.prefix).get(item.topic)
+                schema = schemas[item.topic]
+                # Only ros2msg text decodes here; other encodings are shown as sizes.
+                if schema and schema.get("encoding") == "ros2msg" and "text" in schema:
                     decoded = decoder.decode(schema["schema"], schema["text"], item.data)
             view = describe(item, decoded)
             if as_json:
@@ -529,12 +662,8 @@ def echo(
                 )
                 if decoded is not None:
                     out.print(view["message"], highlight=False)
-            shown += 1
             if max_messages is not None and shown >= max_messages:
                 break
-    finally:
-        receiver.close()
-        session.close()
 
 
 @main.group()
@@ -552,33 +681,43 @@ def zenoh_doctor(
     allow_network: bool,
     as_json: bool,
 ) -> None:
-    """Print the effective session settings and run a pub/sub self-check on loopback."""
+    """Print the session settings replay, record and echo would use (read back from the
+    config they would open), and run a pub/sub self-check on loopback."""
     import socket
     import threading
-    import time
 
-    from silog.replay.zenoh_config import ZenohSettings
+    from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, build_config, read_back
 
     settings = ZenohSettings(list(listen), list(connect), zenoh_config, allow_network)
+    try:
+        config = build_config(settings)  # refused as replay would refuse it, nothing opened
+    except ZenohConfigError as exc:
+        fail(str(exc), EXIT_USAGE)
+    effective = {
+        **read_back(config),
+        "config_file": str(zenoh_config) if zenoh_config else None,
+        "allow_network": allow_network,
+    }
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     endpoint = f"tcp/127.0.0.1:{port}"
-    publisher_session = zenoh_session(None, (endpoint,), (), False)
-    subscriber_session = zenoh_session(None, (), (endpoint,), False)
     got = threading.Event()
     key = "silog/doctor/self-check"
-    subscriber = subscriber_session.declare_subscriber(key, lambda _sample: got.set())
-    started = time.monotonic()
-    while not got.is_set() and time.monotonic() - started < 5.0:
-        publisher_session.put(key, b"ping")
-        got.wait(0.05)
-    latency = time.monotonic() - started
-    subscriber.undeclare()
-    subscriber_session.close()
-    publisher_session.close()
+    with contextlib.ExitStack() as resources, _zenoh_errors("self-check"):
+        publisher_session = zenoh_session(None, (endpoint,), (), False)
+        resources.callback(publisher_session.close)
+        subscriber_session = zenoh_session(None, (), (endpoint,), False)
+        resources.callback(subscriber_session.close)
+        subscriber = subscriber_session.declare_subscriber(key, lambda _sample: got.set())
+        resources.callback(subscriber.undeclare)
+        started = time.monotonic()
+        while not got.is_set() and time.monotonic() - started < 5.0:
+            publisher_session.put(key, b"ping")
+            got.wait(0.05)
+        latency = time.monotonic() - started
     result = {
-        "effective": settings.effective(),
+        "effective": effective,
         "self_check": {"endpoint": endpoint, "ok": got.is_set(), "seconds": round(latency, 3)},
     }
     if as_json:

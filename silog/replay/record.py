@@ -2,12 +2,19 @@
 
 Both subscribe to ``<prefix>/**``, learn each topic's schema from ``<prefix>/@schemas`` and ask
 ``<prefix>/@latched`` for the static topics published before they joined. ``record`` writes what
-arrives into an MCAP file with the sender's schemas, bytes, log times and sequence numbers, so
-replay -> record reproduces the log's messages exactly.
+arrives into an MCAP file with the sender's schemas (name, encoding, data) and message encodings,
+and each message's bytes, log time and sequence number: a reliable replay -> record reproduces
+the log's messages, except their publish times (not sent; the copy's are the log times).
+
+A loop or a seek plays messages again: a topic's sequence number going back is a restart and
+they are recorded again; a jump forward is counted as missing (a best-effort replay's drops,
+but a forward seek looks the same). Only an ``@latched`` reply is checked against the live
+stream, so the static message that is both is recorded once.
 """
 
 from __future__ import annotations
 
+import base64
 import json
 import queue
 import threading
@@ -21,6 +28,8 @@ import numpy as np
 import zenoh
 
 from silog.log_writer import LogWriter
+
+LATCHED_GRACE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -42,6 +51,14 @@ def prefix_of(key_expr: str) -> str:
             break
         chunks.append(chunk)
     return "/".join(chunks)
+
+
+def schema_bytes(entry: dict[str, str]) -> bytes:
+    """An ``@schemas`` entry's schema data: its ``text``, or its ``data_base64`` when the
+    schema is binary (a protobuf FileDescriptorSet, say)."""
+    if "data_base64" in entry:
+        return base64.b64decode(entry["data_base64"])
+    return entry.get("text", "").encode()
 
 
 def fetch_schemas(
@@ -67,6 +84,50 @@ def wait_for_schemas(
         time.sleep(0.1)
 
 
+class StreamState:
+    """What a receiver has taken in, per topic: which messages to keep and how many went
+    missing. Its state is a pair of numbers per topic (and per pending @latched reply), however
+    long it runs or loops."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, tuple[int, int]] = {}  # topic -> (sequence, log time) last kept
+        # @latched replies kept before any live message of their topic: the live copy of the
+        # same message, if it comes, is dropped once.
+        self._latched: dict[str, tuple[int, int]] = {}
+        self.missing = 0  # sequence numbers skipped: what a best-effort replay dropped
+        self.restarts = 0  # sequence numbers going back: a loop or a seek
+
+    def accept(self, topic: str, sequence: int, log_time: int, *, latched: bool = False) -> bool:
+        """Whether to keep this message (False: an @latched reply's copy already kept)."""
+        identity = (sequence, log_time)
+        if latched:
+            if topic in self._last:
+                return False  # the live stream has given this topic already: it or newer
+            self._last[topic] = self._latched[topic] = identity
+            return True
+        if self._latched and self._latched.pop(topic, None) == identity:
+            return False
+        last = self._last.get(topic)
+        if last is not None:
+            if sequence > last[0] + 1:
+                self.missing += sequence - last[0] - 1
+            elif sequence <= last[0]:
+                self.restarts += 1
+                # A new pass: what it sends again is no copy of a reply from the last one.
+                self.forget_latched()
+        self._last[topic] = identity
+        return True
+
+    def forget_latched(self) -> None:
+        """Stop waiting for live copies of the @latched replies kept so far."""
+        self._latched.clear()
+
+    @property
+    def size(self) -> int:
+        """Entries held: at most two per topic."""
+        return len(self._last) + len(self._latched)
+
+
 class Receiver:
     """Subscribes and hands received messages to the caller's thread through a queue."""
 
@@ -81,22 +142,34 @@ class Receiver:
         self.key_expr = key_expr
         self.prefix = (prefix or prefix_of(key_expr)).strip("/")
         self._queue: queue.Queue[Received] = queue.Queue()
-        self._seen: set[tuple[str, int, int]] = set()
-        self._last_sequence: dict[str, int] = {}
-        self.missing = 0  # sequence numbers skipped: what a best-effort replay dropped
+        self.state = StreamState()
         self._lock = threading.Lock()
         self._subscriber = session.declare_subscriber(key_expr, self._on_sample)
         self.schemas = wait_for_schemas(session, self.prefix, join_timeout_s)
-        # Static topics sent before we joined; duplicates of live ones are dropped below.
+        # Static topics sent before we joined; a reply that is also live is kept once.
         wanted = zenoh.KeyExpr(key_expr)
         # Replies come on the topics' own keys, so the query must accept keys besides its own.
         for reply in session.get(
             f"{self.prefix}/@latched", timeout=2.0, accept_replies=zenoh.ReplyKeyExpr.ANY
         ):
             if reply.ok is not None and wanted.intersects(reply.ok.key_expr):
-                self._on_sample(reply.ok)
+                self._on_sample(reply.ok, latched=True)
+        # A reply's live copy, if it was sent after we subscribed, is at most moments behind
+        # it; later the same message again is a loop's or a seek's, to be kept.
+        self._forget = threading.Timer(LATCHED_GRACE_S, self._forget_latched)
+        self._forget.daemon = True
+        self._forget.start()
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
+    def _forget_latched(self) -> None:
+        with self._lock:
+            self.state.forget_latched()
+
+    @property
+    def missing(self) -> int:
+        """Sequence numbers skipped: what a best-effort replay dropped (or a forward seek)."""
+        return self.state.missing
+
+    def _on_sample(self, sample: zenoh.Sample, latched: bool = False) -> None:
         key = str(sample.key_expr)
         if sample.attachment is None or not key.startswith(self.prefix + "/"):
             return
@@ -113,15 +186,9 @@ class Receiver:
         except (ValueError, KeyError, TypeError):
             return  # not a silog replay message
         with self._lock:
-            identity = (item.topic, item.sequence, item.log_time)
-            if identity in self._seen:
+            if not self.state.accept(item.topic, item.sequence, item.log_time, latched=latched):
                 return
-            self._seen.add(identity)
-            last = self._last_sequence.get(item.topic)
-            if last is not None and item.sequence > last + 1:
-                self.missing += item.sequence - last - 1
-            self._last_sequence[item.topic] = max(item.sequence, last if last is not None else -1)
-        self._queue.put(item)
+            self._queue.put(item)  # under the lock: a reply and its live copy stay in order
 
     def messages(self, *, idle_s: float | None, stop: Callable[[], bool]) -> Iterator[Received]:
         """Received messages until ``stop()``, or ``idle_s`` without one after the first."""
@@ -138,6 +205,7 @@ class Receiver:
             yield item
 
     def close(self) -> None:
+        self._forget.cancel()
         self._subscriber.undeclare()
 
 
@@ -156,18 +224,23 @@ def record(
     messages and of those missing (gaps in a topic's sequence numbers)."""
     receiver = Receiver(session, key_expr, prefix=prefix)
     schemas = dict(receiver.schemas)
+    names: dict[str, str] = {}  # topic -> schema name of its registered channel
     count = 0
     try:
         with LogWriter(out) as log:
             for item in receiver.messages(idle_s=idle_s, stop=stop):
-                schema = schemas.get(item.topic)
-                if schema is None:
-                    schemas.update(fetch_schemas(session, receiver.prefix))
-                    schema = schemas.get(item.topic, {"schema": item.schema, "text": ""})
-                log.channel(item.topic, schema["schema"], schema["text"].encode())
-                log.write_raw(
-                    item.topic, schema["schema"], item.log_time, item.data, sequence=item.sequence
-                )
+                name = names.get(item.topic)
+                if name is None:
+                    entry = _schema_of(item, schemas, session, receiver.prefix)
+                    name = names[item.topic] = entry["schema"]
+                    log.channel(
+                        item.topic,
+                        name,
+                        schema_bytes(entry),
+                        schema_encoding=entry.get("encoding", "ros2msg"),
+                        message_encoding=entry.get("message_encoding", "cdr"),
+                    )
+                log.write_raw(item.topic, name, item.log_time, item.data, sequence=item.sequence)
                 count += 1
                 if on_message is not None:
                     on_message(item)
@@ -179,11 +252,33 @@ def record(
                     "key_expr": key_expr,
                     "messages": str(count),
                     "missing_by_sequence": str(receiver.missing),
+                    "restarts_by_sequence": str(receiver.state.restarts),
                 },
             )
     finally:
         receiver.close()
     return count, receiver.missing
+
+
+def _schema_of(
+    item: Received, schemas: dict[str, dict[str, str]], session: zenoh.Session, prefix: str
+) -> dict[str, str]:
+    """The ``@schemas`` entry of ``item``'s topic, asked again for a topic declared since we
+    joined; for a topic the replay does not list, the attachment's schema name without data
+    (cached: asked once per topic, not per message)."""
+    entry = schemas.get(item.topic)
+    if entry is None:
+        schemas.update(fetch_schemas(session, prefix))
+        entry = schemas.setdefault(
+            item.topic,
+            {
+                "schema": item.schema,
+                "encoding": "ros2msg" if item.schema else "",
+                "message_encoding": "cdr",
+                "text": "",
+            },
+        )
+    return entry
 
 
 def describe(item: Received, decoded: Any | None) -> dict[str, Any]:

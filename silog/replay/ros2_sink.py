@@ -32,7 +32,13 @@ from silog.replay.ros2_keys import (
     type_hash,
 )
 from silog.replay.source import LogMessage
-from silog.replay.zenoh_sink import CLOCK_TOPIC, LATCHED_SUFFIXES, clock_cdr, clock_schema
+from silog.replay.zenoh_sink import (
+    CLOCK_TOPIC,
+    LATCHED_SUFFIXES,
+    clock_cdr,
+    clock_due,
+    clock_schema,
+)
 
 DEFAULT_NODE_NAME = "silog_replay"
 # rclcpp's default publisher QoS, and tf2_ros' static broadcaster QoS for the latched topics.
@@ -124,7 +130,7 @@ class Ros2Sink:
         entry.publisher.put(data, attachment=meta)
 
     def _publish_clock(self, log_time: int) -> None:
-        if self._last_clock is not None and log_time - self._last_clock < self.clock_period_ns:
+        if not clock_due(self._last_clock, log_time, self.clock_period_ns):
             return
         self._last_clock = log_time
         entry = self.topics.get(CLOCK_TOPIC)
@@ -152,6 +158,9 @@ class Ros2Sink:
             hash_ = type_hash(schema.name, schema.data.decode())
         except (Ros2NameError, Ros2SchemaError) as exc:
             self.skipped[topic] = str(exc)
+            return None
+        except UnicodeDecodeError:
+            self.skipped[topic] = "its ros2msg schema is not UTF-8 text"
             return None
         latched = topic.endswith(LATCHED_SUFFIXES)
         qos = LATCHED_QOS if latched else STREAM_QOS

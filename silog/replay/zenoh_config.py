@@ -1,8 +1,9 @@
 """Zenoh session settings that keep traffic on this machine unless the user says otherwise.
 
-Multicast scouting is always off; listen and connect endpoints must be TCP on a loopback
-address (127.0.0.0/8 or ::1) unless ``allow_network`` is given, and a user's JSON5 config file
-goes through the same checks after it is loaded.
+Multicast scouting and gossip are always off; listen and connect endpoints must be TCP on a
+loopback address (127.0.0.0/8 or ::1) unless ``allow_network`` is given. A user's JSON5 config
+file goes through the same checks, on the endpoints the session will really use: the file's,
+zenoh's defaults where the file sets none, or --listen/--connect where given.
 """
 
 from __future__ import annotations
@@ -12,15 +13,22 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
 DEFAULT_PORT = 7447
 _ENDPOINT = re.compile(r"^(?P<proto>[a-z]+)/(?P<host>\[[^\]]+\]|[^:/]+):(?P<port>\d+)$")
+_ENDPOINT_KEYS = ("listen/endpoints", "connect/endpoints")
+# What `silog zenoh doctor` reads back from the config a session is opened with.
+REPORTED_KEYS = ("mode", "scouting/multicast/enabled", "scouting/gossip/enabled", *_ENDPOINT_KEYS)
+# zenoh's errors name the Rust source line that raised them (each nested error its own).
+_SOURCE_LOCATION = re.compile(r"\s+at /\S+\.rs:\d+\.?")
 
 
 class ZenohConfigError(ValueError):
-    """A setting that would send traffic off this machine, or a malformed endpoint."""
+    """A setting that would send traffic off this machine, a malformed endpoint, or a config
+    file zenoh cannot read."""
 
 
 @dataclass(frozen=True)
@@ -30,17 +38,17 @@ class ZenohSettings:
     config_file: Path | None = None
     allow_network: bool = False
 
-    def effective(self) -> dict[str, object]:
-        """What the session will be opened with (for `silog zenoh doctor`)."""
-        return {
-            "mode": "peer",
-            "scouting/multicast/enabled": False,
-            "scouting/gossip/enabled": False,
-            "listen/endpoints": self.listen,
-            "connect/endpoints": self.connect,
-            "config_file": str(self.config_file) if self.config_file else None,
-            "allow_network": self.allow_network,
-        }
+
+def describe_zenoh_error(exc: BaseException) -> str:
+    """A zenoh error on one line, without Rust source locations; a JSON5 syntax error,
+    which zenoh draws over several lines, as its position and message."""
+    text = _SOURCE_LOCATION.sub("", str(exc).strip())
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    position = next((line[3:].strip() for line in lines if line.startswith("-->")), None)
+    message = next((line[2:].strip() for line in lines if line.startswith("= ")), None)
+    if position and message:
+        return f"at line:column {position}: {message}"
+    return " ".join(lines)
 
 
 def check_endpoint(endpoint: str, *, allow_network: bool) -> None:
@@ -69,15 +77,12 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
 
 
 def build_config(settings: ZenohSettings) -> zenoh.Config:
+    """The session's config: the file (or zenoh's defaults), then peer mode, no multicast or
+    gossip, and --listen/--connect over the file's. Without ``allow_network`` every endpoint
+    of the result must be tcp on loopback."""
     for endpoint in (*settings.listen, *settings.connect):
         check_endpoint(endpoint, allow_network=settings.allow_network)
-    config = (
-        zenoh.Config.from_file(str(settings.config_file))
-        if settings.config_file
-        else zenoh.Config()
-    )
-    if settings.config_file and not settings.allow_network:
-        _check_file_endpoints(config)
+    config = _load(settings.config_file) if settings.config_file else zenoh.Config()
     config.insert_json5("mode", json.dumps("peer"))
     # Never multicast, and never learn about peers other than the ones named here.
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -86,16 +91,51 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
         config.insert_json5("listen/endpoints", json.dumps(settings.listen))
     if settings.connect or not settings.config_file:
         config.insert_json5("connect/endpoints", json.dumps(settings.connect))
+    if settings.config_file and not settings.allow_network:
+        _check_file_endpoints(config, settings.config_file)
     return config
 
 
-def _check_file_endpoints(config: zenoh.Config) -> None:
-    for key in ("listen/endpoints", "connect/endpoints"):
+def read_back(config: zenoh.Config) -> dict[str, Any]:
+    """The REPORTED_KEYS as the config holds them (None for one it does not set)."""
+    return {key: _get(config, key) for key in REPORTED_KEYS}
+
+
+def _load(path: Path) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        raise ZenohConfigError(f"{path}: not a Zenoh config: {describe_zenoh_error(exc)}") from None
+
+
+def _get(config: zenoh.Config, key: str) -> Any:
+    try:
+        return json.loads(config.get_json(key))
+    except (zenoh.ZError, ValueError):  # a key the config does not have
+        return None
+
+
+def _check_file_endpoints(config: zenoh.Config, path: Path) -> None:
+    """The endpoints a file-based config ends up with, --listen/--connect applied: where the
+    file leaves them to zenoh, its defaults listen on every interface."""
+    defaults = zenoh.Config()
+    for key in _ENDPOINT_KEYS:
+        endpoints = _get(config, key)
         try:
-            endpoints = json.loads(config.get_json(key))
-        except (zenoh.ZError, ValueError):  # a key the file does not set
-            continue
-        if isinstance(endpoints, dict):  # per-mode form: {"router": [...], "peer": [...]}
-            endpoints = [e for values in endpoints.values() for e in values]
-        for endpoint in endpoints or []:
-            check_endpoint(str(endpoint).split("#")[0], allow_network=False)
+            for endpoint in _flatten(endpoints):
+                check_endpoint(str(endpoint).split("#")[0], allow_network=False)
+        except ZenohConfigError as exc:
+            if endpoints != _get(defaults, key):
+                raise ZenohConfigError(f"{path}: {key}: {exc}") from None
+            flag = "--" + key.split("/")[0]
+            raise ZenohConfigError(
+                f"{path} does not set {key}, and zenoh's default "
+                f"({', '.join(map(str, _flatten(endpoints)))}) is not tcp on loopback: set "
+                f"{key} in the file, or pass {flag} tcp/127.0.0.1:{DEFAULT_PORT}"
+            ) from None
+
+
+def _flatten(endpoints: Any) -> list[Any]:
+    if isinstance(endpoints, dict):  # per-mode form: {"router": [...], "peer": [...]}
+        return [e for values in endpoints.values() for e in values or []]
+    return list(endpoints or [])

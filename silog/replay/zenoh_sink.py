@@ -4,16 +4,22 @@ Keys are ``<prefix>/<topic>`` (``silog/<name>/camera/front/image``); the payload
 CDR bytes unchanged; the attachment is JSON ``{"t": log time ns, "seq": sequence, "schema":
 name}``. Three queryables serve late joiners and controllers:
 
-- ``<prefix>/@schemas``: every topic's schema name, encoding and text, and its key;
+- ``<prefix>/@schemas``: every topic's key, schema name and encoding, message encoding and
+  schema data: ``"text"`` when it is UTF-8 (ros2msg), else ``"data_base64"`` (a protobuf
+  FileDescriptorSet, say);
 - ``<prefix>/@latched``: the last message of each static topic (``/tf_static``, camera infos),
   one reply per topic with the same attachment, so a late subscriber still has them;
 - ``<prefix>/@control``: JSON commands ``{"cmd": "pause" | "resume" | "step" | "status" |
-  "seek", "t": seconds} | {"cmd": "rate", "rate": r}``; replies with the status as JSON.
+  "seek", "t": seconds} | {"cmd": "rate", "rate": r}``; replies with the status as JSON, or
+  an error reply ``{"error": why}`` for anything it cannot apply.
 """
 
 from __future__ import annotations
 
+import base64
+import contextlib
 import json
+import math
 import threading
 import time
 from typing import Any
@@ -40,6 +46,38 @@ def clock_cdr(log_time_ns: int) -> bytes:
     return serialize(message_class(CLOCK_TYPE)(clock=stamp(log_time_ns)), CLOCK_TYPE)
 
 
+def clock_due(last_clock: int | None, log_time: int, period_ns: int) -> bool:
+    """Whether /clock is due at ``log_time``: a period of log time after the last one, or
+    before it (a loop or a backward seek starts the log over)."""
+    return last_clock is None or not 0 <= log_time - last_clock < period_ns
+
+
+def same_schema(a: Schema | None, b: Schema | None) -> bool:
+    """Equal schemas, whichever read of which log they come from (their ids may differ)."""
+    if a is None or b is None:
+        return a is b
+    return a.name == b.name and a.encoding == b.encoding and a.data == b.data
+
+
+def schema_entry(
+    prefix: str, topic: str, schema: Schema | None, message_encoding: str
+) -> dict[str, str]:
+    """A topic's entry in ``@schemas``: the schema data as ``text`` when it is UTF-8, else as
+    ``data_base64`` (binary schemas, e.g. a protobuf FileDescriptorSet)."""
+    entry = {
+        "key": topic_key(prefix, topic),
+        "schema": schema.name if schema else "",
+        "encoding": schema.encoding if schema else "",
+        "message_encoding": message_encoding,
+    }
+    data = schema.data if schema else b""
+    try:
+        entry["text"] = data.decode()
+    except UnicodeDecodeError:
+        entry["data_base64"] = base64.b64encode(data).decode("ascii")
+    return entry
+
+
 def topic_key(prefix: str, topic: str) -> str:
     return f"{prefix}/{topic.strip('/')}"
 
@@ -59,11 +97,14 @@ def attachment_template(schema: Schema | None) -> bytes:
 class _Route:
     """What publishing on one topic needs, looked up once instead of per message."""
 
-    __slots__ = ("latched", "put", "schema", "template")
+    __slots__ = ("latched", "previous", "put", "schema", "template")
 
     def __init__(self, publisher: zenoh.Publisher, topic: str, schema: Schema | None) -> None:
         self.put = publisher.put
         self.schema = schema
+        # An equal schema object seen before ``schema`` (another log's, or an earlier read's):
+        # two logs that share a topic alternate between two objects by identity alone.
+        self.previous = schema
         self.template = attachment_template(schema)
         self.latched = topic.endswith(LATCHED_SUFFIXES)
 
@@ -105,7 +146,7 @@ class ZenohSink:
         topic = item.channel.topic
         route = self._routes.get(topic)
         if route is None or route.schema is not item.schema:
-            route = self._route(topic, item)
+            route = self._matching_route(topic, route, item)
         message = item.message
         if self.clock_period_ns is not None:
             self._publish_clock(message.log_time)
@@ -117,9 +158,19 @@ class ZenohSink:
         route.put(data, attachment=meta)
         return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
 
-    def _route(self, topic: str, item: LogMessage) -> _Route:
+    def _matching_route(self, topic: str, route: _Route | None, item: LogMessage) -> _Route:
         # Each read of a log has its own schema objects (a seek or loop reads it again), and
-        # logs may disagree on a topic's schema: the attachment follows the message's own.
+        # logs may share a topic: an equal schema keeps the route, a different one (logs may
+        # disagree on a topic's schema) gets a route whose attachment names its own.
+        schema = item.schema
+        if route is None:
+            return self._route(topic, item)
+        if route.previous is schema or same_schema(route.schema, schema):
+            route.previous, route.schema = route.schema, schema
+            return route
+        return self._route(topic, item)
+
+    def _route(self, topic: str, item: LogMessage) -> _Route:
         publisher = self._publishers.get(topic)
         if publisher is None:
             publisher = self.declare(topic, item.schema, item.channel.message_encoding)
@@ -127,7 +178,7 @@ class ZenohSink:
         return route
 
     def _publish_clock(self, log_time: int) -> None:
-        if self._last_clock is not None and log_time - self._last_clock < self.clock_period_ns:
+        if not clock_due(self._last_clock, log_time, self.clock_period_ns):
             return
         self._last_clock = log_time
         publisher = self._publishers.get(CLOCK_TOPIC)
@@ -153,13 +204,7 @@ class ZenohSink:
         )
         with self._lock:
             self._publishers[topic] = publisher
-            self._schemas[topic] = {
-                "key": topic_key(self.prefix, topic),
-                "schema": schema.name if schema else "",
-                "encoding": schema.encoding if schema else "",
-                "text": schema.data.decode() if schema else "",
-                "message_encoding": message_encoding,
-            }
+            self._schemas[topic] = schema_entry(self.prefix, topic, schema, message_encoding)
         return publisher
 
     def wait_for_subscribers(self, timeout_s: float) -> bool:
@@ -183,13 +228,19 @@ class ZenohSink:
             query.reply(topic_key(self.prefix, topic), data, attachment=meta)
 
     def _on_control(self, query: zenoh.Query) -> None:
+        # Whatever a request holds (a nesting too deep to parse, a time that overflows), it
+        # gets an answer and the replay goes on: nothing may escape into Zenoh's thread.
         try:
             command = _parse_command(query)
             self._apply(command)
-        except ValueError as exc:
-            query.reply_err(json.dumps({"error": str(exc)}).encode())
+            reply = json.dumps(self.status()).encode()
+        except Exception as exc:  # every failure is the requester's to read
+            message = str(exc) if isinstance(exc, ValueError) else f"bad request: {exc!r}"
+            with contextlib.suppress(Exception):
+                query.reply_err(json.dumps({"error": message[:500]}).encode())
             return
-        query.reply(query.key_expr, json.dumps(self.status()).encode())
+        with contextlib.suppress(Exception):  # the requester may be gone
+            query.reply(query.key_expr, reply)
 
     def _apply(self, command: dict[str, Any]) -> None:
         name = command.get("cmd")
@@ -202,7 +253,10 @@ class ZenohSink:
         elif name == "rate":
             self.clock.set_rate(_number(command, "rate"))
         elif name == "seek":
-            self.clock.seek(self.start_ns + round(_number(command, "t") * 1e9))
+            offset_ns = _number(command, "t") * 1e9
+            if not math.isfinite(offset_ns):
+                raise ValueError(f"seek time {command['t']!r} s is out of range")
+            self.clock.seek(self.start_ns + round(offset_ns))
         elif name != "status":
             raise ValueError(
                 f"unknown command {name!r}: use pause, resume, step, rate, seek or status"
@@ -232,6 +286,8 @@ def _parse_command(query: zenoh.Query) -> dict[str, Any]:
             command = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ValueError(f"control payload is not JSON: {exc.msg}") from None
+        except RecursionError:
+            raise ValueError("control payload is nested too deeply") from None
         if not isinstance(command, dict):
             raise ValueError('control payload must be a JSON object like {"cmd": "pause"}')
         return command
@@ -242,7 +298,14 @@ def _parse_command(query: zenoh.Query) -> dict[str, Any]:
 
 
 def _number(command: dict[str, Any], key: str) -> float:
+    """``command[key]`` as a finite float (a number or a numeric string, not a bool)."""
+    value = command.get(key)
     try:
-        return float(command[key])
-    except (KeyError, TypeError, ValueError):
-        raise ValueError(f"command {command.get('cmd')!r} needs a number {key!r}") from None
+        if isinstance(value, bool):
+            raise TypeError
+        number = float(value)
+    except (TypeError, ValueError, OverflowError):
+        number = math.nan
+    if not math.isfinite(number):
+        raise ValueError(f"command {command.get('cmd')!r} needs a finite number {key!r}")
+    return number
