@@ -11,6 +11,7 @@ from pathlib import Path
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, ChunkIndex, Message, Schema, Statistics
+from mcap.stream_reader import CRCValidationError
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -108,10 +109,13 @@ def read_summary(path: str | os.PathLike[str]) -> LogSummary:
 def iter_raw_messages(
     path: str | os.PathLike[str], topics: list[str] | None = None
 ) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """Messages in log-time order with their channel and schema, undecoded."""
+    """Messages in log-time order with their channel and schema, undecoded. Chunk checksums
+    are checked, so a log damaged inside a chunk is an error, not a silently shorter read."""
     with open(path, "rb") as stream:
-        reader = make_reader(stream)
+        reader = make_reader(stream, validate_crcs=True)
         try:
             yield from reader.iter_messages(topics=topics, log_time_order=True)
+        except CRCValidationError as exc:
+            raise LogError(f"{path}: damaged: {exc}") from exc
         except McapError as exc:
             raise LogError(f"{path}: {exc}") from exc

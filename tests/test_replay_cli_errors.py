@@ -210,7 +210,9 @@ def test_start_with_windows_is_a_usage_error(tmp_path: Path, log: Path) -> None:
 
 
 @pytest.mark.parametrize("target", ["missing", "not MCAP"])
-def test_a_window_on_a_log_that_cannot_be_read(tmp_path: Path, log: Path, target: str) -> None:
+def test_windows_on_other_logs_only_are_a_usage_error(
+    tmp_path: Path, log: Path, target: str
+) -> None:
     named = tmp_path / ("gone.mcap" if target == "missing" else "notes.txt")
     if target == "not MCAP":
         named.write_text("not a log\n")
@@ -219,7 +221,26 @@ def test_a_window_on_a_log_that_cannot_be_read(tmp_path: Path, log: Path, target
     result = silog(
         "replay", log, "--windows", windows, "--publish", "zenoh", "--listen", loopback()
     )
-    assert_error(result, EXIT_FAILURE, str(named))
+    assert_error(result, EXIT_USAGE, "none of its 1 windows is on the given logs", named.name)
+
+
+def test_only_the_windows_on_the_given_logs_play(tmp_path: Path, log: Path) -> None:
+    other = tmp_path / "other.mcap"
+    shutil.copy(log, other)
+    windows = tmp_path / "w.jsonl"
+    windows.write_text(
+        "".join(
+            json.dumps({"log": str(path), "t_start": 0.0, "t_end": 0.5}) + "\n"
+            for path in (log, other, other)
+        )
+    )
+    alone = silog("replay", log, "--windows", windows, "--rate", "1000", "--json")
+    assert alone.returncode == 0, alone.stderr
+    assert "playing the 1 of 3 windows" in alone.stderr
+    both = silog("replay", log, other, "--windows", windows, "--rate", "1000", "--json")
+    assert both.returncode == 0, both.stderr
+    # The two windows on `other` are one after merging: twice the messages of `log` alone.
+    assert json.loads(both.stdout)["messages"] == 2 * json.loads(alone.stdout)["messages"] > 0
 
 
 def corrupt_chunk_log(tmp: Path) -> Path:

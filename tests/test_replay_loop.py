@@ -224,3 +224,38 @@ def test_reader_order_across_many_overlapping_chunks(tmp_path: Path, log: Path) 
     end = start + 700_000_000
     window = [m.log_time for m in merged_messages([small], start_ns=start, end_ns=end)]
     assert window == [t for _, t, _, _ in theirs if start <= t <= end]
+
+
+def damaged_copy(log: Path, out: Path) -> Path:
+    """``log`` with one byte flipped inside the largest message: every record still parses."""
+    with open(log, "rb") as stream:
+        largest = max(
+            (m for _, _, m in make_reader(stream).iter_messages()), key=lambda m: len(m.data)
+        )
+    data = bytearray(log.read_bytes())
+    at = data.find(largest.data) + len(largest.data) // 2
+    data[at] ^= 0xFF
+    out.write_bytes(bytes(data))
+    return out
+
+
+def test_a_flipped_byte_in_a_message_fails_the_chunk_checksum(tmp_path: Path, log: Path) -> None:
+    broken = damaged_copy(log, tmp_path / "flipped.mcap")
+    with pytest.raises(LogError, match=r"flipped\.mcap.*fails its checksum"):
+        list(merged_messages([broken]))
+    clock = ReplayClock(1000.0)
+    with pytest.raises(LogError, match="checksum"):
+        replay([broken], Keeper(), clock, ReplayOptions(rate=1000.0))
+    # Skipping the check plays everything, the damaged byte included.
+    sink = Keeper()
+    replay([broken], sink, ReplayClock(1000.0), ReplayOptions(rate=1000.0, check_crc=False))
+    assert len(sink.times) == sum(1 for _ in merged_messages([log]))
+
+
+def test_the_other_commands_reader_refuses_a_damaged_chunk(tmp_path: Path, log: Path) -> None:
+    from silog.log_reader import iter_raw_messages
+
+    assert sum(1 for _ in iter_raw_messages(log)) > 0
+    broken = damaged_copy(log, tmp_path / "flipped.mcap")
+    with pytest.raises(LogError, match="damaged"):
+        list(iter_raw_messages(broken))

@@ -28,6 +28,7 @@ from silog.cli.common import (
     zenoh_session,
 )
 from silog.replay.clock import MAX_RATE, MIN_RATE, check_rate
+from silog.windows import Window, read_windows
 
 
 def _rate(_ctx: Any, _param: Any, rate: float) -> float:
@@ -42,6 +43,27 @@ def _finite(_ctx: Any, _param: Any, value: float | None) -> float | None:
     if value is not None and not math.isfinite(value):
         raise click.BadParameter(f"{value} is not a finite number")
     return value
+
+
+def _windows_on(windows_file: Path, logs: tuple[Path, ...]) -> list[Window]:
+    """The windows of ``windows_file`` that lie on ``logs`` (a query's windows file usually
+    spans many more logs than one replay is given)."""
+    windows = read_windows(windows_file)
+    given = {log.resolve() for log in logs}
+    kept = [w for w in windows if Path(w.log).resolve() in given]
+    for log in dict.fromkeys(w.log for w in kept):
+        if not Path(log).is_file():
+            fail(f"{windows_file}: the window log {log} does not exist")
+    if not kept:
+        named = ", ".join(sorted({Path(w.log).name for w in windows})[:5]) or "none"
+        fail(
+            f"{windows_file}: none of its {len(windows)} windows is on the given logs "
+            f"(it names {named}{', ...' if len({w.log for w in windows}) > 5 else ''})",
+            EXIT_USAGE,
+        )
+    if len(kept) < len(windows):
+        err.print(f"playing the {len(kept)} of {len(windows)} windows that are on the given logs")
+    return kept
 
 
 @main.command()
@@ -106,6 +128,12 @@ def _finite(_ctx: Any, _param: Any, value: float | None) -> float | None:
 @click.option("--ros2-node-name", help="Node name for --ros2 (default silog_replay).")
 @click.option("--best-effort", is_flag=True, help="Drop instead of blocking when congested.")
 @click.option(
+    "--no-crc-check",
+    is_flag=True,
+    help="Skip the chunk checksums (checked by default before a chunk's messages go out; "
+    "skipping saves ~0.5 s per GB at max rate).",
+)
+@click.option(
     "--wait-subscribers",
     type=click.FloatRange(min=0),
     callback=_finite,
@@ -142,6 +170,7 @@ def replay(
     ros2_namespace: str | None,
     ros2_node_name: str | None,
     best_effort: bool,
+    no_crc_check: bool,
     wait_subscribers: float,
     zenoh_config: Path | None,
     listen: tuple[str, ...],
@@ -162,17 +191,14 @@ def replay(
     from silog.replay.player import ReplayOptions, ReplayRangeError, plan_segments
     from silog.replay.player import replay as run_replay
     from silog.replay.source import TopicFilter, time_range
-    from silog.windows import WindowFileError, read_windows
+    from silog.windows import WindowFileError
 
     try:
         topic_filter = TopicFilter(
             re.compile(topics) if topics else None, re.compile(exclude) if exclude else None
         )
-        windows = read_windows(windows_file) if windows_file else None
+        windows = _windows_on(windows_file, logs) if windows_file else None
         first_ns, last_ns = time_range(list(logs))
-        for log in dict.fromkeys(w.log for w in windows or []):
-            if not Path(log).is_file():
-                fail(f"{windows_file}: the window log {log} does not exist")
     except re.error as exc:
         fail(f"bad topic regex: {exc}", EXIT_USAGE)
     except (WindowFileError, LogError) as exc:
@@ -187,7 +213,13 @@ def replay(
     clock = ReplayClock(rate, paused=paused)
     read_filter = _with_clip_topics(topic_filter) if plan else topic_filter
     options = ReplayOptions(
-        rate=rate, loop=loop, start_s=start_s, end_s=end_s, topics=read_filter, windows=windows
+        rate=rate,
+        loop=loop,
+        start_s=start_s,
+        end_s=end_s,
+        topics=read_filter,
+        windows=windows,
+        check_crc=not no_crc_check,
     )
     try:  # a range that holds nothing, or a window on a log that is not there, fails up front
         plan_segments(list(logs), options)

@@ -34,6 +34,7 @@ class ReplayOptions:
     end_s: float | None = None
     topics: TopicFilter = field(default_factory=TopicFilter)
     windows: list[Window] | None = None
+    check_crc: bool = True  # each chunk's checksum before its messages go out
 
 
 @dataclass(frozen=True)
@@ -152,7 +153,11 @@ def _play(
     clock.resume_schedule()
     while True:
         messages = merged_messages(
-            segment.paths, start_ns=start, end_ns=segment.end_ns, topics=options.topics
+            segment.paths,
+            start_ns=start,
+            end_ns=segment.end_ns,
+            topics=options.topics,
+            check_crc=options.check_crc,
         )
         outcome = _publish_all(messages, sink, clock, report, on_progress, should_stop, segment)
         if outcome is not _INTERRUPTED:

@@ -11,16 +11,20 @@ import heapq
 import mmap
 import re
 import struct
+import zlib
 from bisect import bisect_left
 from collections.abc import Generator, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import chain, islice
 from operator import itemgetter
 from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, ChunkIndex, Message, Schema
+from mcap.stream_reader import CRCValidationError
 
 from silog.log_reader import LogError, read_summary
 
@@ -68,12 +72,15 @@ def merged_messages(
     start_ns: int | None = None,
     end_ns: int | None = None,
     topics: TopicFilter | None = None,
+    check_crc: bool = True,
 ) -> Iterator[LogMessage]:
     """All messages of ``paths`` with ``start_ns <= log time <= end_ns`` in time order.
 
-    Each file is closed when its messages run out or the iterator is dropped."""
+    Each file is closed when its messages run out or the iterator is dropped. With
+    ``check_crc`` a chunk's messages come out only once its checksum matches (LogError
+    otherwise); without it, damage to message bytes goes unnoticed."""
     return chain.from_iterable(
-        merged_batches(paths, start_ns=start_ns, end_ns=end_ns, topics=topics)
+        merged_batches(paths, start_ns=start_ns, end_ns=end_ns, topics=topics, check_crc=check_crc)
     )
 
 
@@ -86,6 +93,7 @@ def merged_batches(
     start_ns: int | None = None,
     end_ns: int | None = None,
     topics: TopicFilter | None = None,
+    check_crc: bool = True,
 ) -> Generator[list[LogMessage], None, None]:
     """``merged_messages`` in runs of consecutive messages (about a chunk's worth) that end
     between two log times: a run holds every message at its last time, so a replay, which
@@ -93,7 +101,7 @@ def merged_batches(
     of an instant's burst of messages. One log's runs end there by construction (before the
     first time of the next chunk to open); merged runs are cut to match."""
     topics = topics or TopicFilter()
-    files = [_file_batches(n, p, start_ns, end_ns, topics) for n, p in enumerate(paths)]
+    files = [_file_batches(n, p, start_ns, end_ns, topics, check_crc) for n, p in enumerate(paths)]
     if len(files) == 1:
         return files[0]
     merged = _merge([_keyed(chain.from_iterable(f), n) for n, f in enumerate(files)])
@@ -136,14 +144,29 @@ _Pending = list[tuple[int, int, int, LogMessage]]  # (log time, chunk offset, or
 
 
 def _file_batches(
-    number: int, path: Path, start_ns: int | None, end_ns: int | None, topics: TopicFilter
+    number: int,
+    path: Path,
+    start_ns: int | None,
+    end_ns: int | None,
+    topics: TopicFilter,
+    check_crc: bool,
 ) -> Iterator[list[LogMessage]]:
     with open(path, "rb") as stream:
-        yield from _ordered_batches(number, stream, start_ns, end_ns, topics)
+        try:
+            yield from _ordered_batches(number, stream, start_ns, end_ns, topics, check_crc)
+        except LogError as exc:
+            raise LogError(f"{path}: {exc}") from None
+        except (McapError, CRCValidationError) as exc:
+            raise LogError(f"{path}: {exc}") from None
 
 
 def _ordered_batches(
-    number: int, stream: BinaryIO, start_ns: int | None, end_ns: int | None, topics: TopicFilter
+    number: int,
+    stream: BinaryIO,
+    start_ns: int | None,
+    end_ns: int | None,
+    topics: TopicFilter,
+    check_crc: bool,
 ) -> Iterator[list[LogMessage]]:
     """One file's messages in log-time order, ties in file order, in runs of consecutive
     messages.
@@ -154,7 +177,7 @@ def _ordered_batches(
     after each load costs little, and everything before the next chunk's start goes out as one
     run. Files without a chunk index go through the mcap reader instead.
     """
-    reader = make_reader(stream)
+    reader = make_reader(stream, validate_crcs=check_crc)
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes:
         for schema, channel, message in reader.iter_messages(
@@ -193,7 +216,7 @@ def _ordered_batches(
             ):
                 del pending[:at]
                 at = 0
-                _load_chunk(bodies, chunks[opened], lo, hi, channels, pending)
+                _load_chunk(bodies, chunks[opened], lo, hi, channels, pending, check_crc)
                 pending.sort()
                 opened += 1
             if at == len(pending):
@@ -253,13 +276,15 @@ def _load_chunk(
     hi: int,
     channels: dict[int, tuple[int, Schema | None, Channel]],
     pending: _Pending,
+    check_crc: bool,
 ) -> None:
     """Append a chunk's selected messages to ``pending``, parsing the records directly: the
-    mcap reader's generic record reader costs more than everything else in a replay."""
+    mcap reader's generic record reader costs more than everything else in a replay. With
+    ``check_crc`` the chunk's checksum must match first (LogError otherwise)."""
     body_at = index.chunk_start_offset + _RECORD_HEAD.size
     body_length = index.chunk_length - _RECORD_HEAD.size
     buffer, base = bodies.read(body_at, body_length)
-    _, _, size, _, name_length = _CHUNK_HEAD.unpack_from(buffer, base)
+    _, _, size, crc, name_length = _CHUNK_HEAD.unpack_from(buffer, base)
     compression = bytes(buffer[base + _CHUNK_HEAD.size : base + _CHUNK_HEAD.size + name_length])
     records_at = base + _CHUNK_HEAD.size + name_length + 8
     records_end = base + body_length
@@ -275,6 +300,44 @@ def _load_chunk(
         position, end = 0, len(records)
     else:
         records, position, end = buffer, records_at, records_end
+    if not check_crc or not crc:  # a writer may leave the checksum out (0)
+        _parse_records(records, position, end, index, lo, hi, channels, pending)
+        return
+    # The checksum runs in another thread (zlib releases the GIL) while the records are parsed
+    # here; the messages only go out once it matches.
+    whole = memoryview(records)
+    part = whole[position:end]
+    checksum = _crc_worker().submit(zlib.crc32, part)
+    try:
+        _parse_records(records, position, end, index, lo, hi, channels, pending)
+    finally:
+        actual = checksum.result()
+        part.release()
+        whole.release()
+    if actual != crc:
+        raise _corrupt(index, f"fails its checksum ({actual:#010x}, recorded {crc:#010x})")
+
+
+def _crc_worker() -> ThreadPoolExecutor:
+    global _CRC_WORKER
+    if _CRC_WORKER is None:
+        _CRC_WORKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="silog-crc")
+    return _CRC_WORKER
+
+
+_CRC_WORKER: ThreadPoolExecutor | None = None
+
+
+def _parse_records(
+    records: mmap.mmap | bytes,
+    position: int,
+    end: int,
+    index: ChunkIndex,
+    lo: int,
+    hi: int,
+    channels: dict[int, tuple[int, Schema | None, Channel]],
+    pending: _Pending,
+) -> None:
     chunk_offset = index.chunk_start_offset
     append = pending.append
     unpack_head = _MESSAGE_RECORD.unpack_from
