@@ -208,13 +208,14 @@ def bare_loop(items: list[tuple[str, bytes, bytes, int]], *, attached: bool) -> 
 
 def read_put_loop(log: Path, keys: list[str]) -> dict:
     """The floor of any replay that reads the log while it publishes: merged_messages and a
-    put with the attachment per message, nothing else (no clock, no bookkeeping)."""
+    put with the attachment per message, nothing else (no clock, no bookkeeping, no
+    checksums)."""
     subscriber = Subscriber(len(keys))  # a key per message, in order
     session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
     publishers = reliable_publishers(session, keys)
     routes: dict[int, tuple] = {}
     started = time.monotonic()
-    for item in merged_messages([log]):
+    for item in merged_messages([log], check_crc=False):
         route = routes.get(item.channel.id)
         if route is None:
             route = routes[item.channel.id] = (
@@ -326,10 +327,10 @@ def replay_cli(log: Path, rate: float, expected: int, *extra: str, publish: bool
 
 
 def read_only(log: Path) -> dict:
-    """Only the replay's reading (merged_messages), no clock, no publish: its ceiling."""
+    """Only the replay's reading (merged_messages, no checksums), no clock, no publish."""
     started = time.monotonic()
     n = size = 0
-    for item in merged_messages([log]):
+    for item in merged_messages([log], check_crc=False):
         n += 1
         size += len(item.message.data)
     seconds = time.monotonic() - started
@@ -382,6 +383,7 @@ def main() -> None:
             "attached": [],
             "read_put": [],
             "cli": [],
+            "cli_no_crc": [],
             "inproc": [],
             "unpaced": [],
             "read": [],
@@ -391,6 +393,7 @@ def main() -> None:
             runs["attached"].append(bare_loop(items, attached=True))
             runs["read_put"].append(read_put_loop(log, keys))
             runs["cli"].append(replay_cli(log, 1000, len(items)))
+            runs["cli_no_crc"].append(replay_cli(log, 1000, len(items), "--no-crc-check"))
             runs["inproc"].append(replay_in_process(log, 1000, len(items)))
             runs["unpaced"].append(replay_in_process(log, float("inf"), len(items)))
             runs["read"].append(read_only(log))
@@ -425,6 +428,7 @@ def main() -> None:
         "attached": "bare puts + the attachments",
         "read_put": "log read + put, nothing else",
         "cli": "silog replay --rate 1000",
+        "cli_no_crc": "the same, --no-crc-check",
         "inproc": "replay() + ZenohSink, in-process",
         "unpaced": "the same, unpaced (no 1000x cap)",
         "read": "(log read alone, no publish)",
@@ -441,7 +445,8 @@ def main() -> None:
             current = label
         ratio = run["msgs_per_s"] / bare["msgs_per_s"]
         same = run["msgs_per_s"] / attached["msgs_per_s"]
-        verdict = met(ratio >= RATE_TARGET) if name in ("cli", "inproc", "unpaced") else ""
+        replays = ("cli", "cli_no_crc", "inproc", "unpaced")
+        verdict = met(ratio >= RATE_TARGET) if name in replays else ""
         print(
             f"  {names[name]:32}{run['msgs_per_s']:9.0f}{run['mb_per_s']:9.1f}"
             f"{run['publisher_s']:7.2f}{ratio:7.2f}{same:7.2f}  {verdict}"
