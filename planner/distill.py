@@ -186,9 +186,10 @@ def distill(
             loss.backward()
             optimizer.step()
             scheduler.step()
-            total += float(loss.detach())
+            value = float(loss.detach())
+            total += value
             if on_step is not None:
-                on_step(epoch + 1, step + 1, steps_per_epoch, float(loss))
+                on_step(epoch + 1, step + 1, steps_per_epoch, value)
         reports.append(
             DistillReport(epoch + 1, total / steps_per_epoch, time.perf_counter() - started)
         )

@@ -479,7 +479,7 @@ def test_results_go_into_the_index_and_query_run_filters_on_them(
         c.frame_name for c in data.clips if c.cv_intent != c.intent
     }
     unknown = _query(data, index, "ade5 > 1", "--run", "nope")
-    assert unknown.returncode == 1
+    assert unknown.returncode == 2
     assert "no evaluated run 'nope' in the index; runs: cv, truth" in _text(unknown.stderr)
 
 

@@ -229,11 +229,11 @@ def test_cli_query_formats_windows_and_exit_codes(tmp_path: Path, logs: Path) ->
     bad = subprocess.run(
         [*SILOG, "query", "intent = ", "--index", str(index)], capture_output=True, text=True
     )
-    assert bad.returncode == 1 and "available tables and columns" in bad.stderr
+    assert bad.returncode == 2 and "available tables and columns" in bad.stderr
     missing = subprocess.run(
         [*SILOG, "query", "true", "--index", str(tmp_path / "none")], capture_output=True, text=True
     )
-    assert missing.returncode == 1 and "run `silog index build` first" in missing.stderr
+    assert missing.returncode == 2 and "run `silog index build` first" in missing.stderr
     usage = subprocess.run([*SILOG, "query", "--index", str(index)], capture_output=True, text=True)
     assert usage.returncode == 2
 

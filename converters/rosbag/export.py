@@ -309,8 +309,9 @@ def plan_export(logs: Sequence[Path], out: Path, options: Rosbag2Options) -> lis
     pairs = bag_targets(logs, out)
     existing = [target for _, target in pairs if target.exists() or target.is_symlink()]
     if existing:
-        shown = ", ".join(str(t) for t in existing[:5]) + (" ..." if len(existing) > 5 else "")
-        raise BagExistsError(f"output exists already, not overwriting: {shown}")
+        # The first and a count: the error stays one line however many bags a directory has.
+        more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+        raise BagExistsError(f"output exists already, not overwriting: {existing[0]}{more}")
     return [plan_bag(source, target, options.topic_filter) for source, target in pairs]
 
 

@@ -53,6 +53,15 @@ class AnnotatorChoice:
             return VlmAnnotator(self.vlm)
         return RulesAnnotator()
 
+    @property
+    def labelled_sequences(self) -> frozenset[str]:
+        """The sequences the label file (``import``) has lines for."""
+        return frozenset(self._imported)
+
+    @property
+    def label_lines(self) -> int:
+        return sum(len(labels) for labels in self._imported.values())
+
     def unmatched_labels(self, frames: Mapping[str, Set[int]]) -> list[str]:
         """Label lines naming frames the input does not have: the wrong file or split."""
         warnings = []

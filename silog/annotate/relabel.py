@@ -34,6 +34,8 @@ class RelabelResult:
     messages_copied: int
     clips: int
     label_counts: dict[str, int]
+    frames: frozenset[int] = frozenset()  # the frame indices of the log's /ego/state
+    fallbacks: int = 0  # clips the annotator could not label and the rules did
 
 
 def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResult:
@@ -46,6 +48,7 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
         raise ValueError(f"{source}: wod metadata: {exc}") from exc
     decoder = SchemaDecoder()
     copied = 0
+    frames: set[int] = set()
     with LogWriter(target) as log:
         labels = ClipLabelWriter(log, annotator)
         group: list[tuple[Schema | None, Channel, Message]] = []
@@ -55,7 +58,9 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
             for schema, channel, message in group:
                 log.copy_message(schema, channel, message)
                 copied += 1
-            _add_clip(group, decoder, labels, anchors)
+            frame_index = _add_clip(group, decoder, labels, anchors)
+            if frame_index is not None:
+                frames.add(frame_index)
             group.clear()
 
         for schema, channel, message in iter_raw_messages(source):
@@ -71,7 +76,15 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
         metadata["annotation"] = {**labels.metadata(), "relabelled_from": source.name}
         for name, data in metadata.items():
             log.add_metadata(name, data)
-    return RelabelResult(source, target, copied, labels.clip_count, dict(labels.counts))
+    return RelabelResult(
+        source,
+        target,
+        copied,
+        labels.clip_count,
+        dict(labels.counts),
+        frozenset(frames),
+        labels.fallbacks,
+    )
 
 
 def _add_clip(
@@ -79,7 +92,9 @@ def _add_clip(
     decoder: SchemaDecoder,
     labels: ClipLabelWriter,
     anchors: frozenset[int],
-) -> None:
+) -> int | None:
+    """Labels the group's frame when it is a clip anchor; returns its frame index (None without
+    /ego/state)."""
     decoded: dict[str, Any] = {}
     front: dict[str, bytes] = {}
     for schema, channel, message in group:
@@ -92,8 +107,10 @@ def _add_clip(
             front[_FRONT_IMAGE_TOPICS[channel.topic]] = bytes(image.data)
     state = decoded.get(topics.EGO_STATE)
     rated = any(channel.topic == topics.WOD_RATED for _, channel, _ in group)
-    if state is None or not (is_clip_anchor(state.frame_index, anchors) or rated):
-        return
+    if state is None:
+        return None
+    if not (is_clip_anchor(state.frame_index, anchors) or rated):
+        return state.frame_index
     future = decoded.get(topics.EGO_FUTURE)
     route = decoded.get(topics.WOD_ROUTE)
     labels.add_clip(
@@ -106,3 +123,4 @@ def _add_clip(
         states_from_message(future) if future is not None else TrajectoryStates(),
         front,
     )
+    return state.frame_index

@@ -18,6 +18,7 @@ class ClipLabelWriter:
         self.log = log
         self.annotator = annotator
         self.counts: Counter[str] = Counter()
+        self.fallbacks = 0  # clips labelled by the annotator's rules fallback instead of itself
         self._sequencer = ClipSequencer()
         self._pending: list[tuple[int, ClipInput]] = []
 
@@ -51,6 +52,8 @@ class ClipLabelWriter:
                 self.counts[f"lat:{label.actions.lateral}"] += 1
             if label.validator_overrode:
                 self.counts["validator_overrode"] += 1
+            if label.annotator != self.annotator.name:
+                self.fallbacks += 1
         self._pending.clear()
 
     @property

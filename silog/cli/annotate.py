@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -10,11 +11,14 @@ from typing import Any
 import click
 
 from silog.cli.common import (
+    EXIT_SKIPPED_INPUT,
     annotation_options,
     annotator_choice,
     err,
     fail,
+    log_paths,
     main,
+    print_label_warnings,
     progress_bar,
 )
 
@@ -38,37 +42,59 @@ def annotate(
     as_json: bool,
     **vlm: Any,
 ) -> None:
-    """Re-annotate existing logs into new files; every other message is copied bit-exact."""
+    """Re-annotate existing logs into new files; every other message is copied bit-exact.
+
+    Exit codes: 1 also when no line of --labels names a frame of the logs, 3 when the VLM did
+    not answer for some clips and the rules labelled them."""
     from converters.wod.frame import split_frame_name
     from silog.annotate.relabel import relabel_log
     from silog.log_reader import LogError
 
     choice = annotator_choice(annotator, labels, vlm)
-    paths = [p for log in logs for p in (sorted(log.glob("*.mcap")) if log.is_dir() else [log])]
+    paths = log_paths(logs)
+    try:
+        sequences = [split_frame_name(f"{path.stem}-0")[0] for path in paths]
+    except ValueError as exc:
+        fail(str(exc))
+    if choice.name == "import" and not choice.labelled_sequences & set(sequences):
+        fail(f"no line of {labels} is for the sequences of these logs; wrong file or split?")
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
+    frames: dict[str, set[int]] = {}
     with progress_bar() as bar:
         task = bar.add_task("annotate logs", total=len(paths), rate="")
-        for path in paths:
+        for path, sequence_id in zip(paths, sequences, strict=True):
             try:
-                sequence_id = split_frame_name(f"{path.stem}-0")[0]
                 result = relabel_log(path, out_dir / path.name, choice.for_sequence(sequence_id))
             except (LogError, ValueError) as exc:
                 fail(str(exc))
             results.append(result)
+            frames.setdefault(sequence_id, set()).update(result.frames)
             bar.update(task, advance=1, rate=f"{result.clips} clips")
+    warnings = choice.unmatched_labels(frames)
+    fallbacks = sum(r.fallbacks for r in results)
     summary = {
         "logs": [str(r.target) for r in results],
         "clips": sum(r.clips for r in results),
+        "fell_back_to_rules": fallbacks,
         "messages_copied": sum(r.messages_copied for r in results),
         "label_counts": dict(
             sorted(sum((Counter(r.label_counts) for r in results), Counter()).items())
         ),
+        "label_warnings": warnings,
     }
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:
+        why = {"import": "no label line", "vlm": "the VLM gave no answer"}.get(choice.name)
+        fell_back = f" ({fallbacks} labelled by the rules: {why})" if fallbacks else ""
         err.print(
-            f"{len(results)} logs relabelled into {out_dir}: {summary['clips']} clips, "
-            f"{summary['messages_copied']} messages copied unchanged"
+            f"{len(results)} logs relabelled into {out_dir}: {summary['clips']} clips"
+            f"{fell_back}, {summary['messages_copied']} messages copied unchanged",
+            highlight=False,
         )
+        print_label_warnings(warnings)
+    if choice.name == "import" and len(warnings) == choice.label_lines:
+        fail(f"no line of {labels} names a frame of these logs; every clip has the rules label")
+    if choice.name == "vlm" and fallbacks:
+        sys.exit(EXIT_SKIPPED_INPUT)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -33,10 +35,71 @@ def fail(message: str, code: int = EXIT_FAILURE) -> None:
     sys.exit(code)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+# Errors that only writing (creating a file or directory) gives.
+_WRITE_ERRNOS = frozenset(
+    {errno.EEXIST, errno.ENOTDIR, errno.EISDIR, errno.EROFS, errno.ENOSPC, errno.EDQUOT}
+)
+
+
+def describe_os_error(exc: OSError) -> str:
+    """``cannot write PATH: reason`` (or read/access) for an OSError that names its file."""
+    path = _file_name(exc.filename)
+    if exc.filename2 is not None:
+        path += f" -> {_file_name(exc.filename2)}"
+    reason = exc.strerror or str(exc)
+    if exc.errno in _WRITE_ERRNOS:
+        return f"cannot write {path}: {reason}"
+    if exc.errno in (errno.EACCES, errno.EPERM):
+        name = _file_name(exc.filename)
+        unreadable = os.path.exists(name) and not os.access(name, os.R_OK)
+        return f"cannot {'read' if unreadable else 'write'} {path}: {reason}"
+    return f"cannot access {path}: {reason}"
+
+
+def _file_name(name: object) -> str:
+    return os.fsdecode(name) if isinstance(name, str | bytes | os.PathLike) else str(name)
+
+
+class _SilogGroup(click.Group):
+    """The ``silog`` group: an OSError naming a file (an --out under a regular file, a
+    directory without write permission, a full disk) ends the command with one line instead of
+    a traceback. OSErrors without a file name, a broken pipe (click handles it) and everything
+    else pass through unchanged."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except OSError as exc:
+            if exc.filename is None or exc.errno == errno.EPIPE:
+                raise
+            fail(describe_os_error(exc))
+
+
+@click.group(cls=_SilogGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="silog")
 def main() -> None:
     """silog: WOD-E2E driving logs as MCAP, with SI annotations, index, planner and replay."""
+
+
+def check_output_dir(path: Path) -> None:
+    """Fail now rather than after the work when the directory ``path`` cannot be created: its
+    nearest existing ancestor is not a directory or not writable. Creates nothing."""
+    existing = path.absolute()
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing != path.absolute() and not existing.is_dir():
+        fail(f"cannot write {path}: {existing} is not a directory")
+    if existing.is_dir() and not os.access(existing, os.W_OK | os.X_OK):
+        fail(f"cannot write {path}: {os.strerror(errno.EACCES)}")
+
+
+def log_paths(sources: tuple[Path, ...]) -> list[Path]:
+    """The logs given: files as they are, directories' ``*.mcap`` (not recursive); none is a
+    usage error."""
+    paths = [p for s in sources for p in (sorted(s.glob("*.mcap")) if s.is_dir() else [s])]
+    if not paths:
+        fail("no .mcap logs found in " + ", ".join(map(str, sources)), EXIT_USAGE)
+    return paths
 
 
 DEFAULT_INDEX = Path("silog-index")
@@ -139,6 +202,14 @@ def annotator_choice(name: str, labels: Path | None, vlm: dict[str, Any]) -> Any
             str(exc),
             EXIT_USAGE if "needs --labels" in str(exc) or "only used" in str(exc) else EXIT_FAILURE,
         )
+
+
+def print_label_warnings(warnings: list[str], shown: int = 10) -> None:
+    """Label file lines naming frames the input does not have (AnnotatorChoice.unmatched_labels)."""
+    for warning in warnings[:shown]:
+        err.print(f"[yellow]label[/] {warning}", highlight=False)
+    if len(warnings) > shown:
+        err.print(f"  ... and {len(warnings) - shown} more (see --json)", highlight=False)
 
 
 def zenoh_options(command: Any) -> Any:

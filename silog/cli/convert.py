@@ -21,6 +21,7 @@ from silog.cli.common import (
     err,
     fail,
     main,
+    print_label_warnings,
     progress_bar,
 )
 
@@ -187,10 +188,10 @@ def _print_convert_report(report: Any) -> None:
         f"{report.input_bytes / 1e6:.1f} MB in, {report.output_bytes / 1e6:.1f} MB out, "
         f"{report.seconds:.1f} s"
     )
-    for warning in report.label_warnings[:10]:
-        err.print(f"[yellow]label[/] {warning}", highlight=False)
+    print_label_warnings(report.label_warnings)
     if report.issues:
-        err.print(f"[yellow]skipped input[/]: {count_by_kind(report.issues)}")
+        counts = ", ".join(f"{n} {kind}" for kind, n in count_by_kind(report.issues).items())
+        err.print(f"[yellow]skipped input[/]: {counts}", highlight=False)
         for issue in report.issues[:20]:
             err.print(f"  {issue}", highlight=False)
         if len(report.issues) > 20:

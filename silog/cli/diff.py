@@ -9,7 +9,17 @@ from typing import TYPE_CHECKING
 
 import click
 
-from silog.cli.common import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, err, fail, main, out, progress_bar
+from silog.cli.common import (
+    EXIT_FAILURE,
+    EXIT_OK,
+    EXIT_USAGE,
+    err,
+    fail,
+    log_paths,
+    main,
+    out,
+    progress_bar,
+)
 
 if TYPE_CHECKING:
     from silog.eval.diff import ClipDiff, DiffSummary, Gate, GateCheck, GroupSummary, PairedClip
@@ -93,7 +103,7 @@ def diff(
     from silog.eval import diff as d
 
     gate = _gate(tolerance, max_regression)
-    paths = _expand(logs)
+    paths = log_paths(logs)
     pair_form = _is_pair_form(logs, paths, run_a, run_b)
     if not pair_form and (run_a is None or run_b is None):
         fail(
@@ -161,13 +171,6 @@ def _gate(tolerance: float | None, specs: tuple[str, ...]) -> Gate:
             fail(f"--max-regression {metric} given twice", EXIT_USAGE)
         limits[metric] = value
     return Gate(tolerance, limits)
-
-
-def _expand(sources: tuple[Path, ...]) -> list[Path]:
-    paths = [p for s in sources for p in (sorted(s.glob("*.mcap")) if s.is_dir() else [s])]
-    if not paths:
-        fail("no .mcap logs found in " + ", ".join(map(str, sources)), EXIT_USAGE)
-    return paths
 
 
 def _is_pair_form(

@@ -8,7 +8,16 @@ from typing import Any
 
 import click
 
-from silog.cli.common import EXIT_USAGE, err, fail, index_option, main, out, progress_bar
+from silog.cli.common import (
+    EXIT_USAGE,
+    err,
+    fail,
+    index_option,
+    log_paths,
+    main,
+    out,
+    progress_bar,
+)
 
 SHOWN = (
     ("ade3", "ADE@3s"),
@@ -61,7 +70,6 @@ def evaluate(
     frames, the leaderboard's cluster-averaged RFS with its ADE tie-breaker, decoded-intent
     accuracy, and with intent sweeps their faithfulness (against the labeler's ceiling) and
     diversity. Results go to the index (silog query "ade5 > 2" --run NAME)."""
-    from silog.cli.planner import log_paths
     from silog.eval.collect import EvalInputError, collect
     from silog.eval.evaluate import evaluate_run
 

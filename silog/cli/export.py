@@ -8,12 +8,13 @@ well as its explicit form ``silog export windows``.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import click
 
-from silog.cli.common import EXIT_USAGE, err, fail, main, progress_bar
+from silog.cli.common import EXIT_SKIPPED_INPUT, EXIT_USAGE, err, fail, main, progress_bar
 
 
 def _windows_options(required: bool) -> Any:
@@ -95,22 +96,31 @@ def export(
 def export_windows_command(
     windows_file: Path, out_dir: Path, pre_roll: float, no_merge: bool, as_json: bool
 ) -> None:
-    """Cut clip windows out of logs into new MCAP files (what bare `silog export` does)."""
+    """Cut clip windows out of logs into new MCAP files (what bare `silog export` does), one
+    per window, named after its log (with the log's folder first where logs share a name). A
+    window holding no message of its log gets no file: exit 3, or 1 when nothing is exported."""
     _export_windows(windows_file, out_dir, pre_roll, no_merge, as_json)
 
 
 def _export_windows(
     windows_file: Path, out_dir: Path, pre_roll: float, no_merge: bool, as_json: bool
 ) -> None:
-    from silog.export import export_windows
+    from silog.export import SkippedWindow, export_windows
     from silog.log_reader import LogError
     from silog.windows import WindowFileError, read_windows
 
+    skipped: list[SkippedWindow] = []
     try:
         windows = read_windows(windows_file)
-        exported = export_windows(windows, out_dir, pre_roll_s=pre_roll, merge=not no_merge)
+        exported = export_windows(
+            windows, out_dir, pre_roll_s=pre_roll, merge=not no_merge, on_skip=skipped.append
+        )
     except (WindowFileError, LogError, ValueError, OSError) as exc:
         fail(str(exc))
+    for window in skipped:
+        err.print(f"[yellow]warning:[/] skipped {window}", highlight=False)
+    if skipped and not exported:
+        fail(f"nothing exported: no window of {windows_file} holds a message of its log")
     if as_json:
         click.echo(
             json.dumps(
@@ -128,7 +138,12 @@ def _export_windows(
             )
         )
     else:
-        err.print(f"{len(windows)} windows -> {len(exported)} files in {out_dir}")
+        also = f"; {len(skipped)} skipped (no message inside)" if skipped else ""
+        err.print(
+            f"{len(windows)} windows -> {len(exported)} files in {out_dir}{also}", highlight=False
+        )
+    if skipped:
+        sys.exit(EXIT_SKIPPED_INPUT)
 
 
 @export.command("wod-submission")
@@ -329,7 +344,13 @@ def rosbag2(
     when complete. Exit 1 when an output exists or a log is not a complete, exportable MCAP."""
     import re
 
-    from converters.rosbag.export import Rosbag2Options, RosbagExportError, plan_export, write_bag
+    from converters.rosbag.export import (
+        BagExistsError,
+        Rosbag2Options,
+        RosbagExportError,
+        plan_export,
+        write_bag,
+    )
     from silog.replay.source import TopicFilter
 
     try:
@@ -357,7 +378,8 @@ def rosbag2(
     except (RosbagExportError, OSError) as exc:
         if written:
             err.print(f"{len(written)} bag(s) were complete before the error and are kept")
-        fail(str(exc))
+        hint = "; choose another --out" if isinstance(exc, BagExistsError) else ""
+        fail(f"{exc}{hint}")
     if as_json:
         click.echo(json.dumps({"bags": [bag.to_json() for bag in written]}, indent=2))
         return

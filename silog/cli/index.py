@@ -141,7 +141,8 @@ def query(
     windows_out: Path | None,
 ) -> None:
     """Find clips: EXPRESSION is a SQL condition over the clips table, e.g.
-    "intent='yielding' AND lon_action='decelerate'". Exit code 1 when nothing matches."""
+    "intent='yielding' AND lon_action='decelerate'". Exit code 1 when nothing matches, 2 for a
+    bad expression or SQL, an unknown --run, or no index at --index."""
     from queries.engine import IndexQuery, QueryError, QueryResult
     from queries.presets import load_presets
     from silog.windows import write_windows
@@ -199,9 +200,12 @@ def query(
                         else None
                     )
     except QueryError as exc:
-        fail(str(exc))
+        fail(str(exc), EXIT_USAGE)
     if windows is not None and windows_out is not None:
-        write_windows(windows_out, windows)
+        try:
+            write_windows(windows_out, windows)
+        except OSError as exc:  # it names its temporary file; the user gave windows_out
+            fail(f"cannot write {windows_out}: {exc.strerror or exc}")
         err.print(f"{len(windows)} windows written to {windows_out}")
     _print_result(result, output_format, clip_view=not sql and not count)
     if shown is not None:
@@ -229,8 +233,10 @@ def _print_result(result: Any, output_format: str, *, clip_view: bool) -> None:
         for record in result.records():
             table.add_row(*(_cell(record[c]) for c in columns))
         out.print(table)
-        err.print(f"{len(result.rows)} rows")
+        err.print(f"{len(result.rows)} row{'' if len(result.rows) == 1 else 's'}")
 
 
 def _cell(value: Any) -> str:
+    if value is None:  # SQL NULL
+        return "-"
     return f"{value:.2f}" if isinstance(value, float) else str(value)

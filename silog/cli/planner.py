@@ -9,16 +9,18 @@ from typing import Any
 
 import click
 
-from silog.cli.common import EXIT_USAGE, err, fail, index_option, main, progress_bar
+from silog.cli.common import (
+    EXIT_USAGE,
+    check_output_dir,
+    err,
+    fail,
+    index_option,
+    log_paths,
+    main,
+    progress_bar,
+)
 
 DEFAULT_CACHE = Path(os.environ.get("SILOG_CACHE", Path.home() / ".cache" / "silog")) / "planner"
-
-
-def log_paths(sources: tuple[Path, ...]) -> list[Path]:
-    paths = [p for s in sources for p in (sorted(s.glob("*.mcap")) if s.is_dir() else [s])]
-    if not paths:
-        fail("no .mcap logs found in " + ", ".join(map(str, sources)), EXIT_USAGE)
-    return paths
 
 
 def cache_option(command: Any) -> Any:
@@ -177,6 +179,7 @@ def train(
     ddp = Distributed.from_environment()
     if not positional and not sources:
         fail("give the logs to train on (as arguments or with --logs)", EXIT_USAGE)
+    check_output_dir(out)
     clips = load_clip_arrays(log_paths(positional + sources), cache_dir, chosen.model.image_size)
     clips = select_clips(clips, query, index_dir, windows)
     pseudo = float(clips.pseudo_label.mean()) if len(clips) else 0.0
@@ -307,6 +310,7 @@ def distill(
         fail(f"{teacher}: already a distilled checkpoint; give the CFG teacher")
     if out.resolve() == checkpoint.path.resolve():
         fail("--out must differ from the teacher's directory", EXIT_USAGE)
+    check_output_dir(out)
     paths = log_paths(sources) if sources else _training_logs(checkpoint)
     clips = load_clip_arrays(paths, cache_dir, checkpoint.model.config.image_size)
     train_config = checkpoint.train_config
@@ -457,8 +461,8 @@ def plan(
     )
     planner = StreamingPlanner(loaded, settings, device)
     paths = log_paths(logs)
-    clips = load_clip_arrays(paths, cache_dir, loaded.model.config.image_size)
     out_dir.mkdir(parents=True, exist_ok=True)
+    clips = load_clip_arrays(paths, cache_dir, loaded.model.config.image_size)
     results = []
     with progress_bar() as bar:
         task = bar.add_task("plan clips", total=len(clips), rate="")
