@@ -131,7 +131,7 @@ def _windows_on(windows_file: Path, logs: tuple[Path, ...]) -> list[Window]:
     "--no-crc-check",
     is_flag=True,
     help="Skip the chunk checksums (checked by default before a chunk's messages go out; "
-    "skipping saves ~0.5 s per GB at max rate).",
+    "skipping saves ~0.1 s per GB).",
 )
 @click.option(
     "--wait-subscribers",

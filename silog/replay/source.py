@@ -11,16 +11,15 @@ import heapq
 import mmap
 import re
 import struct
-import zlib
 from bisect import bisect_left
 from collections.abc import Generator, Iterator
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import chain, islice
 from operator import itemgetter
 from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
+from isal.isal_zlib import crc32
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, ChunkIndex, Message, Schema
@@ -300,32 +299,14 @@ def _load_chunk(
         position, end = 0, len(records)
     else:
         records, position, end = buffer, records_at, records_end
-    if not check_crc or not crc:  # a writer may leave the checksum out (0)
-        _parse_records(records, position, end, index, lo, hi, channels, pending)
-        return
-    # The checksum runs in another thread (zlib releases the GIL) while the records are parsed
-    # here; the messages only go out once it matches.
-    whole = memoryview(records)
-    part = whole[position:end]
-    checksum = _crc_worker().submit(zlib.crc32, part)
-    try:
-        _parse_records(records, position, end, index, lo, hi, channels, pending)
-    finally:
-        actual = checksum.result()
-        part.release()
-        whole.release()
-    if actual != crc:
-        raise _corrupt(index, f"fails its checksum ({actual:#010x}, recorded {crc:#010x})")
-
-
-def _crc_worker() -> ThreadPoolExecutor:
-    global _CRC_WORKER
-    if _CRC_WORKER is None:
-        _CRC_WORKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="silog-crc")
-    return _CRC_WORKER
-
-
-_CRC_WORKER: ThreadPoolExecutor | None = None
+    if check_crc and crc:  # a writer may leave the checksum out (0)
+        # ISA-L's CRC-32 runs at ~14 GB/s here, zlib's at ~2: at max rate on camera logs that
+        # is the difference between a check that costs nothing and one that halves the pace.
+        with memoryview(records) as whole, whole[position:end] as part:
+            actual = crc32(part)
+        if actual != crc:
+            raise _corrupt(index, f"fails its checksum ({actual:#010x}, recorded {crc:#010x})")
+    _parse_records(records, position, end, index, lo, hi, channels, pending)
 
 
 def _parse_records(
