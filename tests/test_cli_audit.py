@@ -307,3 +307,26 @@ def test_distill_prints_no_torch_warning(data: Data) -> None:
     args = ["distill", "--teacher", data.checkpoint, "--out", data.root / "distilled"]
     result = _ok(*args, "--epochs", 1, "--cache-dir", data.cache, *CPU)
     assert "Warning" not in result.stderr and "detach" not in result.stderr
+    # The tiny checkpoint saw every clip: there is nothing held out, and the summary says so
+    # instead of printing nan.
+    assert "nan" not in result.stderr
+    assert "no held-out clips" in _text(result.stderr)
+
+
+def test_convert_rosbag_out_with_a_slash_on_a_file_is_refused(data: Data) -> None:
+    afile = data.root / "afile"
+    afile.write_text("keep me\n")
+    result = _silog("convert", "rosbag", data.bag, "--out", f"{afile}/", "--map", data.mapping)
+    assert result.returncode == 2, result.stderr
+    assert "names a folder" in _text(result.stderr)
+    assert afile.read_text() == "keep me\n"
+
+
+def test_a_long_error_stays_on_one_line(data: Data) -> None:
+    deep = data.root / ("a-rather-long-folder-name-" * 8) / "missing.mcap"
+    windows = data.root / "deep_windows.jsonl"
+    windows.write_text(json.dumps({"log": str(deep), "t_start": 0.0, "t_end": 1.0}) + "\n")
+    result = _silog("export", "--windows", windows, "--out", data.root / "deep_cuts")
+    assert result.returncode == 1, result.stderr
+    errors = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(errors) == 1 and str(deep) in errors[0], result.stderr

@@ -31,7 +31,8 @@ out = Console(width=None if sys.stdout.isatty() else 160)
 
 
 def fail(message: str, code: int = EXIT_FAILURE) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False)
+    # soft_wrap: off a terminal rich would break a long path over lines; an error stays one.
+    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
     sys.exit(code)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -198,11 +199,19 @@ def _print_convert_report(report: Any) -> None:
             err.print(f"  ... and {len(report.issues) - 20} more (see --json)")
 
 
+def _log_out(_ctx: object, _param: object, value: str) -> Path:
+    """A trailing slash means a folder: ``afile/`` must not write over the file ``afile``."""
+    path = Path(value)
+    if value.endswith(("/", os.sep)) and path.exists() and not path.is_dir():
+        raise click.BadParameter(f"{value} names a folder, but {path} is a file")
+    return path
+
+
 @convert.command("rosbag")
 @click.argument("bag", type=click.Path(exists=True, path_type=Path))
 @click.option(
     "--out",
-    type=click.Path(path_type=Path),
+    callback=_log_out,
     required=True,
     help="The log file to write (an existing directory: <sequence id>.mcap inside it).",
 )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -346,16 +347,24 @@ def distill(
         "trainable_parameters": result.trainable_parameters,
         "initial_loss": result.initial_loss,
         "epochs": [vars(r) for r in result.epochs],
-        "student_vs_teacher_m": result.student_vs_teacher_m,
+        "student_vs_teacher_m": result.student_vs_teacher_m
+        if math.isfinite(result.student_vs_teacher_m)
+        else None,
     }
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:
         final = result.epochs[-1].loss if result.epochs else float("nan")
+        gap = result.student_vs_teacher_m
+        compared = (
+            f"student vs teacher plans {gap:.3f} m apart on held-out clips"
+            if math.isfinite(gap)
+            else "no held-out clips to compare student and teacher on (the teacher was "
+            "trained on every clip given)"
+        )
         err.print(
             f"distilled checkpoint {result.checkpoint} ({result.sha256[:12]}): velocity MSE "
-            f"{result.initial_loss:.4f} -> {final:.4f}; student vs teacher plans "
-            f"{result.student_vs_teacher_m:.3f} m apart on held-out clips"
+            f"{result.initial_loss:.4f} -> {final:.4f}; {compared}"
         )
 
 
