@@ -330,3 +330,14 @@ def test_a_long_error_stays_on_one_line(data: Data) -> None:
     assert result.returncode == 1, result.stderr
     errors = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(errors) == 1 and str(deep) in errors[0], result.stderr
+
+
+def test_convert_with_labels_matching_no_frame_fails(data: Data) -> None:
+    labels = data.root / "convert-frames.jsonl"
+    moved = [_moved(line, 900 + i) for i, line in enumerate(data.ground_truth[:3])]
+    labels.write_text("\n".join(moved) + "\n")
+    out = data.root / "convert-frames-out"
+    args = ["convert", "wod", data.shards, "--out", out, "--annotator", "import"]
+    result = _silog(*args, "--labels", labels)
+    assert result.returncode == 1, result.stderr
+    assert f"no line of {labels} names a frame of these shards" in _text(result.stderr)

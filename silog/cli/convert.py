@@ -140,6 +140,10 @@ def convert_wod_command(
         _print_convert_report(report)
     if report.sequences_written + report.sequences_skipped == 0:
         sys.exit(EXIT_FAILURE)
+    if choice.name == "import" and choice.label_lines and (
+        len(report.label_warnings) == choice.label_lines
+    ):
+        fail(f"no line of {labels} names a frame of these shards; every clip has the rules label")
     if report.issues:
         sys.exit(EXIT_SKIPPED_INPUT)
 
