@@ -341,3 +341,19 @@ def test_convert_with_labels_matching_no_frame_fails(data: Data) -> None:
     result = _silog(*args, "--labels", labels)
     assert result.returncode == 1, result.stderr
     assert f"no line of {labels} names a frame of these shards" in _text(result.stderr)
+
+
+def test_convert_with_an_unreachable_vlm_counts_the_fallbacks_and_exits_3(data: Data) -> None:
+    with socket.socket() as probe:  # a loopback port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    vlm = ["--annotator", "vlm", "--vlm-base-url", f"http://127.0.0.1:{port}/v1"]
+    vlm += ["--vlm-model", "m", "--vlm-retries", "0", "--vlm-timeout", "5"]
+    out = data.root / "convert-vlm"
+    result = _silog("convert", "wod", data.shards, "--out", out, *vlm, "--json")
+    assert result.returncode == 3, result.stderr
+    report = json.loads(result.stdout)
+    clips = sum(n for key, n in report["label_counts"].items() if key.startswith("intent:"))
+    assert report["fell_back_to_rules"] == clips > 0
+    rules = _silog("convert", "wod", data.shards, "--out", data.root / "convert-rules", "--json")
+    assert rules.returncode == 0 and json.loads(rules.stdout)["fell_back_to_rules"] == 0

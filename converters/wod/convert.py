@@ -58,6 +58,7 @@ class SequenceResult:
     bytes_read: int
     issues: list[InputIssue]
     label_counts: dict[str, int] = field(default_factory=dict)
+    fell_back_to_rules: int = 0  # clips the annotator left to its rules fallback
 
 
 @dataclass
@@ -75,6 +76,7 @@ class ConvertReport:
     issues: list[InputIssue] = field(default_factory=list)
     label_counts: Counter[str] = field(default_factory=Counter)
     label_warnings: list[str] = field(default_factory=list)
+    fell_back_to_rules: int = 0
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -90,6 +92,7 @@ class ConvertReport:
             "logs": self.logs,
             "label_counts": dict(sorted(self.label_counts.items())),
             "label_warnings": self.label_warnings,
+            "fell_back_to_rules": self.fell_back_to_rules,
             "issue_counts": count_by_kind(self.issues),
             "issues": [i.to_json() for i in self.issues],
         }
@@ -163,6 +166,7 @@ def convert_wod(
         report.frames += result.frames
         report.images += result.images
         report.label_counts.update(result.label_counts)
+        report.fell_back_to_rules += result.fell_back_to_rules
         if result.path is None:
             report.sequences_failed += 1
         else:
@@ -293,6 +297,7 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
         bytes_read,
         issues,
         dict(builder.labels.counts) if builder.labels is not None else {},
+        builder.labels.fallbacks if builder.labels is not None else 0,
     )
 
 

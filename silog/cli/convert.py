@@ -140,11 +140,13 @@ def convert_wod_command(
         _print_convert_report(report)
     if report.sequences_written + report.sequences_skipped == 0:
         sys.exit(EXIT_FAILURE)
-    if choice.name == "import" and choice.label_lines and (
-        len(report.label_warnings) == choice.label_lines
+    if (
+        choice.name == "import"
+        and choice.label_lines
+        and (len(report.label_warnings) == choice.label_lines)
     ):
         fail(f"no line of {labels} names a frame of these shards; every clip has the rules label")
-    if report.issues:
+    if report.issues or (choice.name == "vlm" and report.fell_back_to_rules):
         sys.exit(EXIT_SKIPPED_INPUT)
 
 
@@ -193,6 +195,11 @@ def _print_convert_report(report: Any) -> None:
         f"{report.input_bytes / 1e6:.1f} MB in, {report.output_bytes / 1e6:.1f} MB out, "
         f"{report.seconds:.1f} s"
     )
+    if report.fell_back_to_rules:
+        err.print(
+            f"{report.fell_back_to_rules} clips labelled by the rules fallback "
+            "(no label line, or the VLM gave no answer)"
+        )
     print_label_warnings(report.label_warnings)
     if report.issues:
         counts = ", ".join(f"{n} {kind}" for kind, n in count_by_kind(report.issues).items())
