@@ -38,12 +38,14 @@ from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.replay.clock import SPIN_NS, ReplayClock  # noqa: E402
 from silog.replay.player import ReplayOptions, replay  # noqa: E402
 from silog.replay.source import merged_messages, time_range  # noqa: E402
+from silog.replay.timing import TimingReport  # noqa: E402
 from silog.replay.zenoh_config import ZenohSettings, open_session  # noqa: E402
 from silog.replay.zenoh_sink import (  # noqa: E402
     ZenohSink,
     attachment,
     attachment_template,
     topic_key,
+    wait_matching,
 )
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 
@@ -178,11 +180,8 @@ def reliable_publishers(session: zenoh.Session, keys: list[str]) -> dict[str, ze
         )
         for key in dict.fromkeys(keys)
     }
-    deadline = time.monotonic() + 10.0
-    while not all(p.matching_status.matching for p in publishers.values()):
-        if time.monotonic() > deadline:
-            raise SystemExit("no subscriber matched the bare publishers")
-        time.sleep(0.02)
+    if not wait_matching(list(publishers.values()), 10.0):
+        raise SystemExit("no subscriber matched the bare publishers")
     return publishers
 
 
@@ -240,7 +239,7 @@ def bare_schedule(log: Path, seconds: float) -> dict:
     subscriber = Subscriber(len(items))
     session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
     publishers = reliable_publishers(session, [key for key, _, _, _ in items])
-    lags = []
+    report = TimingReport()
     first = items[0][3]
     wall0 = time.monotonic_ns()
     for key, data, meta, log_time in items:
@@ -252,18 +251,11 @@ def bare_schedule(log: Path, seconds: float) -> dict:
             pass
         before = time.monotonic_ns()
         publishers[key].put(data, attachment=meta)
-        lags.append((before - due) / 1e6)
+        # The same statistics as the replay's own report, so the rows compare like for like.
+        report.record(key, before - due, time.monotonic_ns() - before, len(data), dropped=False)
     got = subscriber.result()
     session.close()
-    ordered = sorted(lags)
-    got["report"] = {
-        "messages": len(lags),
-        "lag_p50_ms": round(ordered[len(ordered) // 2], 3),
-        "lag_p99_ms": round(ordered[min(len(ordered) - 1, round(0.99 * (len(ordered) - 1)))], 3),
-        "lag_max_ms": round(ordered[-1], 3),
-        "blocked_puts": 0,
-        "topics": {},
-    }
+    got["report"] = {**report.to_json(), "topics": {}}
     return got
 
 

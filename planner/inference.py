@@ -47,6 +47,13 @@ class PlanSettings:
         values.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**values)  # type: ignore[arg-type]
 
+    def check(self, checkpoint: Checkpoint) -> None:
+        """ValueError when ``checkpoint`` cannot plan with these settings."""
+        if self.distilled and not checkpoint.distilled:
+            raise ValueError(f"{checkpoint.path}: not a distilled checkpoint (run silog distill)")
+        if self.forced_intent is not None and self.forced_intent not in INTENT_INDEX:
+            raise ValueError(f"unknown intent {self.forced_intent!r}")
+
 
 def clip_noise(frame_name: str, seed: int, shape: tuple[int, ...]) -> torch.Tensor:
     """The clip's own noise: the same clip gets the same plan on every run and in any order."""
@@ -61,10 +68,7 @@ class StreamingPlanner:
     def __init__(
         self, checkpoint: Checkpoint, settings: PlanSettings, device: str | torch.device = "cpu"
     ) -> None:
-        if settings.distilled and not checkpoint.distilled:
-            raise ValueError(f"{checkpoint.path}: not a distilled checkpoint (run silog distill)")
-        if settings.forced_intent is not None and settings.forced_intent not in INTENT_INDEX:
-            raise ValueError(f"unknown intent {settings.forced_intent!r}")
+        settings.check(checkpoint)
         self.checkpoint = checkpoint
         self.settings = settings
         self.device = torch.device(device)

@@ -220,7 +220,7 @@ def store_predictions(index_dir: Path, run: str, table: object) -> int:
 
 
 def _parquet_scan(fragments: list[Path]) -> str:
-    files = ", ".join(f"'{_sql_string(p)}'" for p in fragments)
+    files = ", ".join(f"'{sql_string(p)}'" for p in fragments)
     return f"read_parquet([{files}], union_by_name = true)"
 
 
@@ -236,8 +236,9 @@ def _has_current_schema(con: duckdb.DuckDBPyConnection) -> bool:
     return True
 
 
-def _sql_string(path: Path) -> str:
-    return str(path).replace("'", "''")
+def sql_string(text: str | Path) -> str:
+    """``text`` for inside a single-quoted SQL literal."""
+    return str(text).replace("'", "''")
 
 
 def _write_parquet(table: object, path: Path) -> None:

@@ -16,7 +16,7 @@ from typing import Any
 
 import duckdb
 
-from queries.build import DATABASE
+from queries.build import DATABASE, sql_string
 from queries.tables import PREDICTION_COLUMNS
 
 _SAFE_CONFIG = {
@@ -169,7 +169,7 @@ class IndexQuery:
             "WITH clips AS (SELECT c.*, "
             + ", ".join(f"p.{c}" for c in extra)
             + " FROM main.clips c JOIN main.predictions p ON p.frame_name = c.frame_name"
-            + f" WHERE p.run = '{run.replace(chr(39), chr(39) * 2)}'"
+            + f" WHERE p.run = '{sql_string(run)}'"
             + " AND (p.log_key = c.log_key"
             + " OR p.log_key NOT IN (SELECT log_key FROM main.clips))) "
         )

@@ -31,7 +31,7 @@ from converters.wod.submission import (
     write_submission,
 )
 from silog import topics
-from silog.log_reader import iter_raw_messages, read_summary
+from silog.log_reader import LogSummary, iter_raw_messages, read_summary
 from silog.schema_decoder import SchemaDecoder
 
 FROM_LOG_METADATA = "log metadata (wod.submission_frame_name)"
@@ -145,16 +145,16 @@ def read_frames_file(path: Path) -> list[str]:
     return sorted(names)
 
 
-def frames_from_logs(logs: list[Path]) -> list[str]:
+def frames_from_logs(summaries: list[LogSummary]) -> list[str]:
     """Each log's submission frame, from its ``wod`` metadata record."""
     names: set[str] = set()
     without: list[str] = []
-    for log in logs:
-        name = read_summary(log).metadata.get("wod", {}).get("submission_frame_name", "")
+    for summary in summaries:
+        name = summary.metadata.get("wod", {}).get("submission_frame_name", "")
         if name:
             names.add(name)
         else:
-            without.append(str(log))
+            without.append(str(summary.path))
     if without:
         raise SubmissionInputError(
             f"{len(without)} log(s) name no submission frame in their metadata (not converted "
@@ -171,7 +171,7 @@ class CollectedPlans:
     logs_without_run: list[str]
 
 
-def collect_predictions(logs: list[Path], run: str, wanted: set[str]) -> CollectedPlans:
+def collect_predictions(summaries: list[LogSummary], run: str, wanted: set[str]) -> CollectedPlans:
     """The run's trajectories at the ``wanted`` frames. The same frame planned in two logs
     (a log given twice, or two copies) must have the same waypoints."""
     topic = topics.plan_trajectory_topic(run)
@@ -179,8 +179,8 @@ def collect_predictions(logs: list[Path], run: str, wanted: set[str]) -> Collect
     found: dict[str, tuple[FramePrediction, Path]] = {}
     unrequested = 0
     without_run: list[str] = []
-    for log in logs:
-        summary = read_summary(log)
+    for summary in summaries:
+        log = summary.path
         if not any(c.topic == topic for c in summary.channels.values()):
             without_run.append(str(log))
             continue
@@ -232,15 +232,16 @@ def export_wod_submission(
     if missing_fields:
         raise SubmissionMetadataError(missing_fields)
     logs = find_logs(sources)
+    summaries = [read_summary(log) for log in logs]
     if frames_file is not None:
         requested = read_frames_file(frames_file)
         frames_source = str(frames_file)
     else:
-        requested = frames_from_logs(logs)
+        requested = frames_from_logs(summaries)
         frames_source = FROM_LOG_METADATA
     if not requested:
         raise SubmissionInputError(f"{frames_source} requests no frames")
-    collected = collect_predictions(logs, run, set(requested))
+    collected = collect_predictions(summaries, run, set(requested))
     missing = [f for f in requested if f not in collected.predictions]
     if missing and not allow_missing:
         if len(collected.logs_without_run) == len(logs):

@@ -20,6 +20,7 @@ import pytest
 from click.testing import CliRunner
 
 from silog.cli import main
+from tests.cli_helpers import unwrapped
 from tests.test_rosbag_import import write_bag, write_mapping
 
 SILOG = [sys.executable, "-m", "silog"]
@@ -37,11 +38,6 @@ def _ok(*args: Any) -> subprocess.CompletedProcess[str]:
     result = _silog(*args)
     assert result.returncode == 0, result.stderr
     return result
-
-
-def _text(output: str) -> str:
-    """Output with rich's line wrapping undone."""
-    return " ".join(output.split())
 
 
 @dataclass(frozen=True)
@@ -151,7 +147,7 @@ def test_the_handler_takes_only_os_errors_that_name_a_file() -> None:
 
     named = CliRunner().invoke(group, ["boom", "named"])
     assert named.exit_code == 1 and isinstance(named.exception, SystemExit)
-    assert _text(named.output) == "error: cannot write /x/out: Not a directory"
+    assert unwrapped(named.output) == "error: cannot write /x/out: Not a directory"
     unnamed = CliRunner().invoke(group, ["boom", "unnamed"])
     assert type(unnamed.exception) is OSError  # not swallowed: a traceback as before
     assert isinstance(CliRunner().invoke(group, ["boom", "bug"]).exception, KeyError)
@@ -185,7 +181,7 @@ def test_describe_os_error(tmp_path: Path) -> None:
 def test_query_exit_codes(data: Data, args: list[str], code: int, message: str) -> None:
     result = _silog("query", *args, "--index", data.index)
     assert result.returncode == code, result.stderr
-    assert message in _text(result.stderr) and "Traceback" not in result.stderr
+    assert message in unwrapped(result.stderr) and "Traceback" not in result.stderr
 
 
 def test_query_without_an_index_is_a_usage_error(data: Data) -> None:
@@ -212,7 +208,7 @@ def test_annotate_a_folder_without_logs_is_a_usage_error(data: Data) -> None:
     empty.mkdir(exist_ok=True)
     result = _silog("annotate", empty, "--out", data.root / "empty-out")
     assert result.returncode == 2
-    assert f"no .mcap logs found in {empty}" in _text(result.stderr)
+    assert f"no .mcap logs found in {empty}" in unwrapped(result.stderr)
     assert not (data.root / "empty-out").exists()
 
 
@@ -237,7 +233,7 @@ def test_annotate_lists_label_lines_for_frames_the_logs_lack(data: Data) -> None
     labels, _, result = _annotate_import(data, "partial", lines)
     assert result.returncode == 0, result.stderr  # warnings, as convert wod gives
     sequence = json.loads(truth[0])["frame_name"].rsplit("-", 1)[0]
-    text = _text(result.stderr)
+    text = unwrapped(result.stderr)
     assert f"label {labels}:4: frame {sequence}-900 is not in the input" in text
     assert f"label {labels}:5: frame {sequence}-901 is not in the input" in text
     assert "labelled by the rules: no label line" in text
@@ -255,7 +251,7 @@ def test_annotate_with_labels_of_other_sequences_fails_before_writing(data: Data
     other = [line for line in other if "f" * 32 in line]
     labels, out, result = _annotate_import(data, "other", other)
     assert result.returncode == 1
-    assert f"no line of {labels} is for the sequences of these logs" in _text(result.stderr)
+    assert f"no line of {labels} is for the sequences of these logs" in unwrapped(result.stderr)
     assert not out.exists()
 
 
@@ -263,7 +259,7 @@ def test_annotate_with_labels_matching_no_frame_fails(data: Data) -> None:
     lines = [_moved(line, 900 + i) for i, line in enumerate(data.ground_truth[:3])]
     labels, _, result = _annotate_import(data, "frames", lines)
     assert result.returncode == 1
-    text = _text(result.stderr)
+    text = unwrapped(result.stderr)
     assert f"no line of {labels} names a frame of these logs" in text
     assert text.count("is not in the input") == 3
 
@@ -279,7 +275,7 @@ def test_annotate_with_an_unreachable_vlm_counts_the_fallbacks_and_exits_3(data:
     vlm += ["--vlm-model", "m", "--vlm-retries", "0", "--vlm-timeout", "5"]
     result = _silog("annotate", data.logs, "--out", data.root / "vlm", *vlm)
     assert result.returncode == 3, result.stderr
-    text = _text(result.stderr)
+    text = unwrapped(result.stderr)
     assert text.count("falls back to rules") == 14  # the per-clip lines stay
     assert "14 clips (14 labelled by the rules: the VLM gave no answer)" in text
     as_json = _silog("annotate", data.logs, "--out", data.root / "vlm-json", *vlm, "--json")
@@ -310,7 +306,7 @@ def test_distill_prints_no_torch_warning(data: Data) -> None:
     # The tiny checkpoint saw every clip: there is nothing held out, and the summary says so
     # instead of printing nan.
     assert "nan" not in result.stderr
-    assert "no held-out clips" in _text(result.stderr)
+    assert "no held-out clips" in unwrapped(result.stderr)
 
 
 def test_convert_rosbag_out_with_a_slash_on_a_file_is_refused(data: Data) -> None:
@@ -318,7 +314,7 @@ def test_convert_rosbag_out_with_a_slash_on_a_file_is_refused(data: Data) -> Non
     afile.write_text("keep me\n")
     result = _silog("convert", "rosbag", data.bag, "--out", f"{afile}/", "--map", data.mapping)
     assert result.returncode == 2, result.stderr
-    assert "names a folder" in _text(result.stderr)
+    assert "names a folder" in unwrapped(result.stderr)
     assert afile.read_text() == "keep me\n"
 
 
@@ -340,7 +336,7 @@ def test_convert_with_labels_matching_no_frame_fails(data: Data) -> None:
     args = ["convert", "wod", data.shards, "--out", out, "--annotator", "import"]
     result = _silog(*args, "--labels", labels)
     assert result.returncode == 1, result.stderr
-    assert f"no line of {labels} names a frame of these shards" in _text(result.stderr)
+    assert f"no line of {labels} names a frame of these shards" in unwrapped(result.stderr)
 
 
 def test_convert_with_an_unreachable_vlm_counts_the_fallbacks_and_exits_3(data: Data) -> None:

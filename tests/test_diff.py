@@ -14,7 +14,7 @@ import pytest
 from click.testing import CliRunner, Result
 from PIL import Image
 
-from planner.plan_log import PlanRunInfo, write_plan_log
+from planner.plan_log import write_plan_log
 from planner.results import ClipPlan
 from silog import topics
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
@@ -23,6 +23,8 @@ from silog.eval import diff as diff_module
 from silog.eval.baselines import constant_velocity
 from silog.log_reader import iter_raw_messages
 from silog.log_writer import LogWriter
+from tests.cli_helpers import unwrapped
+from tests.plan_builders import hand_made_plan, run_info
 from tests.readback import read_log, read_metadata
 
 SEED = 7  # both sequences of this seed have their rated frame on a clip anchor (frame 25)
@@ -57,33 +59,12 @@ def _invoke(args: list[Any]) -> Result:
     return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
 
 
-def _text(output: str) -> str:
-    """Output with rich's line wrapping undone."""
-    return " ".join(output.split())
-
-
 def _shift(clip_index: int) -> float:
     return 0.5 + 0.25 * clip_index if clip_index % 2 == 1 else 0.0
 
 
 def _intent_b(clip_index: int, intent: str) -> str:
     return FORCED_INTENT if clip_index % 3 == 0 else intent
-
-
-def _plan(t: int, frame_name: str, trajectory: np.ndarray, intent: str) -> ClipPlan:
-    return ClipPlan(
-        log_time_ns=t,
-        frame_name=frame_name,
-        trajectory=trajectory.astype(np.float32),
-        intent_index=INTENT_INDEX[intent],
-        intent_name=intent,
-        forced_intent=False,
-        decoded_intent_index=INTENT_INDEX[intent],
-        parse_ok=True,
-        cot_text=f"Plan: hand-made. <INTENT>{intent}</INTENT>",
-        cot_latency_ms=1.0,
-        action_latency_ms=1.0,
-    )
 
 
 def _reference(label: Any) -> np.ndarray:
@@ -95,10 +76,6 @@ def _reference(label: Any) -> np.ndarray:
     return constant_velocity(np.stack([np.asarray(c, np.float64) for c in columns], axis=1))
 
 
-def _info(run: str) -> PlanRunInfo:
-    return PlanRunInfo(run, f"sha256:{run * 8}", f"/ckpt/{run}", {}, 1.5, False, None)
-
-
 def _runs_for(log: Path) -> tuple[dict[str, list[ClipPlan]], list[Planned]]:
     plans: dict[str, list[ClipPlan]] = {"a": [], "b": [], "c": []}
     planned = []
@@ -107,9 +84,11 @@ def _runs_for(log: Path) -> tuple[dict[str, list[ClipPlan]], list[Planned]]:
         reference = _reference(label)
         shift = _shift(int(label.clip_index))
         intent_b = _intent_b(int(label.clip_index), intent)
-        plans["a"].append(_plan(t, label.frame_name, reference, intent))
-        plans["b"].append(_plan(t, label.frame_name, reference + np.array([0.0, shift]), intent_b))
-        plans["c"].append(_plan(t, label.frame_name, reference.copy(), intent))
+        plans["a"].append(hand_made_plan(t, label.frame_name, reference, intent))
+        plans["b"].append(
+            hand_made_plan(t, label.frame_name, reference + np.array([0.0, shift]), intent_b)
+        )
+        plans["c"].append(hand_made_plan(t, label.frame_name, reference.copy(), intent))
         planned.append(
             Planned(
                 log.stem,
@@ -129,7 +108,7 @@ def _write_runs(source: Path, target: Path, plans: dict[str, list[ClipPlan]]) ->
     for number, run in enumerate(plans):
         final = number == len(plans) - 1
         step = target if final else target.with_name(f"{target.stem}.step{number}.mcap")
-        write_plan_log(current, step, plans[run], _info(run))
+        write_plan_log(current, step, plans[run], run_info(run))
         if current != source:
             current.unlink()
         current = step
@@ -310,15 +289,17 @@ def test_printed_summary_groups_by_the_chosen_key(data: Data) -> None:
     assert result.exit_code == 0, result.output
     yielding = [c for c in data.planned if c.lon_action == "stopping"]
     shift = float(np.mean([c.shift for c in yielding]))
-    assert f"stopping: ADE@5s {shift:+.2f} m on {len(yielding)} clips" in _text(result.stdout)
-    assert "by lon_action" in _text(result.stdout)
-    assert "intent matrix (rows a, columns b)" in _text(result.stdout)
+    assert f"stopping: ADE@5s {shift:+.2f} m on {len(yielding)} clips" in unwrapped(result.stdout)
+    assert "by lon_action" in unwrapped(result.stdout)
+    assert "intent matrix (rows a, columns b)" in unwrapped(result.stdout)
 
 
 def test_the_gate_fails_on_the_perturbed_run_and_passes_a_loose_tolerance(data: Data) -> None:
     failed = _invoke(["diff", data.runs, "--a", "a", "--b", "b", "--tolerance", 0.01])
     assert failed.exit_code == 4, failed.output
-    assert "gate tolerance: FAIL" in _text(failed.stdout) and "regression" in _text(failed.output)
+    assert "gate tolerance: FAIL" in unwrapped(failed.stdout) and "regression" in unwrapped(
+        failed.output
+    )
     assert _invoke(["diff", data.runs, "--a", "a", "--b", "b", "--tolerance", 5]).exit_code == 0
     ade = _json(["diff", data.runs, "--a", "a", "--b", "b", "--max-regression", "ade5=0.1"], 4)
     assert ade["gate"]["passed"] is False
@@ -338,7 +319,7 @@ def test_the_gate_fails_on_the_perturbed_run_and_passes_a_loose_tolerance(data: 
 def test_a_malformed_regression_limit_is_a_usage_error(data: Data, spec: str) -> None:
     result = _invoke(["diff", data.runs, "--a", "a", "--b", "b", "--max-regression", spec])
     assert result.exit_code == 2, result.output
-    assert "--max-regression" in _text(result.output)
+    assert "--max-regression" in unwrapped(result.output)
 
 
 def test_rfs_of_both_runs_on_rated_clips(data: Data) -> None:
@@ -373,7 +354,7 @@ def test_diff_works_without_the_rfs_module(data: Data, monkeypatch: pytest.Monke
     assert report["rfs_available"] is False
     assert report["metrics"]["rfs"] == {"a": None, "b": None, "delta": None, "clips": 0}
     gated = _invoke(["diff", data.runs, "--a", "a", "--b", "b", "--max-regression", "rfs=1"])
-    assert gated.exit_code == 1 and "silog.eval.rfs is not installed" in _text(gated.output)
+    assert gated.exit_code == 1 and "silog.eval.rfs is not installed" in unwrapped(gated.output)
 
 
 def test_two_file_form_matches_clips_by_frame_name(data: Data) -> None:
@@ -398,30 +379,30 @@ def test_two_file_form_matches_clips_by_frame_name(data: Data) -> None:
 def test_two_file_form_errors(data: Data) -> None:
     mismatched = _invoke(["diff", data.pair_a, data.other])
     assert mismatched.exit_code == 1
-    assert "do not hold the same clips" in _text(mismatched.output)
-    assert "8 only in the first" in _text(mismatched.output)
+    assert "do not hold the same clips" in unwrapped(mismatched.output)
+    assert "8 only in the first" in unwrapped(mismatched.output)
     several = data.runs / data.pair_a.name
     ambiguous = _invoke(["diff", several, data.pair_b])
     assert ambiguous.exit_code == 2
-    assert "several plan runs (a, b, c)" in _text(ambiguous.output) and "--a" in _text(
+    assert "several plan runs (a, b, c)" in unwrapped(ambiguous.output) and "--a" in unwrapped(
         ambiguous.output
     )
     unknown = _invoke(["diff", data.pair_a, data.pair_b, "--b", "nope"])
     assert unknown.exit_code == 1
-    assert "no plan run 'nope'" in _text(unknown.output) and "runs present: b" in _text(
+    assert "no plan run 'nope'" in unwrapped(unknown.output) and "runs present: b" in unwrapped(
         unknown.output
     )
     none = _invoke(["diff", data.gt[0], data.pair_b])
-    assert none.exit_code == 1 and "holds no plan run" in _text(none.output)
+    assert none.exit_code == 1 and "holds no plan run" in unwrapped(none.output)
 
 
 def test_unknown_runs_list_the_runs_present(data: Data) -> None:
     result = _invoke(["diff", data.runs, "--a", "a", "--b", "missing"])
     assert result.exit_code == 1
-    assert "no plan run 'missing' in 2 of 2 logs" in _text(result.output)
-    assert "a (2 of 2 logs), b (2 of 2 logs), c (2 of 2 logs)" in _text(result.output)
+    assert "no plan run 'missing' in 2 of 2 logs" in unwrapped(result.output)
+    assert "a (2 of 2 logs), b (2 of 2 logs), c (2 of 2 logs)" in unwrapped(result.output)
     bad_name = _invoke(["diff", data.runs, "--a", "a", "--b", "no/slash"])
-    assert bad_name.exit_code == 1 and "invalid plan run name" in _text(bad_name.output)
+    assert bad_name.exit_code == 1 and "invalid plan run name" in unwrapped(bad_name.output)
     assert _invoke(["diff", data.runs, "--a", "a"]).exit_code == 2  # --b missing
     assert _invoke(["diff"]).exit_code == 2
     empty = data.root / "empty"
@@ -436,7 +417,7 @@ def test_logs_without_clips_are_an_error(data: Data, tmp_path: Path) -> None:
             if channel.topic != topics.LABEL_CLIP:
                 log.copy_message(schema, channel, message)
     result = _invoke(["diff", bare, "--a", "a", "--b", "b"])
-    assert result.exit_code == 1 and "no /label/clip messages" in _text(result.output)
+    assert result.exit_code == 1 and "no /label/clip messages" in unwrapped(result.output)
     # beside logs that have clips, a log without any adds nothing and is no error
     mixed = _json(["diff", bare, data.runs, "--a", "a", "--b", "b"])
     assert mixed["clips"] == 16

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from planner.plan_log import PlanRunInfo, plan_messages, write_plan_log
+from planner.plan_log import plan_messages, write_plan_log
 from planner.results import ClipPlan
 from silog import topics
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
@@ -36,6 +36,8 @@ from silog.eval.faithfulness import admits
 from silog.eval.rfs import frame_rfs, leaderboard_aggregate, top_rated_ade
 from silog.log_reader import iter_raw_messages
 from silog.log_writer import LogWriter
+from tests.cli_helpers import unwrapped
+from tests.plan_builders import hand_made_plan, run_info
 from tests.readback import read_log
 
 SILOG = [sys.executable, "-m", "silog"]
@@ -106,34 +108,8 @@ def _eval(data: Data, *args: Any) -> dict[str, Any]:
     return json.loads(_ok(data, "eval", *args, "--json").stdout)
 
 
-def _text(output: str) -> str:
-    """Output with rich's line wrapping undone."""
-    return " ".join(output.split())
-
-
 def _wrong(clip_index: int, intent: str) -> str:
     return INTENTS[(INTENT_INDEX[intent] + 1) % len(INTENTS)] if clip_index % 3 == 0 else intent
-
-
-def _plan(t: int, frame_name: str, trajectory: np.ndarray, intent: str, **kw: Any) -> ClipPlan:
-    return ClipPlan(
-        log_time_ns=t,
-        frame_name=frame_name,
-        trajectory=trajectory.astype(np.float32),
-        intent_index=INTENT_INDEX[intent],
-        intent_name=intent,
-        forced_intent=False,
-        decoded_intent_index=INTENT_INDEX[intent],
-        parse_ok=True,
-        cot_text=f"Plan: hand-made. <INTENT>{intent}</INTENT>",
-        cot_latency_ms=1.0,
-        action_latency_ms=1.0,
-        **kw,
-    )
-
-
-def _info(run: str) -> PlanRunInfo:
-    return PlanRunInfo(run, f"sha256:{run}", f"/ckpt/{run}", {}, 1.5, False, None)
 
 
 def _xy(trajectory: Any) -> np.ndarray:
@@ -156,8 +132,8 @@ def _write_runs(source: Path, target: Path, cluster: str) -> list[Clip]:
         intent = str(label.intent)
         wrong = _wrong(int(label.clip_index), intent)
         sweep = np.repeat(future[None], len(INTENTS), axis=0).astype(np.float32)
-        truth.append(_plan(t, label.frame_name, future, intent, sweep=sweep))
-        cv_plan = _plan(t, label.frame_name, constant_velocity(past), wrong)
+        truth.append(hand_made_plan(t, label.frame_name, future, intent, sweep=sweep))
+        cv_plan = hand_made_plan(t, label.frame_name, constant_velocity(past), wrong)
         cv.append(cv_plan)
         raters = rated.get(t)
         clips.append(
@@ -181,8 +157,8 @@ def _write_runs(source: Path, target: Path, cluster: str) -> list[Clip]:
             )
         )
     step = target.with_name(f"{target.stem}.truth.mcap")
-    write_plan_log(source, step, truth, _info("truth"))
-    write_plan_log(step, target, cv, _info("cv"))
+    write_plan_log(source, step, truth, run_info("truth", "sha256:truth"))
+    write_plan_log(step, target, cv, run_info("cv", "sha256:cv"))
     step.unlink()
     return clips
 
@@ -480,7 +456,7 @@ def test_results_go_into_the_index_and_query_run_filters_on_them(
     }
     unknown = _query(data, index, "ade5 > 1", "--run", "nope")
     assert unknown.returncode == 2
-    assert "no evaluated run 'nope' in the index; runs: cv, truth" in _text(unknown.stderr)
+    assert "no evaluated run 'nope' in the index; runs: cv, truth" in unwrapped(unknown.stderr)
 
 
 def test_evaluating_again_replaces_the_run_and_index_build_keeps_it(
@@ -551,7 +527,7 @@ def test_query_and_windows_restrict_the_clips_and_no_store_stores_nothing(
     assert not list((index / "predictions").iterdir())
     assert _count(data, index, "SELECT count(*) FROM predictions") == 0
     nothing = _silog(data, "eval", *args[:-1], "intent = 'u_turn'", "--json")
-    assert nothing.returncode == 2 and "matches no clip" in _text(nothing.stderr)
+    assert nothing.returncode == 2 and "matches no clip" in unwrapped(nothing.stderr)
     # windows: the anchors of two clips exactly
     picked = [data.clips[0], data.clips[-1]]
     windows = tmp_path / "windows.jsonl"
@@ -573,18 +549,18 @@ def test_unknown_runs_list_the_runs_present_and_logs_without_clips_add_nothing(
 ) -> None:
     unknown = _silog(data, "eval", data.runs, "--run", "cv", "--run", "nope", "--no-store")
     assert unknown.returncode == 1
-    text = _text(unknown.stderr)
+    text = unwrapped(unknown.stderr)
     assert "no plan run 'nope' in 3 of 3 logs" in text
     assert "runs present: cv (3 of 3 logs), truth (3 of 3 logs)" in text
     unplanned = _silog(data, "eval", data.gt, "--run", "cv", "--no-store")
-    assert unplanned.returncode == 1 and "runs present: none" in _text(unplanned.stderr)
+    assert unplanned.returncode == 1 and "runs present: none" in unwrapped(unplanned.stderr)
     bare = tmp_path / "bare.mcap"
     with LogWriter(bare) as log:
         for schema, channel, message in iter_raw_messages(data.logs[0]):
             if channel.topic != topics.LABEL_CLIP:
                 log.copy_message(schema, channel, message)
     alone = _silog(data, "eval", bare, "--run", "cv", "--no-store")
-    assert alone.returncode == 1 and "no /label/clip messages" in _text(alone.stderr)
+    assert alone.returncode == 1 and "no /label/clip messages" in unwrapped(alone.stderr)
     beside = _eval(data, bare, data.runs, "--run", "cv", "--no-store")
     assert beside["clips"] == 25
 
@@ -593,7 +569,7 @@ def test_the_table_names_the_baselines_and_the_runs(data: Data) -> None:
     result = _ok(
         data, "eval", data.runs, "--run", "truth", "--run", "cv", "--by", "cluster", "--no-store"
     )
-    text = _text(result.stdout)
+    text = unwrapped(result.stdout)
     for name in ("constant_velocity", "constant_turn_rate", "truth", "cv", "ADE@5s", "RFS"):
         assert name in text
     assert "truth: leaderboard RFS" in text and "cv: leaderboard RFS" in text
@@ -607,9 +583,11 @@ def test_a_sweep_without_every_intent_is_refused(data: Data, tmp_path: Path) -> 
     clip = data.clips[0]
     assert clip.log == data.logs[0]
     sweep = np.repeat(clip.future[None], len(INTENTS), axis=0)
-    plan = _plan(clip.time_ns, clip.frame_name, clip.future, clip.intent, sweep=sweep)
+    plan = hand_made_plan(clip.time_ns, clip.frame_name, clip.future, clip.intent, sweep=sweep)
     [(topic, typename, message)] = [
-        m for m in plan_messages(plan, _info("truth")) if m[1] == topics.PLAN_SWEEP_TYPE
+        m
+        for m in plan_messages(plan, run_info("truth", "sha256:truth"))
+        if m[1] == topics.PLAN_SWEEP_TYPE
     ]
     message.intents = message.intents[:-1]  # type: ignore[attr-defined]
     message.trajectories = message.trajectories[:-1]  # type: ignore[attr-defined]
@@ -622,6 +600,6 @@ def test_a_sweep_without_every_intent_is_refused(data: Data, tmp_path: Path) -> 
                 log.copy_message(schema, channel, raw)
     result = _silog(data, "eval", target, "--run", "truth", "--no-store")
     assert result.returncode == 1
-    text = _text(result.stderr)
+    text = unwrapped(result.stderr)
     assert f"clip {clip.frame_name}: intent sweep does not hold one trajectory" in text
     assert _eval(data, target, "--run", "cv", "--no-store")["clips"] == 9  # cv has no sweep

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 from dataclasses import replace
@@ -23,6 +22,7 @@ from planner.inference import PlanSettings, StreamingPlanner
 from planner.train import train
 from silog import topics
 from silog.log_reader import iter_raw_messages
+from tests.cli_helpers import free_port
 
 SILOG = str(Path(sys.executable).with_name("silog"))
 TINY = PRESETS["tiny"]
@@ -282,12 +282,6 @@ def test_plan_command_writes_a_new_log_with_the_originals_untouched(
         check=False,
     )
     assert bad.returncode == 1 and "not a planner checkpoint" in bad.stderr
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_data_parallel_training_with_two_processes(logs: Path, tmp_path: Path) -> None:

@@ -25,10 +25,10 @@ from silog.replay.ros2_sink import Ros2Settings, Ros2Sink
 from silog.replay.source import LogMessage
 from silog.replay.zenoh_config import ZenohSettings, open_session
 from silog.replay.zenoh_sink import CLOCK_TOPIC, ZenohSink, clock_cdr, clock_schema
+from tests.cli_helpers import free_port
 from tests.test_replay import (
     _control,
     _wait_for,
-    free_port,
     make_log,
     messages,
     replay_command,

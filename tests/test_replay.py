@@ -6,7 +6,6 @@ import os
 import pty
 import re
 import signal
-import socket
 import subprocess
 import sys
 import termios
@@ -24,16 +23,11 @@ from silog.replay.player import ReplayOptions, replay
 from silog.replay.source import LogMessage
 from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, build_config, open_session
 from silog.schema_decoder import SchemaDecoder
+from tests.cli_helpers import free_port
 from tests.wod_builders import sequence_frames, write_shards
 
 SILOG = [sys.executable, "-m", "silog"]
 SEQ = "e" * 32
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def make_log(tmp: Path, frames: int) -> Path:
@@ -503,7 +497,8 @@ def test_reader_order_matches_the_mcap_reader(tmp_path: Path, compression: str) 
     assert len(twice) == 2 * len(ours)
     for paths in ([log], [log, log]):
         runs = list(merged_batches(paths))
-        assert len(runs) > 1 or len(paths) == 1  # merged runs are cut every few hundred
+        if len(paths) > 1:
+            assert len(runs) > 1  # merged runs are cut every few hundred messages
         assert [m for run in runs for m in run] == list(merged_messages(paths))
         # A run never ends inside an instant: the replay reads a burst whole before sending it.
         assert all(a[-1].log_time != b[0].log_time for a, b in itertools.pairwise(runs))

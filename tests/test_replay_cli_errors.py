@@ -20,7 +20,8 @@ from mcap.writer import Writer
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.zenoh_config import ZenohSettings, open_session
-from tests.test_replay import SEQ, SILOG, free_port, make_log, messages, serving_replay_command
+from tests.cli_helpers import free_port
+from tests.test_replay import SEQ, SILOG, make_log, messages, serving_replay_command
 from tests.wod_builders import sequence_frames, write_shards
 
 TIMEOUT_S = 60  # a CLI that hangs on an open session fails here instead of blocking the suite

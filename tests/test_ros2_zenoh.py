@@ -12,7 +12,6 @@ import hashlib
 import json
 import os
 import re
-import socket
 import struct
 import subprocess
 import sys
@@ -29,6 +28,7 @@ from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, build_config, open_session
+from tests.cli_helpers import free_port
 
 SILOG = [sys.executable, "-m", "silog"]
 SUBSCRIBER = [sys.executable, "-m", "tests.test_ros2_zenoh"]
@@ -219,12 +219,6 @@ def main(argv: list[str]) -> int:
 # ----------------------------------------------------------------------------- the tests
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("ros2")
@@ -402,7 +396,6 @@ def test_format_helpers_against_zenoh_and_rosbags() -> None:
     assert string_hash == get_typestore(Stores.ROS2_JAZZY).hash_rihs01("std_msgs/msg/String")
     assert string_hash == get_typestore(Stores.ROS2_HUMBLE).hash_rihs01("std_msgs/msg/String")
     assert string_hash.startswith("RIHS01_df668c") and string_hash.endswith("1a18")
-    assert ros2_keys.standard_type_hash("std_msgs/msg/String") == string_hash
     assert ros2_keys.dds_type_name("std_msgs/msg/String") == "std_msgs::msg::dds_::String_"
     assert ros2_keys.data_key(0, "/chatter", "std_msgs::msg::dds_::String_", string_hash) == (
         f"0/chatter/std_msgs::msg::dds_::String_/{string_hash}"

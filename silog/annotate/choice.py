@@ -62,6 +62,11 @@ class AnnotatorChoice:
     def label_lines(self) -> int:
         return sum(len(labels) for labels in self._imported.values())
 
+    def no_line_matched(self, warnings: list[str]) -> bool:
+        """Whether every line of the label file (``import``) is among ``unmatched_labels``:
+        the wrong file, and every clip fell back to the rules."""
+        return self.name == "import" and 0 < self.label_lines == len(warnings)
+
     def unmatched_labels(self, frames: Mapping[str, Set[int]]) -> list[str]:
         """Label lines naming frames the input does not have: the wrong file or split."""
         warnings = []

@@ -94,7 +94,7 @@ def annotate(
             highlight=False,
         )
         print_label_warnings(warnings)
-    if choice.name == "import" and len(warnings) == choice.label_lines:
+    if choice.no_line_matched(warnings):
         fail(f"no line of {labels} names a frame of these logs; every clip has the rules label")
     if choice.name == "vlm" and fallbacks:
         sys.exit(EXIT_SKIPPED_INPUT)

@@ -7,7 +7,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import click
 from rich.console import Console
@@ -30,7 +30,7 @@ err = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
 out = Console(width=None if sys.stdout.isatty() else 160)
 
 
-def fail(message: str, code: int = EXIT_FAILURE) -> None:
+def fail(message: str, code: int = EXIT_FAILURE) -> NoReturn:
     # soft_wrap: off a terminal rich would break a long path over lines; an error stays one.
     err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
     sys.exit(code)
@@ -285,3 +285,25 @@ def progress_bar() -> Progress:
         console=err,
         transient=False,
     )
+
+
+def frames_matching(query: str, index_dir: Path) -> set[str]:
+    """The frame names of the index's clips that ``query`` selects (--query)."""
+    from queries.engine import IndexQuery, QueryError
+
+    try:
+        with IndexQuery(index_dir) as engine:
+            result = engine.filter(query, columns=["frame_name"])
+    except QueryError as exc:
+        fail(f"--query: {exc}", EXIT_USAGE)
+    return {row[0] for row in result.rows}
+
+
+def window_spans(windows: Path) -> list[tuple[Path, int, int]]:
+    """(log, start ns, end ns) of each window in a --windows file."""
+    from silog.windows import WindowFileError, read_windows
+
+    try:
+        return [(Path(w.log), w.start_ns, w.end_ns) for w in read_windows(windows)]
+    except WindowFileError as exc:
+        fail(str(exc), EXIT_USAGE)

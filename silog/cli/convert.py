@@ -140,11 +140,7 @@ def convert_wod_command(
         _print_convert_report(report)
     if report.sequences_written + report.sequences_skipped == 0:
         sys.exit(EXIT_FAILURE)
-    if (
-        choice.name == "import"
-        and choice.label_lines
-        and (len(report.label_warnings) == choice.label_lines)
-    ):
+    if choice.no_line_matched(report.label_warnings):
         fail(f"no line of {labels} names a frame of these shards; every clip has the rules label")
     if report.issues or (choice.name == "vlm" and report.fell_back_to_rules):
         sys.exit(EXIT_SKIPPED_INPUT)

@@ -187,7 +187,6 @@ def _is_pair_form(
         return same_sequence(paths[0], paths[1])
     except DiffError as exc:
         fail(str(exc))
-    return False
 
 
 def _same_file(a: Path, b: Path) -> bool:

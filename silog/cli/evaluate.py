@@ -12,11 +12,13 @@ from silog.cli.common import (
     EXIT_USAGE,
     err,
     fail,
+    frames_matching,
     index_option,
     log_paths,
     main,
     out,
     progress_bar,
+    window_spans,
 )
 
 SHOWN = (
@@ -98,9 +100,9 @@ def evaluate(
         reports[run] = report
         rows_by_run[run] = rows
     stored = {}
-    if store and (index_dir / "index.duckdb").is_file():
-        from queries.build import store_predictions
+    from queries.build import DATABASE, store_predictions
 
+    if store and (index_dir / DATABASE).is_file():
         for run, rows in rows_by_run.items():
             stored[run] = store_predictions(index_dir, run, _prediction_table(run, rows))
     result = {"clips": len(clips), "runs": reports, "stored_in_index": stored}
@@ -119,25 +121,12 @@ def _select(clips: list[Any], query: str | None, windows: Path | None, index_dir
     if query is None and windows is None:
         return clips
     if query is not None:
-        from queries.engine import IndexQuery, QueryError
-
-        try:
-            with IndexQuery(index_dir) as engine:
-                result = engine.filter(query, columns=["frame_name"])
-        except QueryError as exc:
-            fail(f"--query: {exc}", EXIT_USAGE)
-        names = {r[0] for r in result.rows}
+        names = frames_matching(query, index_dir)
         chosen = [c for c in clips if c.frame_name in names]
     else:
-        from silog.windows import WindowFileError, read_windows
-
-        try:
-            spans = read_windows(windows)  # type: ignore[arg-type]
-        except WindowFileError as exc:
-            fail(str(exc), EXIT_USAGE)
         by_log: dict[Path, list[tuple[int, int]]] = {}
-        for w in spans:
-            by_log.setdefault(Path(w.log).resolve(), []).append((w.start_ns, w.end_ns))
+        for log, start, end in window_spans(windows):  # type: ignore[arg-type]
+            by_log.setdefault(log.resolve(), []).append((start, end))
         resolved = {path: path.resolve() for path in {c.log for c in clips}}
         chosen = [
             c

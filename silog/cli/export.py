@@ -87,7 +87,6 @@ def export(
     if windows_file is None or out_dir is None:
         click.echo(ctx.get_help(), err=True)
         fail("give --windows FILE and --out DIR, or a subcommand", EXIT_USAGE)
-    assert windows_file is not None and out_dir is not None
     _export_windows(windows_file, out_dir, pre_roll, no_merge, as_json)
 
 

@@ -24,14 +24,10 @@ from silog.cli.common import (
 
 _INDEX_OPTION = index_option()
 
-TABLE_ROWS = 100
+TABLE_ROWS = 100  # the table view's default; json and csv give every row
 
 # Added to the table view when a query joins a plan run (--run).
-RUN_TABLE_COLUMNS = [
-    "decoded_intent",
-    "ade5",
-    "rfs",
-]  # the table view's default; json and csv give every row
+RUN_TABLE_COLUMNS = ["decoded_intent", "ade5", "rfs"]
 
 WINDOW_QUERY_COLUMNS = [
     "log",

@@ -15,10 +15,12 @@ from silog.cli.common import (
     check_output_dir,
     err,
     fail,
+    frames_matching,
     index_option,
     log_paths,
     main,
     progress_bar,
+    window_spans,
 )
 
 DEFAULT_CACHE = Path(os.environ.get("SILOG_CACHE", Path.home() / ".cache" / "silog")) / "planner"
@@ -62,26 +64,12 @@ def select_clips(clips: Any, query: str | None, index_dir: Path, windows: Path |
     from planner.dataset import clips_in_windows
 
     if query is not None:
-        from queries.engine import IndexQuery, QueryError
-
-        try:
-            with IndexQuery(index_dir) as engine:
-                names = {
-                    r["frame_name"] for r in engine.filter(query, columns=["frame_name"]).records()
-                }
-        except QueryError as exc:
-            fail(f"--query: {exc}", EXIT_USAGE)
+        names = frames_matching(query, index_dir)
         chosen = np.array(
             [i for i, n in enumerate(clips.frame_names) if n in names], dtype=np.int64
         )
     elif windows is not None:
-        from silog.windows import WindowFileError, read_windows
-
-        try:
-            spans = [(Path(w.log), w.start_ns, w.end_ns) for w in read_windows(windows)]
-        except WindowFileError as exc:
-            fail(str(exc), EXIT_USAGE)
-        chosen = clips_in_windows(clips, spans)
+        chosen = clips_in_windows(clips, window_spans(windows))
     else:
         return clips
     if len(chosen) == 0:
@@ -379,7 +367,7 @@ def open_plan_run(
     replay --plan), validated up front: a bad checkpoint, run name or intent fails here."""
     from planner.checkpoint import CheckpointError, load_checkpoint
     from planner.config import default_device, to_json
-    from planner.inference import PlanSettings, StreamingPlanner
+    from planner.inference import PlanSettings
     from planner.plan_log import PlanLogError, PlanRunInfo
     from silog.topics import InvalidRunName
 
@@ -387,7 +375,7 @@ def open_plan_run(
     try:
         loaded = load_checkpoint(checkpoint, device)
         settings = PlanSettings.from_checkpoint(loaded, **overrides)
-        StreamingPlanner(loaded, settings, device)  # checks distilled/forced intent
+        settings.check(loaded)
         info = PlanRunInfo(
             run=run_name,
             checkpoint_hash=loaded.sha256,

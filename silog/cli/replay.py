@@ -50,10 +50,7 @@ def _windows_on(windows_file: Path, logs: tuple[Path, ...]) -> list[Window]:
     spans many more logs than one replay is given)."""
     windows = read_windows(windows_file)
     given = {log.resolve() for log in logs}
-    kept = [w for w in windows if Path(w.log).resolve() in given]
-    for log in dict.fromkeys(w.log for w in kept):
-        if not Path(log).is_file():
-            fail(f"{windows_file}: the window log {log} does not exist")
+    kept = [w for w in windows if Path(w.log).resolve() in given]  # click checked the logs
     if not kept:
         named = ", ".join(sorted({Path(w.log).name for w in windows})[:5]) or "none"
         fail(
@@ -222,7 +219,7 @@ def replay(
         check_crc=not no_crc_check,
     )
     try:  # a range that holds nothing, or a window on a log that is not there, fails up front
-        plan_segments(list(logs), options)
+        segments = plan_segments(list(logs), options)
         channels = _channels(list(logs), topic_filter) if publish == "zenoh" else []
     except ReplayRangeError as exc:
         fail(str(exc), EXIT_USAGE)
@@ -268,7 +265,9 @@ def replay(
             else:
                 err.print(f"publishing on {prefix}/** (control: {prefix}/@control)")
             waited = (
-                _wait_for_subscribers(sink, wait_subscribers, stop) if wait_subscribers else True
+                sink.wait_for_subscribers(wait_subscribers, stop.is_set)
+                if wait_subscribers
+                else True
             )
             if not waited and not stop.is_set():
                 err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
@@ -311,9 +310,8 @@ def replay(
                         options,
                         on_progress=on_progress,
                         should_stop=stop.is_set,
+                        segments=segments,
                     )
-            except ReplayRangeError as exc:
-                fail(str(exc), EXIT_USAGE)
             except (LogError, ValueError) as exc:
                 fail(f"replay failed: {exc}")
     if ros2_settings is not None:
@@ -459,18 +457,6 @@ def _zenoh_errors(what: str) -> Iterator[None]:
 def _close_transport(transport: Any) -> None:
     time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
     transport.close()
-
-
-def _wait_for_subscribers(sink: Any, timeout_s: float, stop: Any) -> bool:
-    """The sink's wait for subscribers, in slices, so a stop (Ctrl-C) ends it at once."""
-    deadline = time.monotonic() + timeout_s
-    while not stop.is_set():
-        remaining = deadline - time.monotonic()
-        if sink.wait_for_subscribers(max(min(remaining, 0.1), 0.0)):
-            return True
-        if remaining <= 0.1:
-            return False
-    return False
 
 
 def _print_ros2_graph(sink: Any, settings: Any) -> None:

@@ -96,10 +96,14 @@ def replay(
     *,
     on_progress: Progress | None = None,
     should_stop: Callable[[], bool] = lambda: False,
+    segments: list[Segment] | None = None,
 ) -> TimingReport:
+    """Play ``paths`` (or ``segments``, when the caller planned them already with
+    plan_segments) onto ``sink`` on ``clock``'s schedule."""
     report = TimingReport(drops_known=sink.drops_known)
     started = time.monotonic()
-    segments = plan_segments(paths, options)
+    if segments is None:
+        segments = plan_segments(paths, options)
     try:
         with _realtime():
             while True:

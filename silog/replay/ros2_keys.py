@@ -142,13 +142,6 @@ def type_hash(ros_type: str, schema_text: str) -> str:
         raise Ros2SchemaError(f"schema {ros_type}: {exc}") from None
 
 
-def standard_type_hash(ros_type: str, store: Stores = Stores.ROS2_JAZZY) -> str | None:
-    """The hash rosbags' store for a distribution has for ``ros_type`` (None: not in it)."""
-    typestore = get_typestore(store)
-    name = ros_type_name(ros_type)
-    return typestore.hash_rihs01(name) if name in typestore.fielddefs else None
-
-
 def data_key(domain: int, topic: str, dds_type: str, hash_: str) -> str:
     """``<domain>/<topic without leading or trailing slash>/<dds type>/<type hash>``."""
     return f"{domain}/{topic.strip('/')}/{dds_type}/{hash_}"

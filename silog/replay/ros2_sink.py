@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import secrets
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +39,7 @@ from silog.replay.zenoh_sink import (
     clock_cdr,
     clock_due,
     clock_schema,
+    wait_matching,
 )
 
 DEFAULT_NODE_NAME = "silog_replay"
@@ -212,16 +214,13 @@ class Ros2Sink:
             else None,
         )
 
-    def wait_for_subscribers(self, timeout_s: float) -> bool:
+    def wait_for_subscribers(
+        self, timeout_s: float, stop: Callable[[], bool] = lambda: False
+    ) -> bool:
         """Block until every volatile topic has a matching subscriber (or the timeout). Latched
         topics are not waited for: their cache serves whoever subscribes later."""
         plain = [t.publisher for t in self.topics.values() if not t.qos.transient_local]
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if all(p.matching_status.matching for p in plain):
-                return True
-            time.sleep(0.02)
-        return False
+        return wait_matching(plain, timeout_s, stop)
 
     def close(self) -> None:
         # Tokens first: the ROS graph should never list a publisher whose key is already gone.

@@ -153,9 +153,7 @@ def _file_batches(
     with open(path, "rb") as stream:
         try:
             yield from _ordered_batches(number, stream, start_ns, end_ns, topics, check_crc)
-        except LogError as exc:
-            raise LogError(f"{path}: {exc}") from None
-        except (McapError, CRCValidationError) as exc:
+        except (LogError, McapError, CRCValidationError) as exc:
             raise LogError(f"{path}: {exc}") from None
 
 
@@ -261,7 +259,6 @@ class _ChunkBodies:
 
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _RECORD_HEAD = struct.Struct("<BQ")
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _MESSAGE_OPCODE = 0x05
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # both at once: a message record's whole head
 _message_of = itemgetter(3)

@@ -22,6 +22,7 @@ import json
 import math
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -76,6 +77,21 @@ def schema_entry(
     except UnicodeDecodeError:
         entry["data_base64"] = base64.b64encode(data).decode("ascii")
     return entry
+
+
+def wait_matching(
+    publishers: list[zenoh.Publisher], timeout_s: float, stop: Callable[[], bool] = lambda: False
+) -> bool:
+    """Block until every publisher has a matching subscriber: False at the timeout or when
+    ``stop`` says so (a Ctrl-C during the wait)."""
+    deadline = time.monotonic() + timeout_s
+    while not stop():
+        if all(p.matching_status.matching for p in publishers):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
+    return False
 
 
 def topic_key(prefix: str, topic: str) -> str:
@@ -207,14 +223,11 @@ class ZenohSink:
             self._schemas[topic] = schema_entry(self.prefix, topic, schema, message_encoding)
         return publisher
 
-    def wait_for_subscribers(self, timeout_s: float) -> bool:
+    def wait_for_subscribers(
+        self, timeout_s: float, stop: Callable[[], bool] = lambda: False
+    ) -> bool:
         """Block until every declared publisher has a matching subscriber (or the timeout)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if all(p.matching_status.matching for p in self._publishers.values()):
-                return True
-            time.sleep(0.02)
-        return False
+        return wait_matching(list(self._publishers.values()), timeout_s, stop)
 
     def _on_schemas(self, query: zenoh.Query) -> None:
         with self._lock:
