@@ -4,10 +4,10 @@ side with a bare Zenoh put loop of the same payloads in the same run, and its sc
     .venv/bin/python bench/replay.py [--small-frames 999] [--real-frames 200] [--repeats 3]
 
 Prints, for a log of many small messages with default-size synthetic images and for one with
-real-size images (~2 MB a frame, like WOD-E2E), the throughput (msgs/s, MB/s) a subscriber
-process receives from `silog replay --rate 1000`, from the in-process `replay()` + `ZenohSink`
-(at 1000x, and unpaced: the small log's 99.8 s take 99.8 ms at 1000x, a cap near the bare
-loop's pace), from a bare loop of `put`s (BLOCK, reliable) of exactly the same payloads in the
+real-size images (~2 MB a frame, like WOD-E2E), each repeated back to back (--small-copies,
+--real-copies) so that a run lasts long enough to measure, the throughput (msgs/s, MB/s) a
+subscriber process receives from `silog replay --rate max`, from the in-process `replay()` +
+`ZenohSink`, from a bare loop of `put`s (BLOCK, reliable) of exactly the same payloads in the
 same order to the same keys, from the same loop with the replay's attachments, and from a loop
 that only reads the log and puts (the floor of any replay that reads while it publishes); then
 the lag (actual publish - scheduled) of a ~10 s replay at rate 1.0, to a subscriber, with
@@ -33,9 +33,11 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
 from _cache import cached_folder  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
 
 from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
-from silog.replay.clock import SPIN_NS, ReplayClock  # noqa: E402
+from silog.log_writer import LogWriter  # noqa: E402
+from silog.replay.clock import SPIN_NS, UNPACED, ReplayClock  # noqa: E402
 from silog.replay.player import ReplayOptions, replay  # noqa: E402
 from silog.replay.source import merged_messages, time_range  # noqa: E402
 from silog.replay.timing import TimingReport  # noqa: E402
@@ -157,6 +159,41 @@ def make_log(work: Path, name: str, frames: int, size: tuple[int, int], noise: f
     folder = cached_folder(work / f"{name}_{frames}f_{size[0]}x{size[1]}_noise{noise:g}", build)
     (log,) = folder.glob("*.mcap")
     return log
+
+
+def repeated_log(log: Path, copies: int) -> Path:
+    """``log`` played ``copies`` times back to back as one log (the synthetic sequences stop
+    at 999 frames, and a run of a tenth of a second measures the machine's noise more than the
+    replay): each copy's times are shifted past the one before, sequences go on counting."""
+
+    def build(folder: Path) -> None:
+        first, last = time_range([log])
+        shift = last - first + 100_000_000  # one frame period after the last message
+        counts: dict[str, int] = {}
+        with open(log, "rb") as stream:
+            for _, channel, _ in make_reader(stream).iter_messages():
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        with LogWriter(folder / log.name) as out:
+            for copy in range(copies):
+                for item in merged_messages([log]):
+                    message = item.message
+                    out.channel(
+                        item.channel.topic,
+                        item.schema.name if item.schema else "",
+                        item.schema.data if item.schema else b"",
+                    )
+                    out.write_raw(
+                        item.channel.topic,
+                        item.schema.name if item.schema else "",
+                        message.log_time + copy * shift,
+                        message.data,
+                        publish_time_ns=message.publish_time + copy * shift,
+                        sequence=message.sequence + copy * counts[item.channel.topic],
+                    )
+
+    folder = cached_folder(log.parent.with_name(f"{log.parent.name}_x{copies}"), build)
+    (repeated,) = folder.glob("*.mcap")
+    return repeated
 
 
 def sendings(log: Path, end_s: float | None = None) -> list[tuple[str, bytes, bytes, int]]:
@@ -283,9 +320,11 @@ def replay_in_process(log: Path, rate: float, expected: int) -> dict:
     return got
 
 
-def replay_cli(log: Path, rate: float, expected: int, *extra: str, publish: bool = True) -> dict:
+def replay_cli(
+    log: Path, rate: float | str, expected: int, *extra: str, publish: bool = True
+) -> dict:
     """`silog replay` as a user runs it (progress bar and all), to a subscriber process."""
-    command = [sys.executable, "-m", "silog", "replay", str(log), "--rate", f"{rate:g}", "--json"]
+    command = [sys.executable, "-m", "silog", "replay", str(log), "--rate", str(rate), "--json"]
     subscriber = None
     if publish:
         subscriber = Subscriber(expected)
@@ -349,6 +388,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--small-frames", type=int, default=999, help="default-size images")
     parser.add_argument("--real-frames", type=int, default=200, help="972x1079 images")
+    parser.add_argument("--small-copies", type=int, default=5, help="the small log, repeated")
+    parser.add_argument("--real-copies", type=int, default=3, help="the real-size log, repeated")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--schedule-s", type=float, default=10.0, help="length of the 1.0 runs")
     parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "replay")
@@ -356,6 +397,8 @@ def main() -> None:
 
     small = make_log(args.work, "small", args.small_frames, (160, 178), 0.0)
     real = make_log(args.work, "real", args.real_frames, (972, 1079), SENSOR_NOISE)
+    small = repeated_log(small, args.small_copies)
+    real = repeated_log(real, args.real_copies)
     cases = [("small msgs + 160x178 images", small), ("real-size 972x1079 images", real)]
 
     # -------------------------------------------------------------- max-rate throughput
@@ -377,17 +420,15 @@ def main() -> None:
             "cli": [],
             "cli_no_crc": [],
             "inproc": [],
-            "unpaced": [],
             "read": [],
         }
         for _ in range(args.repeats):  # interleaved, so drift in the machine hits all alike
             runs["bare"].append(bare_loop(items, attached=False))
             runs["attached"].append(bare_loop(items, attached=True))
             runs["read_put"].append(read_put_loop(log, keys))
-            runs["cli"].append(replay_cli(log, 1000, len(items)))
-            runs["cli_no_crc"].append(replay_cli(log, 1000, len(items), "--no-crc-check"))
-            runs["inproc"].append(replay_in_process(log, 1000, len(items)))
-            runs["unpaced"].append(replay_in_process(log, float("inf"), len(items)))
+            runs["cli"].append(replay_cli(log, "max", len(items)))
+            runs["cli_no_crc"].append(replay_cli(log, "max", len(items), "--no-crc-check"))
+            runs["inproc"].append(replay_in_process(log, UNPACED, len(items)))
             runs["read"].append(read_only(log))
         for name, group in runs.items():
             for run in group:
@@ -419,10 +460,9 @@ def main() -> None:
         "bare": "bare put loop (BLOCK, reliable)",
         "attached": "bare puts + the attachments",
         "read_put": "log read + put, nothing else",
-        "cli": "silog replay --rate 1000",
+        "cli": "silog replay --rate max",
         "cli_no_crc": "the same, --no-crc-check",
         "inproc": "replay() + ZenohSink, in-process",
-        "unpaced": "the same, unpaced (no 1000x cap)",
         "read": "(log read alone, no publish)",
     }
     print(f"\nmax-rate throughput at the subscriber process (median of {args.repeats} runs)")
@@ -437,7 +477,7 @@ def main() -> None:
             current = label
         ratio = run["msgs_per_s"] / bare["msgs_per_s"]
         same = run["msgs_per_s"] / attached["msgs_per_s"]
-        replays = ("cli", "cli_no_crc", "inproc", "unpaced")
+        replays = ("cli", "cli_no_crc", "inproc")
         verdict = met(ratio >= RATE_TARGET) if name in replays else ""
         print(
             f"  {names[name]:32}{run['msgs_per_s']:9.0f}{run['mb_per_s']:9.1f}"

@@ -374,6 +374,7 @@ def test_malformed_control_requests_get_errors_and_the_replay_goes_on(small_log:
         assert replies and replies[0].err is not None
         ok, status = _control(session, {"cmd": "status"}, "silog/ctl2")
         assert ok and status == {"paused": True, "rate": 1.0, "t": None}  # nothing applied
+        assert _control(session, {"cmd": "rate", "rate": "max"}, "silog/ctl2")[1]["rate"] == "max"
         assert _control(session, {"cmd": "rate", "rate": 8}, "silog/ctl2")[1]["rate"] == 8.0
         _control(session, {"cmd": "resume"}, "silog/ctl2")
         out, err = player.communicate(timeout=30)

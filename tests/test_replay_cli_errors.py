@@ -194,6 +194,7 @@ def test_record_into_a_missing_folder_is_a_usage_error(tmp_path: Path) -> None:
         (["--start", "100"], "past the end"),
         (["--start", "1", "--end", "0.5"], "before --start"),
         (["--rate", "nan"], "rate must be in"),
+        (["--rate", "inf"], "or max"),
         (["--start", "inf"], "not a finite number"),
     ],
 )
@@ -201,6 +202,14 @@ def test_a_range_that_cannot_play_is_a_usage_error(log: Path, args: list[str], p
     result = silog("replay", log, "--publish", "zenoh", "--listen", loopback(), *args)
     assert result.returncode == EXIT_USAGE, result.stderr
     assert "Traceback" not in result.stderr and phrase in " ".join(result.stderr.split())
+
+
+def test_rate_max_plays_every_message_unpaced(log: Path) -> None:
+    paced = json.loads(silog("replay", log, "--rate", "1000", "--json").stdout)
+    result = silog("replay", log, "--rate", "max", "--json")
+    assert result.returncode == 0, result.stderr
+    unpaced = json.loads(result.stdout)
+    assert unpaced["messages"] == paced["messages"] > 0 and unpaced["bytes"] == paced["bytes"]
 
 
 def test_start_with_windows_is_a_usage_error(tmp_path: Path, log: Path) -> None:

@@ -19,7 +19,7 @@ from mcap.writer import CompressionType, Writer
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.log_reader import LogError
-from silog.replay.clock import ReplayClock, check_rate
+from silog.replay.clock import UNPACED, ReplayClock, check_rate, parse_rate, rate_label
 from silog.replay.player import ReplayOptions, ReplayRangeError, replay
 from silog.replay.source import LogMessage, TopicFilter, merged_messages
 from silog.windows import Window
@@ -114,13 +114,31 @@ def test_steps_while_playing_do_not_pile_up(log: Path) -> None:
     assert released == []
 
 
-@pytest.mark.parametrize("rate", [0.0, -1.0, 1e-300, 1001.0, math.inf, math.nan])
+@pytest.mark.parametrize("rate", [0.0, -1.0, 1e-300, 1001.0, -math.inf, math.nan])
 def test_rates_outside_the_bounds_are_refused(rate: float) -> None:
     with pytest.raises(ValueError, match="rate must be in"):
         check_rate(rate)
     with pytest.raises(ValueError, match="rate must be in"):
         ReplayClock(1.0).set_rate(rate)
+    with pytest.raises(ValueError, match="rate must be in"):
+        parse_rate(str(rate))
     assert check_rate(0.001) == 0.001 and check_rate(1000.0) == 1000.0
+
+
+@pytest.mark.parametrize("spelled", ["inf", "Infinity", "fast", "", True, None, [2]])
+def test_max_is_the_only_spelling_of_unpaced(spelled: object) -> None:
+    with pytest.raises(ValueError, match="or max"):
+        parse_rate(spelled)
+    assert parse_rate("max") == UNPACED and rate_label(UNPACED) == "max"
+    assert parse_rate("2.5") == 2.5 and parse_rate(4) == 4.0 and rate_label(4.0) == 4.0
+
+
+def test_an_unpaced_replay_does_not_wait(log: Path) -> None:
+    clock = ReplayClock(UNPACED)
+    first = clock.wait_until(0)
+    assert clock.wait_until(3600 * 10**9) == first  # an hour of log time later: due at once
+    report = replay([log], Keeper(), ReplayClock(UNPACED), ReplayOptions(rate=UNPACED))
+    assert report.messages > 100
 
 
 def test_ranges_that_hold_nothing_are_refused(log: Path) -> None:

@@ -27,13 +27,13 @@ from silog.cli.common import (
     zenoh_options,
     zenoh_session,
 )
-from silog.replay.clock import MAX_RATE, MIN_RATE, check_rate
+from silog.replay.clock import MAX_RATE, MIN_RATE, UNPACED, parse_rate, rate_label
 from silog.windows import Window, read_windows
 
 
-def _rate(_ctx: Any, _param: Any, rate: float) -> float:
+def _rate(_ctx: Any, _param: Any, rate: str) -> float:
     try:
-        return check_rate(rate)
+        return parse_rate(rate)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
 
@@ -69,11 +69,11 @@ def _windows_on(windows_file: Path, logs: tuple[Path, ...]) -> list[Window]:
 )
 @click.option(
     "--rate",
-    type=float,
-    default=1.0,
+    default="1",
     show_default=True,
     callback=_rate,
-    help=f"Speed, {MIN_RATE:g} to {MAX_RATE:g} times real time.",
+    help=f"Speed, {MIN_RATE:g} to {MAX_RATE:g} times real time, or max: as fast as the "
+    "subscribers take it.",
 )
 @click.option("--loop", is_flag=True, help="Start over at the end.")
 @click.option(
@@ -298,7 +298,7 @@ def replay(
                 bar.update(
                     task,
                     completed=round((t - first_ns) / 1e9, 1),
-                    rate=f"x{clock.status().rate:g} lag {lag_ms:5.1f} ms",
+                    rate=f"x{rate_label(clock.status().rate)} lag {lag_ms:5.1f} ms",
                 )
 
             try:
@@ -309,7 +309,6 @@ def replay(
                         clock,
                         options,
                         on_progress=on_progress,
-                        should_stop=stop.is_set,
                         segments=segments,
                     )
             except (LogError, ValueError) as exc:
@@ -526,6 +525,14 @@ class _NullSink:
         return True
 
 
+def _next_rate(rate: float, faster: bool) -> float:
+    """Up doubles the rate and down halves it, within [0.01, MAX_RATE]; down from max goes to
+    MAX_RATE."""
+    if rate == UNPACED:
+        return UNPACED if faster else MAX_RATE
+    return min(max(rate * (2.0 if faster else 0.5), 0.01), MAX_RATE)
+
+
 def _keyboard_controls(clock: Any) -> Any:
     """Space pauses/resumes, right arrow steps, up/down double/halve the rate (on a tty)."""
     import threading
@@ -557,8 +564,8 @@ def _keyboard_controls(clock: Any) -> Any:
                         clock.step()
                         buffer = buffer[3:]
                     elif buffer.startswith(("\x1b[A", "\x1b[B")):
-                        factor = 2.0 if buffer.startswith("\x1b[A") else 0.5
-                        clock.set_rate(min(max(clock.status().rate * factor, 0.01), 1000))
+                        faster = buffer.startswith("\x1b[A")
+                        clock.set_rate(_next_rate(clock.status().rate, faster))
                         buffer = buffer[3:]
                     elif buffer.startswith("\x1b") and len(buffer) < 3:
                         break

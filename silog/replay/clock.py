@@ -25,22 +25,42 @@ class ClockStatus:
 
 MIN_RATE = 0.001
 MAX_RATE = 1000.0
+UNPACED = math.inf  # rate "max": each message is due as soon as the one before it is out
 
 
 def check_rate(rate: float) -> float:
-    """``rate`` if it is a finite rate in [MIN_RATE, MAX_RATE], else ValueError (a rate of
-    1e-300 would put the next message centuries away; inf or nan break the schedule)."""
-    if not (math.isfinite(rate) and MIN_RATE <= rate <= MAX_RATE):
-        raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}], got {rate}")
+    """``rate`` if it is UNPACED or a finite rate in [MIN_RATE, MAX_RATE], else ValueError (a
+    rate of 1e-300 would put the next message centuries away; nan breaks the schedule)."""
+    if rate != UNPACED and not (math.isfinite(rate) and MIN_RATE <= rate <= MAX_RATE):
+        raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] or max, got {rate}")
     return rate
 
 
+def parse_rate(value: object) -> float:
+    """A rate as the CLI and the control queryable take it: a number (or numeric string) in
+    [MIN_RATE, MAX_RATE], or ``"max"`` for UNPACED."""
+    if value == "max":
+        return UNPACED
+    try:
+        rate = math.nan if isinstance(value, bool) else float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        rate = math.nan
+    if rate == UNPACED or not (math.isfinite(rate) and MIN_RATE <= rate <= MAX_RATE):
+        raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] or max, got {value!r}")
+    return rate
+
+
+def rate_label(rate: float) -> float | str:
+    """``rate`` as status reports and the progress bar show it: ``"max"`` when unpaced (JSON
+    has no infinity)."""
+    return "max" if rate == UNPACED else rate
+
+
 class ReplayClock:
-    """``rate`` is checked with check_rate, except that ``math.inf`` plays unpaced (for
-    benchmarks and tests: every message is due at once)."""
+    """``rate`` is checked with check_rate; UNPACED plays as fast as the sink takes it."""
 
     def __init__(self, rate: float = 1.0, *, paused: bool = False) -> None:
-        self._rate = rate if rate == math.inf else check_rate(rate)
+        self._rate = check_rate(rate)
         self._paused = paused
         self._steps = 0
         self._seek: int | None = None

@@ -13,7 +13,7 @@ from typing import Protocol
 
 from silog.log_reader import read_summary
 from silog.replay.clock import ReplayClock
-from silog.replay.source import LogMessage, TopicFilter, merged_messages, time_range
+from silog.replay.source import LogMessage, TopicFilter, merged_batches, time_range
 from silog.replay.timing import COMPACT_ROWS, TimingReport
 from silog.windows import Window, merge_overlapping
 
@@ -95,11 +95,11 @@ def replay(
     options: ReplayOptions,
     *,
     on_progress: Progress | None = None,
-    should_stop: Callable[[], bool] = lambda: False,
     segments: list[Segment] | None = None,
 ) -> TimingReport:
     """Play ``paths`` (or ``segments``, when the caller planned them already with
-    plan_segments) onto ``sink`` on ``clock``'s schedule."""
+    plan_segments) onto ``sink`` on ``clock``'s schedule, until the end or ``clock.stop()``
+    (which a signal handler may call: the next message is not sent)."""
     report = TimingReport(drops_known=sink.drops_known)
     started = time.monotonic()
     if segments is None:
@@ -109,10 +109,10 @@ def replay(
             while True:
                 before = report.messages
                 for segment in segments:
-                    if not _play(segment, sink, clock, options, report, on_progress, should_stop):
+                    if not _play(segment, sink, clock, options, report, on_progress):
                         return report
                 # A pass that sent nothing (the topic filter matches nothing) would loop idle.
-                if not options.loop or report.messages == before or should_stop():
+                if not options.loop or report.messages == before or clock.stopped:
                     return report
     finally:
         report.wall_s = time.monotonic() - started
@@ -150,20 +150,19 @@ def _play(
     options: ReplayOptions,
     report: TimingReport,
     on_progress: Progress | None,
-    should_stop: Callable[[], bool],
 ) -> bool:
     """Play one segment; False when stopped."""
     start = segment.start_ns
     clock.resume_schedule()
     while True:
-        messages = merged_messages(
+        batches = merged_batches(
             segment.paths,
             start_ns=start,
             end_ns=segment.end_ns,
             topics=options.topics,
             check_crc=options.check_crc,
         )
-        outcome = _publish_all(messages, sink, clock, report, on_progress, should_stop, segment)
+        outcome = _publish_all(batches, sink, clock, report, on_progress, segment)
         if outcome is not _INTERRUPTED:
             return outcome
         target = clock.take_seek()
@@ -176,15 +175,14 @@ _INTERRUPTED = None  # what _publish_all returns when the clock stops it or a se
 
 
 def _publish_all(
-    messages: Iterable[LogMessage],
+    batches: Iterable[list[LogMessage]],
     sink: Sink,
     clock: ReplayClock,
     report: TimingReport,
     on_progress: Progress | None,
-    should_stop: Callable[[], bool],
     segment: Segment,
 ) -> bool | None:
-    """Publish ``messages`` on the clock's schedule: True when they ran out, False when stopped,
+    """Publish the messages of ``batches`` on the clock's schedule: True when they ran out,
     ``_INTERRUPTED`` when the clock was stopped or a seek asks to start elsewhere."""
     # This loop runs once per message and at max rate competes with put() itself: everything
     # per topic is looked up once, and the bookkeeping is a tuple appended to a list.
@@ -195,26 +193,26 @@ def _publish_all(
     add_row = rows.append
     indexes: dict[str, int] = {}
     next_progress = 0
-    for item in messages:
-        if should_stop():
-            return False
-        message = item.message
-        due = wait_until(message.log_time)
-        if due is None:
-            return _INTERRUPTED
-        before = now()
-        delivered = publish(item)
-        after = now()
-        topic = item.channel.topic
-        index = indexes.get(topic)
-        if index is None:
-            index = indexes[topic] = report.topic_index(topic)
-        add_row((index, before - due, after - before, len(message.data)))
-        if not delivered:
-            report.drop(index)
+    for batch in batches:
+        for item in batch:
+            message = item.message
+            due = wait_until(message.log_time)
+            if due is None:
+                return _INTERRUPTED
+            before = now()
+            delivered = publish(item)
+            after = now()
+            topic = item.channel.topic
+            index = indexes.get(topic)
+            if index is None:
+                index = indexes[topic] = report.topic_index(topic)
+            add_row((index, before - due, after - before, len(message.data)))
+            if not delivered:
+                report.drop(index)
+            if after >= next_progress and on_progress is not None:
+                next_progress = after + PROGRESS_NS
+                lag_ms = (before - due) / 1e6
+                on_progress(message.log_time, segment.start_ns, segment.end_ns, lag_ms)
         if len(rows) >= COMPACT_ROWS:
             report.compact()
-        if on_progress is not None and after >= next_progress:
-            next_progress = after + PROGRESS_NS
-            on_progress(message.log_time, segment.start_ns, segment.end_ns, (before - due) / 1e6)
     return True

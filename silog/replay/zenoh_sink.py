@@ -10,7 +10,7 @@ name}``. Three queryables serve late joiners and controllers:
 - ``<prefix>/@latched``: the last message of each static topic (``/tf_static``, camera infos),
   one reply per topic with the same attachment, so a late subscriber still has them;
 - ``<prefix>/@control``: JSON commands ``{"cmd": "pause" | "resume" | "step" | "status" |
-  "seek", "t": seconds} | {"cmd": "rate", "rate": r}``; replies with the status as JSON, or
+  "seek", "t": seconds} | {"cmd": "rate", "rate": r | "max"}``; replies with the status as JSON, or
   an error reply ``{"error": why}`` for anything it cannot apply.
 """
 
@@ -29,7 +29,7 @@ import zenoh
 from mcap.records import Schema
 
 from silog.messages import message_class, schema_text, serialize
-from silog.replay.clock import ReplayClock
+from silog.replay.clock import ReplayClock, parse_rate, rate_label
 from silog.replay.source import LogMessage
 from silog.ros_builders import stamp
 
@@ -264,7 +264,7 @@ class ZenohSink:
         elif name == "step":
             self.clock.step()
         elif name == "rate":
-            self.clock.set_rate(_number(command, "rate"))
+            self.clock.set_rate(parse_rate(command.get("rate")))
         elif name == "seek":
             offset_ns = _number(command, "t") * 1e9
             if not math.isfinite(offset_ns):
@@ -279,7 +279,7 @@ class ZenohSink:
         status = self.clock.status()
         return {
             "paused": status.paused,
-            "rate": status.rate,
+            "rate": rate_label(status.rate),
             "t": None
             if status.log_time_ns is None
             else round((status.log_time_ns - self.start_ns) / 1e9, 6),
