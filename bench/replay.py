@@ -10,7 +10,7 @@ subscriber process receives from `silog replay --rate max`, from the in-process 
 `ZenohSink`, from a bare loop of `put`s (BLOCK, reliable) of exactly the same payloads in the
 same order to the same keys, from the same loop with the replay's attachments, and from a loop
 that only reads the log and puts (the floor of any replay that reads while it publishes); then
-the lag (actual publish - scheduled) of a ~10 s replay at rate 1.0, to a subscriber, with
+the lag (actual publish - scheduled) of a 30 s replay at rate 1.0, to a subscriber, with
 `--publish none`, and for a bare loop putting the same preloaded messages on the same schedule
 (the floor). Everything runs on loopback (tcp/127.0.0.1, no scouting).
 Targets (issue): replay >= 0.8x the bare put loop; lag p99 < 2 ms at rate 1.0.
@@ -38,7 +38,7 @@ from mcap.reader import make_reader  # noqa: E402
 from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.log_writer import LogWriter  # noqa: E402
 from silog.replay.clock import SPIN_NS, UNPACED, ReplayClock  # noqa: E402
-from silog.replay.player import ReplayOptions, replay  # noqa: E402
+from silog.replay.player import ReplayOptions, realtime_interpreter, replay  # noqa: E402
 from silog.replay.source import merged_messages, time_range  # noqa: E402
 from silog.replay.timing import TimingReport  # noqa: E402
 from silog.replay.zenoh_config import ZenohSettings, open_session  # noqa: E402
@@ -228,14 +228,15 @@ def bare_loop(items: list[tuple[str, bytes, bytes, int]], *, attached: bool) -> 
     subscriber = Subscriber(len(items))
     session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
     publishers = reliable_publishers(session, [key for key, _, _, _ in items])
-    started = time.monotonic()
-    if attached:
-        for key, data, meta, _ in items:
-            publishers[key].put(data, attachment=meta)
-    else:
-        for key, data, _, _ in items:
-            publishers[key].put(data)
-    put_s = time.monotonic() - started
+    with realtime_interpreter():
+        started = time.monotonic()
+        if attached:
+            for key, data, meta, _ in items:
+                publishers[key].put(data, attachment=meta)
+        else:
+            for key, data, _, _ in items:
+                publishers[key].put(data)
+        put_s = time.monotonic() - started
     got = subscriber.result()
     session.close()
     got["publisher_s"] = put_s
@@ -250,17 +251,18 @@ def read_put_loop(log: Path, keys: list[str]) -> dict:
     session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
     publishers = reliable_publishers(session, keys)
     routes: dict[int, tuple] = {}
-    started = time.monotonic()
-    for item in merged_messages([log], check_crc=False):
-        route = routes.get(item.channel.id)
-        if route is None:
-            route = routes[item.channel.id] = (
-                publishers[topic_key(PREFIX, item.channel.topic)].put,
-                attachment_template(item.schema),
-            )
-        message = item.message
-        route[0](message.data, attachment=route[1] % (message.log_time, message.sequence))
-    put_s = time.monotonic() - started
+    with realtime_interpreter():
+        started = time.monotonic()
+        for item in merged_messages([log], check_crc=False):
+            route = routes.get(item.channel.id)
+            if route is None:
+                route = routes[item.channel.id] = (
+                    publishers[topic_key(PREFIX, item.channel.topic)].put,
+                    attachment_template(item.schema),
+                )
+            message = item.message
+            route[0](message.data, attachment=route[1] % (message.log_time, message.sequence))
+        put_s = time.monotonic() - started
     got = subscriber.result()
     session.close()
     got["publisher_s"] = put_s
@@ -278,18 +280,20 @@ def bare_schedule(log: Path, seconds: float) -> dict:
     publishers = reliable_publishers(session, [key for key, _, _, _ in items])
     report = TimingReport()
     first = items[0][3]
-    wall0 = time.monotonic_ns()
-    for key, data, meta, log_time in items:
-        due = wall0 + (log_time - first)
-        remaining = due - time.monotonic_ns()
-        if remaining > SPIN_NS:
-            time.sleep((remaining - SPIN_NS) / 1e9)
-        while time.monotonic_ns() < due:
-            pass
-        before = time.monotonic_ns()
-        publishers[key].put(data, attachment=meta)
-        # The same statistics as the replay's own report, so the rows compare like for like.
-        report.record(key, before - due, time.monotonic_ns() - before, len(data), dropped=False)
+    with realtime_interpreter():
+        wall0 = time.monotonic_ns()
+        for key, data, meta, log_time in items:
+            due = wall0 + (log_time - first)
+            remaining = due - time.monotonic_ns()
+            if remaining > SPIN_NS:
+                time.sleep((remaining - SPIN_NS) / 1e9)
+            while time.monotonic_ns() < due:
+                pass
+            before = time.monotonic_ns()
+            publishers[key].put(data, attachment=meta)
+            # The same statistics as the replay's own report, so the rows compare like for like.
+            put_ns = time.monotonic_ns() - before
+            report.record(key, before - due, put_ns, len(data), dropped=False)
     got = subscriber.result()
     session.close()
     got["report"] = {**report.to_json(), "topics": {}}
@@ -359,16 +363,36 @@ def replay_cli(
 
 def read_only(log: Path) -> dict:
     """Only the replay's reading (merged_messages, no checksums), no clock, no publish."""
-    started = time.monotonic()
     n = size = 0
-    for item in merged_messages([log], check_crc=False):
-        n += 1
-        size += len(item.message.data)
-    seconds = time.monotonic() - started
+    with realtime_interpreter():
+        started = time.monotonic()
+        for item in merged_messages([log], check_crc=False):
+            n += 1
+            size += len(item.message.data)
+        seconds = time.monotonic() - started
     return {
         "n": n,
         "bytes": size,
         "msgs_per_s": n / seconds,
+        "mb_per_s": size / 1e6 / seconds,
+        "publisher_s": seconds,
+    }
+
+
+def copy_only(log: Path, messages: int) -> dict:
+    """The file's bytes copied out of the page cache in 4 MB reads into one buffer: the copy
+    any reader makes, and nothing else (as msgs/s, the log's message count over that time)."""
+    buffer = bytearray(4 << 20)
+    size = 0
+    with open(log, "rb", buffering=0) as stream:
+        started = time.monotonic()
+        while read := stream.readinto(buffer):
+            size += read
+        seconds = time.monotonic() - started
+    return {
+        "n": messages,
+        "bytes": size,
+        "msgs_per_s": messages / seconds,
         "mb_per_s": size / 1e6 / seconds,
         "publisher_s": seconds,
     }
@@ -391,7 +415,7 @@ def main() -> None:
     parser.add_argument("--small-copies", type=int, default=5, help="the small log, repeated")
     parser.add_argument("--real-copies", type=int, default=3, help="the real-size log, repeated")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--schedule-s", type=float, default=10.0, help="length of the 1.0 runs")
+    parser.add_argument("--schedule-s", type=float, default=30.0, help="length of the 1.0 runs")
     parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "replay")
     args = parser.parse_args()
 
@@ -421,6 +445,7 @@ def main() -> None:
             "cli_no_crc": [],
             "inproc": [],
             "read": [],
+            "copy": [],
         }
         for _ in range(args.repeats):  # interleaved, so drift in the machine hits all alike
             runs["bare"].append(bare_loop(items, attached=False))
@@ -430,9 +455,10 @@ def main() -> None:
             runs["cli_no_crc"].append(replay_cli(log, "max", len(items), "--no-crc-check"))
             runs["inproc"].append(replay_in_process(log, UNPACED, len(items)))
             runs["read"].append(read_only(log))
+            runs["copy"].append(copy_only(log, len(items)))
         for name, group in runs.items():
             for run in group:
-                if run["n"] != len(items) or run["bytes"] != total_bytes:
+                if name != "copy" and (run["n"] != len(items) or run["bytes"] != total_bytes):
                     print(f"  [{name}] subscriber got {run['n']} of {len(items)} messages!")
         bare = median_run(runs["bare"], "msgs_per_s")
         attached = median_run(runs["attached"], "msgs_per_s")
@@ -464,6 +490,7 @@ def main() -> None:
         "cli_no_crc": "the same, --no-crc-check",
         "inproc": "replay() + ZenohSink, in-process",
         "read": "(log read alone, no publish)",
+        "copy": "(the file's bytes copied, alone)",
     }
     print(f"\nmax-rate throughput at the subscriber process (median of {args.repeats} runs)")
     print(
@@ -488,7 +515,9 @@ def main() -> None:
         " pub s: the publisher's own time for the whole log, the bare loop's puts only;\n"
         " ratio: against the bare put loop (payloads only); same: against the bare loop of the\n"
         " same samples, attachments included; read + put: the floor of any replay that reads\n"
-        " its log while it publishes; the log read alone is timed in this process)"
+        " its log while it publishes; the read alone and the copy alone are timed in this\n"
+        " process, the copy as the log's messages over its time; every loop in this process runs\n"
+        " with the replay's interpreter settings)"
     )
     print(
         f"\nschedule error at rate 1.0 over the first {args.schedule_s:g} s "

@@ -105,7 +105,7 @@ def replay(
     if segments is None:
         segments = plan_segments(paths, options)
     try:
-        with _realtime():
+        with realtime_interpreter():
             while True:
                 before = report.messages
                 for segment in segments:
@@ -119,7 +119,7 @@ def replay(
 
 
 @contextlib.contextmanager
-def _realtime() -> Iterator[None]:
+def realtime_interpreter() -> Iterator[None]:
     """Interpreter settings for the replay loop, restored afterwards: a short GIL switch
     interval; everything allocated so far frozen out of the garbage collector, whose full
     collections of a CLI's heap (rich, numpy, zenoh, click) take 10-15 ms, mid-frame as likely
