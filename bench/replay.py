@@ -370,13 +370,7 @@ def read_only(log: Path) -> dict:
             n += 1
             size += len(item.message.data)
         seconds = time.monotonic() - started
-    return {
-        "n": n,
-        "bytes": size,
-        "msgs_per_s": n / seconds,
-        "mb_per_s": size / 1e6 / seconds,
-        "publisher_s": seconds,
-    }
+    return timed_row(n, size, seconds)
 
 
 def copy_only(log: Path, messages: int) -> dict:
@@ -389,6 +383,11 @@ def copy_only(log: Path, messages: int) -> dict:
         while read := stream.readinto(buffer):
             size += read
         seconds = time.monotonic() - started
+    return timed_row(messages, size, seconds)
+
+
+def timed_row(messages: int, size: int, seconds: float) -> dict:
+    """A row timed in this process, in the subscriber's terms."""
     return {
         "n": messages,
         "bytes": size,
