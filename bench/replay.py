@@ -33,9 +33,9 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
 from _cache import cached_folder  # noqa: E402
-from mcap.reader import make_reader  # noqa: E402
 
 from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
+from silog.log_reader import read_summary  # noqa: E402
 from silog.log_writer import LogWriter  # noqa: E402
 from silog.replay.clock import SPIN_NS, UNPACED, ReplayClock  # noqa: E402
 from silog.replay.player import ReplayOptions, realtime_interpreter, replay  # noqa: E402
@@ -169,26 +169,21 @@ def repeated_log(log: Path, copies: int) -> Path:
     def build(folder: Path) -> None:
         first, last = time_range([log])
         shift = last - first + 100_000_000  # one frame period after the last message
-        counts: dict[str, int] = {}
-        with open(log, "rb") as stream:
-            for _, channel, _ in make_reader(stream).iter_messages():
-                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        summary = read_summary(log)
+        counts = summary.statistics.channel_message_counts
         with LogWriter(folder / log.name) as out:
             for copy in range(copies):
                 for item in merged_messages([log]):
-                    message = item.message
-                    out.channel(
-                        item.channel.topic,
-                        item.schema.name if item.schema else "",
-                        item.schema.data if item.schema else b"",
-                    )
+                    message, topic = item.message, item.channel.topic
+                    name = item.schema.name if item.schema else ""
+                    out.channel(topic, name, item.schema.data if item.schema else b"")
                     out.write_raw(
-                        item.channel.topic,
-                        item.schema.name if item.schema else "",
+                        topic,
+                        name,
                         message.log_time + copy * shift,
                         message.data,
                         publish_time_ns=message.publish_time + copy * shift,
-                        sequence=message.sequence + copy * counts[item.channel.topic],
+                        sequence=message.sequence + copy * counts[item.channel.id],
                     )
 
     folder = cached_folder(log.parent.with_name(f"{log.parent.name}_x{copies}"), build)
@@ -307,8 +302,6 @@ def replay_in_process(log: Path, rate: float, expected: int) -> dict:
     clock = ReplayClock(rate)
     first, _ = time_range([log])
     sink = ZenohSink(session, PREFIX, clock, start_ns=first)
-    from silog.log_reader import read_summary
-
     summary = read_summary(log)
     for channel in summary.channels.values():
         sink.declare(

@@ -8,7 +8,6 @@ import json
 import os
 import re
 import shutil
-import socket
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -20,7 +19,7 @@ import pytest
 from click.testing import CliRunner
 
 from silog.cli import main
-from tests.cli_helpers import unwrapped
+from tests.cli_helpers import free_port, unwrapped
 from tests.test_rosbag_import import write_bag, write_mapping
 
 SILOG = [sys.executable, "-m", "silog"]
@@ -267,12 +266,15 @@ def test_annotate_with_labels_matching_no_frame_fails(data: Data) -> None:
 # --- 5. a VLM that never answers ---------------------------------------------------------
 
 
+def _unreachable_vlm() -> list[str]:
+    """VLM annotator options naming a loopback port nothing listens on."""
+    url = f"http://127.0.0.1:{free_port()}/v1"
+    options = ["--annotator", "vlm", "--vlm-base-url", url, "--vlm-model", "m"]
+    return [*options, "--vlm-retries", "0", "--vlm-timeout", "5"]
+
+
 def test_annotate_with_an_unreachable_vlm_counts_the_fallbacks_and_exits_3(data: Data) -> None:
-    with socket.socket() as probe:  # a loopback port nothing listens on
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    vlm = ["--annotator", "vlm", "--vlm-base-url", f"http://127.0.0.1:{port}/v1"]
-    vlm += ["--vlm-model", "m", "--vlm-retries", "0", "--vlm-timeout", "5"]
+    vlm = _unreachable_vlm()
     result = _silog("annotate", data.logs, "--out", data.root / "vlm", *vlm)
     assert result.returncode == 3, result.stderr
     text = unwrapped(result.stderr)
@@ -340,11 +342,7 @@ def test_convert_with_labels_matching_no_frame_fails(data: Data) -> None:
 
 
 def test_convert_with_an_unreachable_vlm_counts_the_fallbacks_and_exits_3(data: Data) -> None:
-    with socket.socket() as probe:  # a loopback port nothing listens on
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    vlm = ["--annotator", "vlm", "--vlm-base-url", f"http://127.0.0.1:{port}/v1"]
-    vlm += ["--vlm-model", "m", "--vlm-retries", "0", "--vlm-timeout", "5"]
+    vlm = _unreachable_vlm()
     out = data.root / "convert-vlm"
     result = _silog("convert", "wod", data.shards, "--out", out, *vlm, "--json")
     assert result.returncode == 3, result.stderr

@@ -28,24 +28,28 @@ MAX_RATE = 1000.0
 UNPACED = math.inf  # rate "max": each message is due as soon as the one before it is out
 
 
+def _bounded(rate: float) -> bool:
+    return math.isfinite(rate) and MIN_RATE <= rate <= MAX_RATE
+
+
 def check_rate(rate: float) -> float:
     """``rate`` if it is UNPACED or a finite rate in [MIN_RATE, MAX_RATE], else ValueError (a
     rate of 1e-300 would put the next message centuries away; nan breaks the schedule)."""
-    if rate != UNPACED and not (math.isfinite(rate) and MIN_RATE <= rate <= MAX_RATE):
+    if rate != UNPACED and not _bounded(rate):
         raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] or max, got {rate}")
     return rate
 
 
 def parse_rate(value: object) -> float:
     """A rate as the CLI and the control queryable take it: a number (or numeric string) in
-    [MIN_RATE, MAX_RATE], or ``"max"`` for UNPACED."""
+    [MIN_RATE, MAX_RATE], or ``"max"`` for UNPACED (``inf`` spelled out is refused)."""
     if value == "max":
         return UNPACED
     try:
         rate = math.nan if isinstance(value, bool) else float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError, OverflowError):
         rate = math.nan
-    if rate == UNPACED or not (math.isfinite(rate) and MIN_RATE <= rate <= MAX_RATE):
+    if not _bounded(rate):
         raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] or max, got {value!r}")
     return rate
 
