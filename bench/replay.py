@@ -57,7 +57,8 @@ RATE_TARGET = 0.8
 LAG_P99_TARGET_MS = 2.0
 
 # The subscriber process: counts the messages and payload bytes under a key expression and
-# prints JSON once it has the expected count (or after `idle` seconds without a message).
+# prints JSON once it has the expected count (or after `idle` seconds without a message), with
+# the CPU time the process (Zenoh's threads included) spent from the first message on.
 _SUBSCRIBER = (
     "import json, sys, threading, time\n"
     "sys.path.insert(0, sys.argv[1])\n"
@@ -70,7 +71,7 @@ _SUBSCRIBER = (
     "    now = time.monotonic()\n"
     "    with lock:\n"
     "        if s['first'] is None:\n"
-    "            s['first'] = now\n"
+    "            s['first'], s['cpu_first'] = now, time.process_time()\n"
     "        s['n'] += 1\n"
     "        s['bytes'] += len(sample.payload)\n"
     "        s['last'] = now\n"
@@ -88,6 +89,7 @@ _SUBSCRIBER = (
     "        break\n"
     "with lock:\n"
     "    result = dict(s)\n"
+    "result['cpu_s'] = time.process_time() - (result.pop('cpu_first', None) or 0.0)\n"
     "subscriber.undeclare()\n"
     "session.close()\n"
     "print(json.dumps(result), flush=True)\n"
@@ -224,17 +226,17 @@ def bare_loop(items: list[tuple[str, bytes, bytes, int]], *, attached: bool) -> 
     session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
     publishers = reliable_publishers(session, [key for key, _, _, _ in items])
     with realtime_interpreter():
-        started = time.monotonic()
+        started, cpu = time.monotonic(), time.process_time()
         if attached:
             for key, data, meta, _ in items:
                 publishers[key].put(data, attachment=meta)
         else:
             for key, data, _, _ in items:
                 publishers[key].put(data)
-        put_s = time.monotonic() - started
+        put_s, cpu_s = time.monotonic() - started, time.process_time() - cpu
     got = subscriber.result()
     session.close()
-    got["publisher_s"] = put_s
+    got["publisher_s"], got["publisher_cpu_s"] = put_s, cpu_s
     return got
 
 
@@ -247,7 +249,7 @@ def read_put_loop(log: Path, keys: list[str]) -> dict:
     publishers = reliable_publishers(session, keys)
     routes: dict[int, tuple] = {}
     with realtime_interpreter():
-        started = time.monotonic()
+        started, cpu = time.monotonic(), time.process_time()
         for item in merged_messages([log], check_crc=False):
             route = routes.get(item.channel.id)
             if route is None:
@@ -257,10 +259,10 @@ def read_put_loop(log: Path, keys: list[str]) -> dict:
                 )
             message = item.message
             route[0](message.data, attachment=route[1] % (message.log_time, message.sequence))
-        put_s = time.monotonic() - started
+        put_s, cpu_s = time.monotonic() - started, time.process_time() - cpu
     got = subscriber.result()
     session.close()
-    got["publisher_s"] = put_s
+    got["publisher_s"], got["publisher_cpu_s"] = put_s, cpu_s
     return got
 
 
@@ -308,11 +310,14 @@ def replay_in_process(log: Path, rate: float, expected: int) -> dict:
             channel.topic, summary.schemas.get(channel.schema_id), channel.message_encoding
         )
     sink.wait_for_subscribers(10.0)
-    report = replay([log], sink, clock, ReplayOptions(rate=rate)).to_json()
+    cpu = time.process_time()
+    timing = replay([log], sink, clock, ReplayOptions(rate=rate))
+    cpu_s = time.process_time() - cpu
+    report = timing.to_json()
     got = subscriber.result()
     sink.close()
     session.close()
-    got["publisher_s"] = report["wall_s"]
+    got["publisher_s"], got["publisher_cpu_s"] = report["wall_s"], cpu_s
     got["report"] = report
     return got
 
@@ -394,6 +399,12 @@ def median_run(runs: list[dict], key: str) -> dict:
     """The run with the median ``key`` (so its other figures stay consistent)."""
     ordered = sorted(runs, key=lambda r: r[key])
     return ordered[len(ordered) // 2]
+
+
+def cpu_per_message(run: dict, key: str) -> str:
+    """A run's CPU seconds under ``key`` as microseconds a message, or "-" if not measured."""
+    seconds = run.get(key)
+    return f"{seconds / run['n'] * 1e6:8.2f}" if seconds is not None and run["n"] else f"{'-':>8}"
 
 
 def met(ok: bool) -> str:
@@ -487,7 +498,7 @@ def main() -> None:
     print(f"\nmax-rate throughput at the subscriber process (median of {args.repeats} runs)")
     print(
         f"{'':34}{'msgs/s':>9}{'MB/s':>9}{'pub s':>7}{'ratio':>7}{'same':>7}"
-        f"  target >= {RATE_TARGET}"
+        f"{'pub us':>8}{'sub us':>8}  target >= {RATE_TARGET}"
     )
     current = None
     for label, bare, attached, run, name in rows:
@@ -500,7 +511,8 @@ def main() -> None:
         verdict = met(ratio >= RATE_TARGET) if name in replays else ""
         print(
             f"  {names[name]:32}{run['msgs_per_s']:9.0f}{run['mb_per_s']:9.1f}"
-            f"{run['publisher_s']:7.2f}{ratio:7.2f}{same:7.2f}  {verdict}"
+            f"{run['publisher_s']:7.2f}{ratio:7.2f}{same:7.2f}"
+            f"{cpu_per_message(run, 'publisher_cpu_s')}{cpu_per_message(run, 'cpu_s')}  {verdict}"
         )
     print(
         "(msgs/s and MB/s as the subscriber process received them, first to last message;\n"
@@ -509,7 +521,10 @@ def main() -> None:
         " same samples, attachments included; read + put: the floor of any replay that reads\n"
         " its log while it publishes; the read alone and the copy alone are timed in this\n"
         " process, the copy as the log's messages over its time; every loop in this process runs\n"
-        " with the replay's interpreter settings)"
+        " with the replay's interpreter settings; pub us, sub us: CPU time per message of the\n"
+        " publishing and the subscribing process, Zenoh's threads included (not measured for the\n"
+        " CLI, whose process also starts up): where the two add up to every core the machine has\n"
+        " over the run, each microsecond the publisher spends per message slows the run)"
     )
     print(
         f"\nschedule error at rate 1.0 over the first {args.schedule_s:g} s "

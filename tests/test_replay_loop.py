@@ -135,10 +135,51 @@ def test_max_is_the_only_spelling_of_unpaced(spelled: object) -> None:
 
 def test_an_unpaced_replay_does_not_wait(log: Path) -> None:
     clock = ReplayClock(UNPACED)
-    first = clock.wait_until(0)
-    assert clock.wait_until(3600 * 10**9) == first  # an hour of log time later: due at once
+    clock.wait_until(0)
+    asked = time.monotonic_ns()
+    due = clock.wait_until(3600 * 10**9)  # an hour of log time later: due when asked for
+    assert asked <= due <= time.monotonic_ns()
     report = replay([log], Keeper(), ReplayClock(UNPACED), ReplayOptions(rate=UNPACED))
     assert report.messages > 100
+
+
+def test_an_unpaced_lag_is_the_replays_own_delay_not_the_time_since_the_start(log: Path) -> None:
+    timing = replay([log], Keeper(), ReplayClock(UNPACED), ReplayOptions(rate=UNPACED))
+    # Each instant is due when the replay reaches it, so a message's lag is the loop's own delay
+    # (microseconds). A lag counted from the start would have a median of about half the run.
+    assert timing.to_json()["lag_p50_ms"] * 20 < timing.wall_s * 1000
+
+
+def test_a_pause_within_an_instant_holds_the_rest_of_that_instant(log: Path) -> None:
+    start = first_time(log)
+    at_start = sum(1 for m in merged_messages([log]) if m.log_time == start)
+    assert at_start >= 3  # the first instant: a frame's messages share one log time
+    clock = ReplayClock(1.0)
+
+    def act(count: int, _item: LogMessage) -> None:
+        if count == 1:
+            clock.pause()
+            threading.Timer(0.2, clock.step).start()
+            threading.Timer(0.5, clock.stop).start()
+
+    sink = Keeper(act)
+    replay([log], sink, clock, ReplayOptions())
+    # The first message, then the one step released: the instant's others stayed held.
+    assert sink.times == [start, start]
+
+
+def test_a_seek_within_an_instant_starts_over_at_once(log: Path) -> None:
+    start = first_time(log)
+    clock = ReplayClock(1000.0)
+    later = start + 1_000_000_000
+
+    def act(count: int, _item: LogMessage) -> None:
+        if count == 1:
+            clock.seek(later)
+
+    sink = Keeper(act)
+    replay([log], sink, clock, ReplayOptions(rate=1000.0))
+    assert sink.times[0] == start and sink.times[1] >= later
 
 
 def test_ranges_that_hold_nothing_are_refused(log: Path) -> None:

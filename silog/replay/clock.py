@@ -70,10 +70,11 @@ class ReplayClock:
         self._seek: int | None = None
         self._anchor: tuple[int, int] | None = None  # (log time, wall time) that coincide
         # (log time, wall time, wall ns per log ns) while playing on an anchor, None after any
-        # control: the replay loop reads it without the lock, so a message that is due (or
-        # overdue at a high rate) costs no lock round trip. A control is seen from the next
-        # message on.
-        self._running: tuple[int, int, float] | None = None
+        # control and while paused. Read without the lock, by wait_until (a message that is
+        # due, or overdue at a high rate, costs no lock round trip) and by the replay loop
+        # (while it is the same object, no control came since the loop last waited). A control
+        # is seen from the next message on.
+        self.playing: tuple[int, int, float] | None = None
         self._now_log: int | None = None
         self._stopped = False
         self._changed = threading.Condition()
@@ -83,14 +84,14 @@ class ReplayClock:
         with self._changed:
             self._paused = True
             self._steps = 0
-            self._running = None
+            self.playing = None
             self._changed.notify_all()
 
     def resume(self) -> None:
         with self._changed:
             self._paused = False
             self._anchor = None  # the schedule restarts from the next message
-            self._running = None
+            self.playing = None
             self._changed.notify_all()
 
     def toggle(self) -> None:
@@ -109,7 +110,7 @@ class ReplayClock:
         """End the replay: a waiting replay loop returns within 0.1 s. Takes no lock, so a
         signal handler may call it."""
         self._stopped = True
-        self._running = None
+        self.playing = None
 
     @property
     def stopped(self) -> bool:
@@ -120,7 +121,7 @@ class ReplayClock:
         with self._changed:
             self._rate = rate
             self._anchor = None
-            self._running = None
+            self.playing = None
             self._changed.notify_all()
 
     def seek(self, log_time_ns: int) -> None:
@@ -128,7 +129,7 @@ class ReplayClock:
             self._seek = log_time_ns
             self._now_log = log_time_ns  # what status reports until the next message
             self._anchor = None
-            self._running = None
+            self.playing = None
             self._changed.notify_all()
 
     def status(self) -> ClockStatus:
@@ -140,7 +141,7 @@ class ReplayClock:
         """Start the schedule afresh at the next message (a new segment or loop)."""
         with self._changed:
             self._anchor = None
-            self._running = None
+            self.playing = None
 
     def take_seek(self) -> int | None:
         with self._changed:
@@ -150,12 +151,13 @@ class ReplayClock:
     def wait_until(self, log_time_ns: int) -> int | None:
         """Block until ``log_time_ns`` is due; returns the scheduled wall time (ns), or None when
         the replay was stopped or a seek arrived meanwhile (``take_seek`` tells which: the
-        caller ends, or restarts from the seek's time)."""
-        running = self._running
-        if running is not None:
-            log0, wall0, scale = running
-            due = wall0 + int((log_time_ns - log0) * scale)
+        caller ends, or restarts from the seek's time). Unpaced, a message is due when it is
+        asked for, so its lag measures the replay's own delays, not the time since the start."""
+        playing = self.playing
+        if playing is not None:
+            log0, wall0, scale = playing
             now = _monotonic_ns()
+            due = wall0 + int((log_time_ns - log0) * scale) if scale else now
             if due - now <= SPIN_NS:
                 while now < due:
                     now = _monotonic_ns()
@@ -182,7 +184,7 @@ class ReplayClock:
                     # Wake early and re-check: controls may change the schedule meanwhile.
                     self._changed.wait(min((remaining - SPIN_NS) / 1e9, 0.1))
                     continue
-                self._running = (log0, wall0, 1.0 / self._rate)
+                self.playing = (log0, wall0, 1.0 / self._rate)
                 break
         while time.monotonic_ns() < due:
             pass

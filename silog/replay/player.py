@@ -185,7 +185,9 @@ def _publish_all(
     """Publish the messages of ``batches`` on the clock's schedule: True when they ran out,
     ``_INTERRUPTED`` when the clock was stopped or a seek asks to start elsewhere."""
     # This loop runs once per message and at max rate competes with put() itself: everything
-    # per topic is looked up once, and the bookkeeping is a tuple appended to a list.
+    # per topic is looked up once, the bookkeeping is a tuple appended to a list, and the
+    # messages of one log time (a frame's cameras, its poses) are one instant: the clock is
+    # asked once for the first of them, and again only if a control came meanwhile.
     wait_until = clock.wait_until
     publish = sink.publish
     now = time.monotonic_ns
@@ -193,13 +195,21 @@ def _publish_all(
     add_row = rows.append
     indexes: dict[str, int] = {}
     next_progress = 0
+    instant: int | None = None  # the log time last waited for, on the clock's ``schedule``
+    schedule = None
+    after = 0
     for batch in batches:
         for item in batch:
             message = item.message
-            due = wait_until(message.log_time)
-            if due is None:
-                return _INTERRUPTED
-            before = now()
+            log_time = message.log_time
+            if log_time != instant or schedule is None or clock.playing is not schedule:
+                due = wait_until(log_time)
+                if due is None:
+                    return _INTERRUPTED
+                instant, schedule = log_time, clock.playing
+                before = now()
+            else:  # due with the instant's first message: the last put ended just now
+                before = after
             delivered = publish(item)
             after = now()
             topic = item.channel.topic
@@ -212,7 +222,7 @@ def _publish_all(
             if after >= next_progress and on_progress is not None:
                 next_progress = after + PROGRESS_NS
                 lag_ms = (before - due) / 1e6
-                on_progress(message.log_time, segment.start_ns, segment.end_ns, lag_ms)
+                on_progress(log_time, segment.start_ns, segment.end_ns, lag_ms)
         if len(rows) >= COMPACT_ROWS:
             report.compact()
     return True
