@@ -113,14 +113,14 @@ class IndexQuery:
         clips the run evaluated match."""
         if not expression.strip():
             raise QueryError("empty filter expression")
-        if run is not None:
-            return self._filter_run(expression, run, order_by, limit, count, columns)
-        known = self.columns()
+        if run is None:
+            source, known, what = "", self.columns(), f"filter {expression!r}"
+        else:
+            source, extra = self._run_clips(run)
+            known, what = self.columns() + extra, f"filter {expression!r} on run {run!r}"
+        where = f"FROM clips WHERE ({expression})"
         if count:
-            return self._run(
-                f"SELECT count(*) AS clips FROM clips WHERE ({expression})",
-                what=f"filter {expression!r}",
-            )
+            return self._run(f"{source}SELECT count(*) AS clips {where}", what=what)
         names = [_quoted(c, known) for c in columns] if columns else ["*"]
         keys = _sort_keys(order_by or ["log", "t_anchor"], known)
 
@@ -130,34 +130,30 @@ class IndexQuery:
         def ordering(table: str) -> str:
             return ", ".join(f"{table}{name} {direction}" for name, direction in keys)
 
-        if limit is None:
-            sql = f"SELECT {listing('')} FROM clips WHERE ({expression}) ORDER BY {ordering('')}"
+        if limit is None or source:
+            cap = f" LIMIT {int(limit)}" if limit is not None else ""
+            sql = f"{source}SELECT {listing('')} {where} ORDER BY {ordering('')}{cap}"
         else:
             # Sort row ids, not whole rows: carrying every column (CoT text included) through
             # the sort of all candidates costs more than fetching the few rows kept. The sort
-            # keys ride along in `picked`, so the final order uses those.
+            # keys ride along in `picked`, so the final order uses those. (A run's joined clips
+            # have no row ids; a run holds its evaluated clips only, so it sorts few rows.)
             sort_columns = ", ".join(name for name, _ in keys)
             sql = (
-                f"WITH picked AS (SELECT rowid AS picked_row, {sort_columns} FROM clips "
-                f"WHERE ({expression}) ORDER BY {ordering('')} LIMIT {int(limit)}) "
+                f"WITH picked AS (SELECT rowid AS picked_row, {sort_columns} {where} "
+                f"ORDER BY {ordering('')} LIMIT {int(limit)}) "
                 f"SELECT {listing('c.')} FROM picked JOIN clips c ON c.rowid = picked_row "
                 f"ORDER BY {ordering('picked.')}"
             )
-        return self._run(sql, what=f"filter {expression!r}")
+        return self._run(sql, what=what)
 
     def runs(self) -> list[str]:
         rows = self._con.execute("SELECT DISTINCT run FROM predictions ORDER BY 1").fetchall()
         return [r[0] for r in rows]
 
-    def _filter_run(
-        self,
-        expression: str,
-        run: str,
-        order_by: list[str] | None,
-        limit: int | None,
-        count: bool,
-        columns: list[str] | None,
-    ) -> QueryResult:
+    def _run_clips(self, run: str) -> tuple[str, list[str]]:
+        """A ``WITH clips AS (...)`` that stands for the clips joined with ``run``'s evaluation,
+        and the prediction columns it adds."""
         runs = self.runs()
         if run not in runs:
             known_runs = ", ".join(runs) or "none (run silog eval --index first)"
@@ -165,7 +161,7 @@ class IndexQuery:
         extra = [c for c in PREDICTION_COLUMNS if c not in self.columns()]
         # By frame name; where the evaluated log itself is indexed, only its clips: an index
         # over both the source logs and their planned copies holds every frame name twice.
-        joined = (
+        source = (
             "WITH clips AS (SELECT c.*, "
             + ", ".join(f"p.{c}" for c in extra)
             + " FROM main.clips c JOIN main.predictions p ON p.frame_name = c.frame_name"
@@ -173,20 +169,7 @@ class IndexQuery:
             + " AND (p.log_key = c.log_key"
             + " OR p.log_key NOT IN (SELECT log_key FROM main.clips))) "
         )
-        known = self.columns() + extra
-        what = f"filter {expression!r} on run {run!r}"
-        if count:
-            return self._run(
-                f"{joined}SELECT count(*) AS clips FROM clips WHERE ({expression})", what=what
-            )
-        names = ", ".join(_quoted(c, known) for c in columns) if columns else "*"
-        keys = _sort_keys(order_by or ["log", "t_anchor"], known)
-        ordering = ", ".join(f"{name} {direction}" for name, direction in keys)
-        cap = f" LIMIT {int(limit)}" if limit is not None else ""
-        return self._run(
-            f"{joined}SELECT {names} FROM clips WHERE ({expression}) ORDER BY {ordering}{cap}",
-            what=what,
-        )
+        return source, extra
 
     def select(self, sql: str, *, limit: int | None = None) -> QueryResult:
         """A full SELECT over the documented tables (``clips``, ``logs``, ``predictions``)."""
