@@ -2,6 +2,7 @@
 side with a bare Zenoh put loop of the same payloads in the same run, and its schedule error.
 
     .venv/bin/python bench/replay.py [--small-frames 999] [--real-frames 200] [--repeats 3]
+                                       [--shared-cores]
 
 Prints, for a log of many small messages with default-size synthetic images and for one with
 real-size images (~2 MB a frame, like WOD-E2E), each repeated back to back (--small-copies,
@@ -12,13 +13,15 @@ same order to the same keys, from the same loop with the replay's attachments, a
 that only reads the log and puts (the floor of any replay that reads while it publishes); then
 the lag (actual publish - scheduled) of a 30 s replay at rate 1.0, to a subscriber, with
 `--publish none`, and for a bare loop putting the same preloaded messages on the same schedule
-(the floor). Everything runs on loopback (tcp/127.0.0.1, no scouting).
+(the floor). Everything runs on loopback (tcp/127.0.0.1, no scouting). The max-rate runs keep
+the publishing side on core 0 and the subscriber on the other cores (--shared-cores: anywhere).
 Targets (issue): replay >= 0.8x the bare put loop; lag p99 < 2 ms at rate 1.0.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -26,6 +29,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -103,10 +107,14 @@ def free_port() -> int:
 
 
 class Subscriber:
-    """The receiving process; listens on a fresh loopback port that publishers connect to."""
+    """The receiving process; listens on a fresh loopback port that publishers connect to.
+    Runs on the cores in ``cores`` (all of them unless cores_apart says otherwise)."""
+
+    cores: set[int] | None = None
 
     def __init__(self, expected: int, idle_s: float = 3.0) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        cores = self.cores
         self.process = subprocess.Popen(
             [
                 sys.executable,
@@ -120,6 +128,7 @@ class Subscriber:
             ],
             stdout=subprocess.PIPE,
             text=True,
+            preexec_fn=None if cores is None else lambda: os.sched_setaffinity(0, cores),
         )
         assert self.process.stdout is not None
         if self.process.stdout.readline().strip() != "ready":
@@ -136,6 +145,29 @@ class Subscriber:
         got["msgs_per_s"] = (got["n"] - 1) / span if span else 0.0
         got["mb_per_s"] = got["bytes"] * (got["n"] - 1) / got["n"] / 1e6 / span if span else 0.0
         return got
+
+
+@contextlib.contextmanager
+def cores_apart(apart: bool) -> Iterator[str]:
+    """With ``apart`` (and two cores or more), the publishing side (this process and the
+    replays it starts) on core 0 and subscribers on the others, so that neither takes time
+    from the other's core: on two cores, sharing them made the ratios swing by a third from one
+    run to the next. Yields how the cores are used, for the table."""
+    everything = os.sched_getaffinity(0)
+    if not apart or len(everything) < 2:
+        yield f"{len(everything)} cores, shared by publisher, subscriber and Zenoh's threads"
+        return
+    publisher = {min(everything)}
+    os.sched_setaffinity(0, publisher)
+    Subscriber.cores = everything - publisher
+    try:
+        yield (
+            f"publisher and its Zenoh threads on core {min(everything)}, the subscriber on "
+            f"{', '.join(map(str, sorted(everything - publisher)))}"
+        )
+    finally:
+        os.sched_setaffinity(0, everything)
+        Subscriber.cores = None
 
 
 # ------------------------------------------------------------------------------------ data
@@ -411,24 +443,9 @@ def met(ok: bool) -> str:
     return "met" if ok else "MISSED"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--small-frames", type=int, default=999, help="default-size images")
-    parser.add_argument("--real-frames", type=int, default=200, help="972x1079 images")
-    parser.add_argument("--small-copies", type=int, default=5, help="the small log, repeated")
-    parser.add_argument("--real-copies", type=int, default=3, help="the real-size log, repeated")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--schedule-s", type=float, default=30.0, help="length of the 1.0 runs")
-    parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "replay")
-    args = parser.parse_args()
-
-    small = make_log(args.work, "small", args.small_frames, (160, 178), 0.0)
-    real = make_log(args.work, "real", args.real_frames, (972, 1079), SENSOR_NOISE)
-    small = repeated_log(small, args.small_copies)
-    real = repeated_log(real, args.real_copies)
-    cases = [("small msgs + 160x178 images", small), ("real-size 972x1079 images", real)]
-
-    # -------------------------------------------------------------- max-rate throughput
+def throughput_rows(cases: list[tuple[str, Path]], repeats: int) -> list[tuple]:
+    """Every max-rate run of each case, ``repeats`` times interleaved: per case and run kind,
+    (case, bare median, attached median, the kind's median, kind)."""
     rows = []
     for label, log in cases:
         items = sendings(log)
@@ -450,7 +467,7 @@ def main() -> None:
             "read": [],
             "copy": [],
         }
-        for _ in range(args.repeats):  # interleaved, so drift in the machine hits all alike
+        for _ in range(repeats):  # interleaved, so drift in the machine hits all alike
             runs["bare"].append(bare_loop(items, attached=False))
             runs["attached"].append(bare_loop(items, attached=True))
             runs["read_put"].append(read_put_loop(log, keys))
@@ -474,6 +491,34 @@ def main() -> None:
             ),
             flush=True,
         )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--small-frames", type=int, default=999, help="default-size images")
+    parser.add_argument("--real-frames", type=int, default=200, help="972x1079 images")
+    parser.add_argument("--small-copies", type=int, default=5, help="the small log, repeated")
+    parser.add_argument("--real-copies", type=int, default=3, help="the real-size log, repeated")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--schedule-s", type=float, default=30.0, help="length of the 1.0 runs")
+    parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "replay")
+    parser.add_argument(
+        "--shared-cores",
+        action="store_true",
+        help="max-rate runs: publisher and subscriber on any core (default: cores apart)",
+    )
+    args = parser.parse_args()
+
+    small = make_log(args.work, "small", args.small_frames, (160, 178), 0.0)
+    real = make_log(args.work, "real", args.real_frames, (972, 1079), SENSOR_NOISE)
+    small = repeated_log(small, args.small_copies)
+    real = repeated_log(real, args.real_copies)
+    cases = [("small msgs + 160x178 images", small), ("real-size 972x1079 images", real)]
+
+    # -------------------------------------------------------------- max-rate throughput
+    with cores_apart(not args.shared_cores) as cores_used:
+        rows = throughput_rows(cases, args.repeats)
 
     # -------------------------------------------------------------- schedule at rate 1.0
     end = ("--end", f"{args.schedule_s:g}")
@@ -524,7 +569,8 @@ def main() -> None:
         " with the replay's interpreter settings; pub us, sub us: CPU time per message of the\n"
         " publishing and the subscribing process, Zenoh's threads included (not measured for the\n"
         " CLI, whose process also starts up): where the two add up to every core the machine has\n"
-        " over the run, each microsecond the publisher spends per message slows the run)"
+        f" over the run, each microsecond the publisher spends per message slows the run;\n"
+        f" {cores_used})"
     )
     print(
         f"\nschedule error at rate 1.0 over the first {args.schedule_s:g} s "
