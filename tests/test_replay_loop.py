@@ -168,6 +168,25 @@ def test_a_pause_within_an_instant_holds_the_rest_of_that_instant(log: Path) -> 
     assert sink.times == [start, start]
 
 
+def test_time_between_puts_is_lag_not_put_time(log: Path) -> None:
+    start = first_time(log)
+    assert sum(1 for m in merged_messages([log]) if m.log_time == start) >= 4
+    stalls = [0.02] * 3  # the first three progress updates each take 20 ms
+
+    def slow_progress(*_: object) -> None:
+        if stalls:
+            time.sleep(stalls.pop())
+
+    clock = ReplayClock(UNPACED)
+    timing = replay(
+        [log], Keeper(), clock, ReplayOptions(rate=UNPACED), on_progress=slow_progress
+    ).to_json()
+    # Each stall delays the next message of the first instant: its lag, not its put, which
+    # the sink did at once (a put over 1 ms would count as blocked).
+    assert timing["lag_max_ms"] >= 20
+    assert timing["blocked_puts"] <= 1
+
+
 def test_a_seek_within_an_instant_starts_over_at_once(log: Path) -> None:
     start = first_time(log)
     clock = ReplayClock(1000.0)

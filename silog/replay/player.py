@@ -197,7 +197,6 @@ def _publish_all(
     next_progress = 0
     instant: int | None = None  # the log time last waited for, on the clock's ``schedule``
     schedule = None
-    after = 0
     for batch in batches:
         for item in batch:
             message = item.message
@@ -207,9 +206,9 @@ def _publish_all(
                 if due is None:
                     return _INTERRUPTED
                 instant, schedule = log_time, clock.playing
-                before = now()
-            else:  # due with the instant's first message: the last put ended just now
-                before = after
+            # Read afresh: what ran since the last put (a batch read, a progress update) is
+            # lag, not put time, which would count it as a blocked put.
+            before = now()
             delivered = publish(item)
             after = now()
             topic = item.channel.topic
