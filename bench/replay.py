@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -45,7 +45,11 @@ from silog.replay.clock import SPIN_NS, UNPACED, ReplayClock  # noqa: E402
 from silog.replay.player import ReplayOptions, realtime_interpreter, replay  # noqa: E402
 from silog.replay.source import merged_messages, time_range  # noqa: E402
 from silog.replay.timing import TimingReport  # noqa: E402
-from silog.replay.zenoh_config import ZenohSettings, open_session  # noqa: E402
+from silog.replay.zenoh_config import (  # noqa: E402
+    ZenohSettings,
+    free_loopback_port,
+    open_session,
+)
 from silog.replay.zenoh_sink import (  # noqa: E402
     ZenohSink,
     attachment,
@@ -100,12 +104,6 @@ _SUBSCRIBER = (
 )
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 class Subscriber:
     """The receiving process; listens on a fresh loopback port that publishers connect to.
     Runs on the cores in ``cores`` (all of them unless cores_apart says otherwise)."""
@@ -113,7 +111,7 @@ class Subscriber:
     cores: set[int] | None = None
 
     def __init__(self, expected: int, idle_s: float = 3.0) -> None:
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         cores = self.cores
         self.process = subprocess.Popen(
             [
@@ -155,7 +153,7 @@ def cores_apart(apart: bool) -> Iterator[str]:
     run to the next. Yields how the cores are used, for the table."""
     everything = os.sched_getaffinity(0)
     if not apart or len(everything) < 2:
-        yield f"{len(everything)} cores, shared by publisher, subscriber and Zenoh's threads"
+        yield shared_cores()
         return
     publisher = {min(everything)}
     os.sched_setaffinity(0, publisher)
@@ -168,6 +166,12 @@ def cores_apart(apart: bool) -> Iterator[str]:
     finally:
         os.sched_setaffinity(0, everything)
         Subscriber.cores = None
+
+
+def shared_cores() -> str:
+    """How the cores are used when nothing is pinned, for the tables."""
+    cores = len(os.sched_getaffinity(0))
+    return f"{cores} cores, shared by publisher, subscriber and Zenoh's threads"
 
 
 # ------------------------------------------------------------------------------------ data
@@ -208,17 +212,14 @@ def repeated_log(log: Path, copies: int) -> Path:
         with LogWriter(folder / log.name) as out:
             for copy in range(copies):
                 for item in merged_messages([log]):
-                    message, topic = item.message, item.channel.topic
-                    name = item.schema.name if item.schema else ""
-                    out.channel(topic, name, item.schema.data if item.schema else b"")
-                    out.write_raw(
-                        topic,
-                        name,
-                        message.log_time + copy * shift,
-                        message.data,
-                        publish_time_ns=message.publish_time + copy * shift,
+                    message = item.message
+                    shifted = dataclasses.replace(
+                        message,
+                        log_time=message.log_time + copy * shift,
+                        publish_time=message.publish_time + copy * shift,
                         sequence=message.sequence + copy * counts[item.channel.id],
                     )
+                    out.copy_message(item.schema, item.channel, shifted)
 
     folder = cached_folder(log.parent.with_name(f"{log.parent.name}_x{copies}"), build)
     (repeated,) = folder.glob("*.mcap")
@@ -251,24 +252,44 @@ def reliable_publishers(session: zenoh.Session, keys: list[str]) -> dict[str, ze
     return publishers
 
 
+@contextlib.contextmanager
+def to_subscriber(expected: int) -> Iterator[tuple[zenoh.Session, dict]]:
+    """A session connected to a fresh subscriber process that waits for ``expected``
+    messages, and the run's row: the subscriber's figures go in once the block has sent them
+    all, then the session closes."""
+    subscriber = Subscriber(expected)
+    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
+    got: dict = {}
+    try:
+        yield session, got
+        got.update(subscriber.result())
+    finally:
+        session.close()
+
+
+@contextlib.contextmanager
+def publisher_time(got: dict) -> Iterator[None]:
+    """The block's wall and CPU time (this process, Zenoh's threads included) into ``got``,
+    run with the replay's interpreter settings."""
+    with realtime_interpreter():
+        started, cpu = time.monotonic(), time.process_time()
+        yield
+        got["publisher_s"] = time.monotonic() - started
+        got["publisher_cpu_s"] = time.process_time() - cpu
+
+
 def bare_loop(items: list[tuple[str, bytes, bytes, int]], *, attached: bool) -> dict:
     """Declared publishers, then nothing but put() of the stored bytes (and, when
     ``attached``, the replay's attachments: the same samples the replay sends)."""
-    subscriber = Subscriber(len(items))
-    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
-    publishers = reliable_publishers(session, [key for key, _, _, _ in items])
-    with realtime_interpreter():
-        started, cpu = time.monotonic(), time.process_time()
-        if attached:
-            for key, data, meta, _ in items:
-                publishers[key].put(data, attachment=meta)
-        else:
-            for key, data, _, _ in items:
-                publishers[key].put(data)
-        put_s, cpu_s = time.monotonic() - started, time.process_time() - cpu
-    got = subscriber.result()
-    session.close()
-    got["publisher_s"], got["publisher_cpu_s"] = put_s, cpu_s
+    with to_subscriber(len(items)) as (session, got):
+        publishers = reliable_publishers(session, [key for key, _, _, _ in items])
+        with publisher_time(got):
+            if attached:
+                for key, data, meta, _ in items:
+                    publishers[key].put(data, attachment=meta)
+            else:
+                for key, data, _, _ in items:
+                    publishers[key].put(data)
     return got
 
 
@@ -276,25 +297,19 @@ def read_put_loop(log: Path, keys: list[str]) -> dict:
     """The floor of any replay that reads the log while it publishes: merged_messages and a
     put with the attachment per message, nothing else (no clock, no bookkeeping, no
     checksums)."""
-    subscriber = Subscriber(len(keys))  # a key per message, in order
-    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
-    publishers = reliable_publishers(session, keys)
     routes: dict[int, tuple] = {}
-    with realtime_interpreter():
-        started, cpu = time.monotonic(), time.process_time()
-        for item in merged_messages([log], check_crc=False):
-            route = routes.get(item.channel.id)
-            if route is None:
-                route = routes[item.channel.id] = (
-                    publishers[topic_key(PREFIX, item.channel.topic)].put,
-                    attachment_template(item.schema),
-                )
-            message = item.message
-            route[0](message.data, attachment=route[1] % (message.log_time, message.sequence))
-        put_s, cpu_s = time.monotonic() - started, time.process_time() - cpu
-    got = subscriber.result()
-    session.close()
-    got["publisher_s"], got["publisher_cpu_s"] = put_s, cpu_s
+    with to_subscriber(len(keys)) as (session, got):  # a key per message, in order
+        publishers = reliable_publishers(session, keys)
+        with publisher_time(got):
+            for item in merged_messages([log], check_crc=False):
+                route = routes.get(item.channel.id)
+                if route is None:
+                    route = routes[item.channel.id] = (
+                        publishers[topic_key(PREFIX, item.channel.topic)].put,
+                        attachment_template(item.schema),
+                    )
+                message = item.message
+                route[0](message.data, attachment=route[1] % (message.log_time, message.sequence))
     return got
 
 
@@ -304,53 +319,43 @@ def bare_schedule(log: Path, seconds: float) -> dict:
     with the lag measured as the replay measures it (a message's includes the puts before it
     at the same log time)."""
     items = sendings(log, seconds)
-    subscriber = Subscriber(len(items))
-    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
-    publishers = reliable_publishers(session, [key for key, _, _, _ in items])
     report = TimingReport()
     first = items[0][3]
-    with realtime_interpreter():
-        wall0 = time.monotonic_ns()
-        for key, data, meta, log_time in items:
-            due = wall0 + (log_time - first)
-            remaining = due - time.monotonic_ns()
-            if remaining > SPIN_NS:
-                time.sleep((remaining - SPIN_NS) / 1e9)
-            while time.monotonic_ns() < due:
-                pass
-            before = time.monotonic_ns()
-            publishers[key].put(data, attachment=meta)
-            # The same statistics as the replay's own report, so the rows compare like for like.
-            put_ns = time.monotonic_ns() - before
-            report.record(key, before - due, put_ns, len(data), dropped=False)
-    got = subscriber.result()
-    session.close()
-    got["report"] = {**report.to_json(), "topics": {}}
+    with to_subscriber(len(items)) as (session, got):
+        publishers = reliable_publishers(session, [key for key, _, _, _ in items])
+        with realtime_interpreter():
+            wall0 = time.monotonic_ns()
+            for key, data, meta, log_time in items:
+                due = wall0 + (log_time - first)
+                remaining = due - time.monotonic_ns()
+                if remaining > SPIN_NS:
+                    time.sleep((remaining - SPIN_NS) / 1e9)
+                while time.monotonic_ns() < due:
+                    pass
+                before = time.monotonic_ns()
+                publishers[key].put(data, attachment=meta)
+                # The replay's own statistics, so the rows compare like for like.
+                put_ns = time.monotonic_ns() - before
+                report.record(key, before - due, put_ns, len(data), dropped=False)
+    got["report"] = {**report.to_json(), "topics": {}}  # keys, not topics: no per-topic rows
     return got
 
 
 def replay_in_process(log: Path, rate: float, expected: int) -> dict:
     """`replay()` + `ZenohSink` in this process, publishers declared and matched first."""
-    subscriber = Subscriber(expected)
-    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
     clock = ReplayClock(rate)
     first, _ = time_range([log])
-    sink = ZenohSink(session, PREFIX, clock, start_ns=first)
     summary = read_summary(log)
-    for channel in summary.channels.values():
-        sink.declare(
-            channel.topic, summary.schemas.get(channel.schema_id), channel.message_encoding
-        )
-    sink.wait_for_subscribers(10.0)
-    cpu = time.process_time()
-    timing = replay([log], sink, clock, ReplayOptions(rate=rate))
-    cpu_s = time.process_time() - cpu
-    report = timing.to_json()
-    got = subscriber.result()
-    sink.close()
-    session.close()
-    got["publisher_s"], got["publisher_cpu_s"] = report["wall_s"], cpu_s
-    got["report"] = report
+    with to_subscriber(expected) as (session, got):
+        sink = ZenohSink(session, PREFIX, clock, start_ns=first)  # closed with the session
+        for channel in summary.channels.values():
+            sink.declare(
+                channel.topic, summary.schemas.get(channel.schema_id), channel.message_encoding
+            )
+        sink.wait_for_subscribers(10.0)
+        with publisher_time(got):
+            timing = replay([log], sink, clock, ReplayOptions(rate=rate))
+    got["report"] = timing.to_json()
     return got
 
 
@@ -528,6 +533,9 @@ def main() -> None:
         lag_rows.append((label, "zenoh", replay_cli(log, 1.0, window, *end)))
         lag_rows.append((label, "none", replay_cli(log, 1.0, 0, *end, publish=False)))
         lag_rows.append((label, "bare", bare_schedule(log, args.schedule_s)))
+        for _, publish, run in lag_rows[-3:]:
+            if publish != "none" and run["n"] != window:
+                print(f"  [{publish}, rate 1.0] subscriber got {run['n']} of {window} messages!")
 
     # -------------------------------------------------------------------------- the table
     names = {
@@ -565,12 +573,12 @@ def main() -> None:
         " ratio: against the bare put loop (payloads only); same: against the bare loop of the\n"
         " same samples, attachments included; read + put: the floor of any replay that reads\n"
         " its log while it publishes; the read alone and the copy alone are timed in this\n"
-        " process, the copy as the log's messages over its time; every loop in this process runs\n"
-        " with the replay's interpreter settings; pub us, sub us: CPU time per message of the\n"
-        " publishing and the subscribing process, Zenoh's threads included (not measured for the\n"
-        " CLI, whose process also starts up): where the two add up to every core the machine has\n"
-        f" over the run, each microsecond the publisher spends per message slows the run;\n"
-        f" {cores_used})"
+        " process, the copy as the log's messages over its time; every loop in this process but\n"
+        " the copy runs with the replay's interpreter settings; pub us, sub us: CPU time per\n"
+        " message of the publishing and the subscribing process, Zenoh's threads included (pub\n"
+        " us not for the CLI, whose process also starts up): where the two add up to every core\n"
+        " the machine has over the run, each microsecond the publisher spends per message slows\n"
+        f" the run; {cores_used})"
     )
     print(
         f"\nschedule error at rate 1.0 over the first {args.schedule_s:g} s "
@@ -611,7 +619,7 @@ def main() -> None:
         "(first: the first topic at each log time, the clock's own error; latest: the topic\n"
         " with the highest p99, which waits for the reads and puts before it at that time;\n"
         " bare: preloaded payloads put on the same schedule in this process, the floor;\n"
-        f" {os.cpu_count()} cores, shared by publisher, subscriber and Zenoh's threads)"
+        f" {shared_cores()})"
     )
 
 

@@ -28,7 +28,6 @@ from silog.annotate.clips import FRONT_CAMERAS
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.log_reader import LogError, iter_raw_messages, read_summary
 from silog.schema_decoder import SchemaDecoder
-from silog.windows import read_windows
 
 __all__ = [
     "FRONT_CAMERAS",
@@ -39,7 +38,6 @@ __all__ = [
     "load_clips",
     "sequence_windows",
     "split_by_log",
-    "windows_from_file",
 ]
 
 ROUTES = ("UNKNOWN", "GO_STRAIGHT", "GO_LEFT", "GO_RIGHT")  # index = WOD RouteCommand code
@@ -233,12 +231,6 @@ def clips_in_windows(clips: ClipArrays, windows: Sequence[tuple[Path, int, int]]
     if not picked:
         return np.zeros(0, dtype=np.int64)
     return np.unique(np.concatenate(picked)).astype(np.int64)
-
-
-def windows_from_file(path: Path) -> list[tuple[Path, int, int]]:
-    """The windows of a ``silog query --windows-out`` JSONL file, for :func:`clips_in_windows`
-    (``silog.windows.WindowFileError`` names the bad line)."""
-    return [(Path(w.log), w.start_ns, w.end_ns) for w in read_windows(Path(path))]
 
 
 def split_by_log(

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from mcap.records import Channel, Message, Schema
 
-from silog.log_reader import LogError, LogSummary, iter_raw_messages, read_summary
+from silog.log_reader import LogSummary, iter_raw_messages, read_summary
 from silog.log_writer import LogWriter
 from silog.windows import Window, merge_overlapping
 
@@ -65,7 +65,7 @@ def export_windows(
     is written. A window with no message of its log inside it gets no file: it goes to
     ``on_skip``, or without one raises :class:`EmptyWindowError`."""
     chosen = merge_overlapping(windows) if merge else sorted(set(windows))
-    summaries = {log: _summary(Path(log)) for log in dict.fromkeys(w.log for w in chosen)}
+    summaries = {log: read_summary(Path(log)) for log in dict.fromkeys(w.log for w in chosen)}
     targets = [out_dir / name for name in cut_file_names(chosen)]
     for window, target in zip(chosen, targets, strict=True):
         if target.resolve() == Path(window.log).resolve():
@@ -131,12 +131,6 @@ def _distinct_labels(paths: list[Path]) -> dict[Path, str]:
         if len({label.casefold() for label in labels.values()}) == len(paths):
             break
     return labels  # still equal (x.mcap beside x.log): cut_file_names numbers them
-
-
-def _summary(path: Path) -> LogSummary:
-    if not path.is_file():
-        raise LogError(f"{path}: {'is not a file' if path.exists() else 'does not exist'}")
-    return read_summary(path)
 
 
 def _outside_reason(window: Window, summary: LogSummary) -> str | None:

@@ -84,6 +84,8 @@ def _message_index_times(block: bytes) -> list[tuple[int, list[int]]]:
 
 def read_summary(path: str | os.PathLike[str]) -> LogSummary:
     path = Path(path)
+    if not path.is_file():
+        raise LogError(f"{path}: {'is not a file' if path.exists() else 'does not exist'}")
     if not is_complete_mcap(path):
         raise LogError(f"{path}: not a complete MCAP file (missing magic; truncated or not MCAP)")
     try:

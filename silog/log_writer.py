@@ -102,9 +102,16 @@ class LogWriter:
         self.message_count += 1
 
     def copy_message(self, schema: Schema | None, channel: Channel, message: Message) -> None:
-        """A message of another log, with its schema, bytes, times and sequence unchanged."""
+        """A message of another log, with its schema, encodings, bytes, times and sequence
+        unchanged."""
         name = schema.name if schema else ""
-        self.channel(channel.topic, name, schema.data if schema else b"")
+        self.channel(
+            channel.topic,
+            name,
+            schema.data if schema else b"",
+            schema_encoding=schema.encoding if schema else "",
+            message_encoding=channel.message_encoding,
+        )
         self.write_raw(
             channel.topic,
             name,

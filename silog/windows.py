@@ -69,6 +69,11 @@ def read_windows(path: Path) -> list[Window]:
     return windows
 
 
+def read_window_spans(path: Path) -> list[tuple[Path, int, int]]:
+    """(log, start ns, end ns) of each window of ``path`` (WindowFileError names a bad line)."""
+    return [(Path(w.log), w.start_ns, w.end_ns) for w in read_windows(path)]
+
+
 def merge_overlapping(windows: list[Window]) -> list[Window]:
     """Per log, windows that overlap or touch become one (a query's clips overlap heavily)."""
     merged: list[Window] = []

@@ -19,7 +19,8 @@ import pytest
 from click.testing import CliRunner
 
 from silog.cli import main
-from tests.cli_helpers import free_port, unwrapped
+from silog.replay.zenoh_config import free_loopback_port
+from tests.cli_helpers import unwrapped
 from tests.test_rosbag_import import write_bag, write_mapping
 
 SILOG = [sys.executable, "-m", "silog"]
@@ -268,7 +269,7 @@ def test_annotate_with_labels_matching_no_frame_fails(data: Data) -> None:
 
 def _unreachable_vlm() -> list[str]:
     """VLM annotator options naming a loopback port nothing listens on."""
-    url = f"http://127.0.0.1:{free_port()}/v1"
+    url = f"http://127.0.0.1:{free_loopback_port()}/v1"
     options = ["--annotator", "vlm", "--vlm-base-url", url, "--vlm-model", "m"]
     return [*options, "--vlm-retries", "0", "--vlm-timeout", "5"]
 

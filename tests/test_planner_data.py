@@ -25,7 +25,6 @@ from planner.dataset import (
     load_clips,
     sequence_windows,
     split_by_log,
-    windows_from_file,
 )
 from queries.build import build_index
 from queries.engine import IndexQuery
@@ -34,7 +33,7 @@ from silog.annotate.relabel import relabel_log
 from silog.log_reader import iter_raw_messages
 from silog.log_writer import LogWriter
 from silog.synth import SynthConfig, generate_wod_split
-from silog.windows import write_windows
+from silog.windows import read_window_spans, write_windows
 from tests.readback import read_log
 
 SIZE = (32, 64)
@@ -348,7 +347,7 @@ def test_clips_in_windows_from_an_index_query(data: Data, val_clips: ClipArrays)
     with IndexQuery(index) as engine:
         windows = engine.filter("clip_index = 6").windows()
     write_windows(data.root / "w.jsonl", windows)
-    loaded = windows_from_file(data.root / "w.jsonl")
+    loaded = read_window_spans(data.root / "w.jsonl")
     assert len(loaded) == 2
     picked = clips_in_windows(val_clips, loaded)
     expected = [

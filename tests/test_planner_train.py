@@ -22,7 +22,7 @@ from planner.inference import PlanSettings, StreamingPlanner
 from planner.train import train
 from silog import topics
 from silog.log_reader import iter_raw_messages
-from tests.cli_helpers import free_port
+from silog.replay.zenoh_config import free_loopback_port
 
 SILOG = str(Path(sys.executable).with_name("silog"))
 TINY = PRESETS["tiny"]
@@ -297,7 +297,7 @@ def test_data_parallel_training_with_two_processes(logs: Path, tmp_path: Path) -
             "--master_addr",
             "127.0.0.1",
             "--master_port",
-            str(free_port()),
+            str(free_loopback_port()),
             SILOG,
             "train",
             str(logs),
@@ -352,7 +352,7 @@ def test_live_planning_in_a_replay_matches_offline_planning(
         "--cache-dir",
         str(tmp_path / "cache"),
     )
-    port = free_port()
+    port = free_loopback_port()
     recorded = tmp_path / "recorded.mcap"
     recorder = start_recorder("silog/plan", recorded, port, "--idle", "10")
     played = subprocess.run(

@@ -23,9 +23,8 @@ from silog.replay.clock import ReplayClock
 from silog.replay.record import StreamState, record, schema_bytes, wait_for_schemas
 from silog.replay.ros2_sink import Ros2Settings, Ros2Sink
 from silog.replay.source import LogMessage
-from silog.replay.zenoh_config import ZenohSettings, open_session
+from silog.replay.zenoh_config import ZenohSettings, free_loopback_port, open_session
 from silog.replay.zenoh_sink import CLOCK_TOPIC, ZenohSink, clock_cdr, clock_schema
-from tests.cli_helpers import free_port
 from tests.test_replay import (
     _control,
     _wait_for,
@@ -54,7 +53,7 @@ def small_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture
 def linked() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
     """Two sessions in this process linked over loopback: (the sink's, a peer's)."""
-    port = free_port()
+    port = free_loopback_port()
     sink_session = open_session(ZenohSettings(listen=[f"tcp/127.0.0.1:{port}"]))
     peer = open_session(ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"]))
     try:
@@ -125,7 +124,7 @@ def test_stream_state_takes_a_latched_reply_once() -> None:
 def test_a_looping_replay_is_recorded_loop_after_loop(tmp_path: Path, small_log: Path) -> None:
     loops = 3
     original = messages(small_log)
-    port = free_port()
+    port = free_loopback_port()
     recorded = tmp_path / "loops.mcap"
     recorder = start_recorder("silog/loops", recorded, port, "--count", str(loops * len(original)))
     player = subprocess.Popen(
@@ -276,7 +275,7 @@ def test_schemas_serves_a_binary_schema_as_base64(
 def test_replay_to_record_carries_a_binary_schema_and_its_encodings(tmp_path: Path) -> None:
     log = tmp_path / "proto.mcap"
     rows = _protobuf_log(log, 5)
-    port = free_port()
+    port = free_loopback_port()
     recorded = tmp_path / "proto-rec.mcap"
     recorder = start_recorder("silog/proto", recorded, port, "--count", str(len(rows)))
     try:
@@ -345,7 +344,7 @@ def test_a_topic_without_a_schema_entry_asks_once(
 
 
 def test_malformed_control_requests_get_errors_and_the_replay_goes_on(small_log: Path) -> None:
-    port = free_port()
+    port = free_loopback_port()
     command = serving_replay_command(small_log, "silog/ctl2", port, "--paused", "--json")
     player = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     session = open_session(ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"]))

@@ -21,9 +21,14 @@ from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.clock import ReplayClock
 from silog.replay.player import ReplayOptions, replay
 from silog.replay.source import LogMessage
-from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, build_config, open_session
+from silog.replay.zenoh_config import (
+    ZenohConfigError,
+    ZenohSettings,
+    build_config,
+    free_loopback_port,
+    open_session,
+)
 from silog.schema_decoder import SchemaDecoder
-from tests.cli_helpers import free_port
 from tests.wod_builders import sequence_frames, write_shards
 
 SILOG = [sys.executable, "-m", "silog"]
@@ -113,7 +118,7 @@ def messages(path: Path) -> list[tuple[str, int, int, bytes]]:
 def test_replay_to_a_recorder_process_reproduces_every_message(
     tmp_path: Path, big_log: Path
 ) -> None:
-    port = free_port()
+    port = free_loopback_port()
     recorded = tmp_path / "rec.mcap"
     recorder = start_recorder("silog/exact", recorded, port, "--idle", "2")
     played = subprocess.run(
@@ -173,7 +178,7 @@ def _control(
 
 
 def test_pause_step_seek_rate_and_malformed_control(tmp_path: Path, short_log: Path) -> None:
-    port = free_port()
+    port = free_loopback_port()
     player = subprocess.Popen(
         serving_replay_command(short_log, "silog/ctl", port, "--paused", "--json"),
         stdout=subprocess.PIPE,
@@ -228,7 +233,7 @@ def _canonical(fd: int) -> bool:
 def test_keyboard_controls_on_a_terminal(short_log: Path) -> None:
     """Space, right arrow and up/down arrow typed on the replay's terminal (a pseudo-terminal
     here), their effect read back through the control queryable."""
-    port = free_port()
+    port = free_loopback_port()
     master, terminal = pty.openpty()
     player = subprocess.Popen(
         serving_replay_command(short_log, "silog/kbd", port, "--paused", "--json"),
@@ -303,7 +308,7 @@ def test_space_resumes_a_paused_replay_without_publishing(short_log: Path) -> No
 def test_a_late_subscriber_still_gets_schemas_and_static_topics(
     tmp_path: Path, short_log: Path
 ) -> None:
-    port = free_port()
+    port = free_loopback_port()
     player = subprocess.Popen(
         serving_replay_command(short_log, "silog/late", port, "--rate", "0.5", "--loop"),
         stderr=subprocess.PIPE,
@@ -341,7 +346,7 @@ def test_a_late_subscriber_still_gets_schemas_and_static_topics(
 
 
 def test_a_killed_subscriber_does_not_stop_the_publisher(tmp_path: Path, short_log: Path) -> None:
-    port = free_port()
+    port = free_loopback_port()
     recorder = start_recorder("silog/kill", tmp_path / "k.mcap", port)
     player = subprocess.Popen(
         replay_command(short_log, "silog/kill", port, "--rate", "2", "--json"),
@@ -388,7 +393,7 @@ def test_zenoh_doctor_self_check() -> None:
 
 
 def test_clock_topic_in_log_time(tmp_path: Path, short_log: Path) -> None:
-    port = free_port()
+    port = free_loopback_port()
     recorded = tmp_path / "clock.mcap"
     recorder = start_recorder("silog/clk", recorded, port, "--idle", "1.5")
     subprocess.run(
@@ -411,7 +416,7 @@ def test_clock_topic_in_log_time(tmp_path: Path, short_log: Path) -> None:
 
 
 def test_best_effort_replay_and_receiver_side_gap_count(tmp_path: Path, short_log: Path) -> None:
-    port = free_port()
+    port = free_loopback_port()
     recorded = tmp_path / "be.mcap"
     recorder = start_recorder("silog/be", recorded, port, "--idle", "1.5")
     played = subprocess.run(
@@ -432,7 +437,7 @@ def test_best_effort_replay_and_receiver_side_gap_count(tmp_path: Path, short_lo
 
 
 def test_echo_decodes_through_the_served_schemas(short_log: Path) -> None:
-    port = free_port()
+    port = free_loopback_port()
     player = subprocess.Popen(
         serving_replay_command(short_log, "silog/echo", port, "--rate", "0.5", "--loop"),
         stderr=subprocess.DEVNULL,

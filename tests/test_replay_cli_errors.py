@@ -19,8 +19,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
-from silog.replay.zenoh_config import ZenohSettings, open_session
-from tests.cli_helpers import free_port
+from silog.replay.zenoh_config import ZenohSettings, free_loopback_port, open_session
 from tests.test_replay import SEQ, SILOG, make_log, messages, serving_replay_command
 from tests.wod_builders import sequence_frames, write_shards
 
@@ -40,7 +39,7 @@ def silog(*args: str | Path, timeout: float = TIMEOUT_S) -> subprocess.Completed
 
 
 def loopback() -> str:
-    return f"tcp/127.0.0.1:{free_port()}"
+    return f"tcp/127.0.0.1:{free_loopback_port()}"
 
 
 def assert_error(result: subprocess.CompletedProcess, code: int, *phrases: str) -> None:
@@ -101,7 +100,7 @@ def interrupted(
 def test_a_signal_ends_a_waiting_replay_with_its_report(
     log: Path, extra: list[str], signum: int
 ) -> None:
-    port = free_port()
+    port = free_loopback_port()
     code, out, err, took = interrupted(
         serving_replay_command(log, "silog/sig", port, *extra, "--json"),
         "silog/sig",
@@ -117,7 +116,7 @@ def test_a_signal_ends_a_waiting_replay_with_its_report(
 
 
 def test_sigint_ends_the_wait_for_subscribers(log: Path) -> None:
-    port = free_port()
+    port = free_loopback_port()
     command = serving_replay_command(log, "silog/sigw", port, "--wait-subscribers", "30")
     code, out, err, took = interrupted([*command, "--json"], "silog/sigw", f"tcp/127.0.0.1:{port}")
     assert code == 0, err

@@ -27,8 +27,13 @@ import zenoh.ext
 from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, build_config, open_session
-from tests.cli_helpers import free_port
+from silog.replay.zenoh_config import (
+    ZenohConfigError,
+    ZenohSettings,
+    build_config,
+    free_loopback_port,
+    open_session,
+)
 
 SILOG = [sys.executable, "-m", "silog"]
 SUBSCRIBER = [sys.executable, "-m", "tests.test_ros2_zenoh"]
@@ -260,7 +265,7 @@ def finish(process: subprocess.Popen) -> dict[str, Any]:
 def test_a_ros2_subscriber_gets_every_message_with_rmw_zenoh_keys_and_attachments(
     log: Path,
 ) -> None:
-    port = free_port()
+    port = free_loopback_port()
     expected = log_messages(log)
     total = sum(len(rows) for rows in expected.values())
     listen = f"tcp/127.0.0.1:{port}"
@@ -339,7 +344,7 @@ def test_a_ros2_subscriber_gets_every_message_with_rmw_zenoh_keys_and_attachment
 
 
 def test_domain_namespace_node_name_and_a_late_transient_local_subscriber(log: Path) -> None:
-    port = free_port()
+    port = free_loopback_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     options = "--domain 7 --ros2-namespace robot1 --ros2-node-name replayer --rate 0.5 --clock 2"
     replay = [*SILOG, "replay", str(log), "--ros2", "--listen", endpoint, *options.split()]
@@ -415,7 +420,7 @@ def test_channels_that_cannot_be_ros2_topics_are_left_out() -> None:
     from silog.replay.ros2_sink import Ros2Settings, Ros2Sink
     from silog.replay.source import LogMessage
 
-    session = open_session(ZenohSettings(listen=[f"tcp/127.0.0.1:{free_port()}"]))
+    session = open_session(ZenohSettings(listen=[f"tcp/127.0.0.1:{free_loopback_port()}"]))
     sink = Ros2Sink(session, Ros2Settings())
     try:
         text = Schema(id=1, name="std_msgs/msg/String", encoding="ros2msg", data=b"string data\n")

@@ -44,17 +44,23 @@ _WRITE_ERRNOS = frozenset(
 
 def describe_os_error(exc: OSError) -> str:
     """``cannot write PATH: reason`` (or read/access) for an OSError that names its file."""
-    path = _file_name(exc.filename)
-    if exc.filename2 is not None:
-        path += f" -> {_file_name(exc.filename2)}"
+    name = _file_name(exc.filename)
+    path = name if exc.filename2 is None else f"{name} -> {_file_name(exc.filename2)}"
     reason = exc.strerror or str(exc)
     if exc.errno in _WRITE_ERRNOS:
         return f"cannot write {path}: {reason}"
     if exc.errno in (errno.EACCES, errno.EPERM):
-        name = _file_name(exc.filename)
         unreadable = os.path.exists(name) and not os.access(name, os.R_OK)
         return f"cannot {'read' if unreadable else 'write'} {path}: {reason}"
     return f"cannot access {path}: {reason}"
+
+
+def error_text(exc: Exception) -> str:
+    """An error as one line for the user: an OSError that names its file as
+    describe_os_error words it, anything else as its own message."""
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return describe_os_error(exc)
+    return str(exc)
 
 
 def _file_name(name: object) -> str:
@@ -301,9 +307,9 @@ def frames_matching(query: str, index_dir: Path) -> set[str]:
 
 def window_spans(windows: Path) -> list[tuple[Path, int, int]]:
     """(log, start ns, end ns) of each window in a --windows file."""
-    from silog.windows import WindowFileError, read_windows
+    from silog.windows import WindowFileError, read_window_spans
 
     try:
-        return [(Path(w.log), w.start_ns, w.end_ns) for w in read_windows(windows)]
+        return read_window_spans(windows)
     except WindowFileError as exc:
         fail(str(exc), EXIT_USAGE)

@@ -14,6 +14,7 @@ from silog.cli.common import (
     EXIT_OK,
     EXIT_USAGE,
     err,
+    error_text,
     fail,
     log_paths,
     main,
@@ -211,7 +212,7 @@ def _write_outputs(
         try:
             result = write_report(summary, pairs, report_dir, checks)
         except (ReportError, OSError) as exc:
-            fail(f"--report: {exc}")
+            fail(f"--report: {error_text(exc)}")
         written["report"] = str(result.index)
     if out_log is not None:
         # The two-log form is one sequence: its poses come from log a alone, not twice.
@@ -221,7 +222,7 @@ def _write_outputs(
                 out_log, pairs, diffs, sources[:1] if pair_form else sources
             )
         except (DiffError, OSError) as exc:
-            fail(f"--out: {exc}")
+            fail(f"--out: {error_text(exc)}")
         written["log"] = str(result_log.target)
     return written
 

@@ -100,11 +100,12 @@ def evaluate(
         reports[run] = report
         rows_by_run[run] = rows
     stored = {}
-    from queries.build import DATABASE, store_predictions
+    if store:
+        from queries.build import DATABASE, store_predictions  # duckdb, only when storing
 
-    if store and (index_dir / DATABASE).is_file():
-        for run, rows in rows_by_run.items():
-            stored[run] = store_predictions(index_dir, run, _prediction_table(run, rows))
+        if (index_dir / DATABASE).is_file():
+            for run, rows in rows_by_run.items():
+                stored[run] = store_predictions(index_dir, run, _prediction_table(run, rows))
     result = {"clips": len(clips), "runs": reports, "stored_in_index": stored}
     if as_json:
         click.echo(json.dumps(result, indent=1))

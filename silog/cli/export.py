@@ -14,7 +14,15 @@ from typing import Any
 
 import click
 
-from silog.cli.common import EXIT_SKIPPED_INPUT, EXIT_USAGE, err, fail, main, progress_bar
+from silog.cli.common import (
+    EXIT_SKIPPED_INPUT,
+    EXIT_USAGE,
+    err,
+    error_text,
+    fail,
+    main,
+    progress_bar,
+)
 
 
 def _windows_options(required: bool) -> Any:
@@ -115,7 +123,7 @@ def _export_windows(
             windows, out_dir, pre_roll_s=pre_roll, merge=not no_merge, on_skip=skipped.append
         )
     except (WindowFileError, LogError, ValueError, OSError) as exc:
-        fail(str(exc))
+        fail(error_text(exc))
     for window in skipped:
         err.print(f"[yellow]warning:[/] skipped {window}", highlight=False)
     if skipped and not exported:
@@ -264,7 +272,7 @@ def wod_submission(
     except (SubmissionMetadataError, SubmissionInputError, InvalidRunName) as exc:
         fail(str(exc), EXIT_USAGE)
     except (SubmissionError, LogError, OSError) as exc:
-        fail(str(exc))
+        fail(error_text(exc))
     if report.missing:
         shown = ", ".join(report.missing[:10]) + (" ..." if len(report.missing) > 10 else "")
         err.print(
@@ -378,7 +386,7 @@ def rosbag2(
         if written:
             err.print(f"{len(written)} bag(s) were complete before the error and are kept")
         hint = "; choose another --out" if isinstance(exc, BagExistsError) else ""
-        fail(f"{exc}{hint}")
+        fail(f"{error_text(exc)}{hint}")
     if as_json:
         click.echo(json.dumps({"bags": [bag.to_json() for bag in written]}, indent=2))
         return

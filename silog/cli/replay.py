@@ -708,10 +708,15 @@ def zenoh_doctor(
 ) -> None:
     """Print the session settings replay, record and echo would use (read back from the
     config they would open), and run a pub/sub self-check on loopback."""
-    import socket
     import threading
 
-    from silog.replay.zenoh_config import ZenohConfigError, ZenohSettings, build_config, read_back
+    from silog.replay.zenoh_config import (
+        ZenohConfigError,
+        ZenohSettings,
+        build_config,
+        free_loopback_port,
+        read_back,
+    )
 
     settings = ZenohSettings(list(listen), list(connect), zenoh_config, allow_network)
     try:
@@ -723,10 +728,7 @@ def zenoh_doctor(
         "config_file": str(zenoh_config) if zenoh_config else None,
         "allow_network": allow_network,
     }
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     got = threading.Event()
     key = "silog/doctor/self-check"
     with contextlib.ExitStack() as resources, _zenoh_errors("self-check"):

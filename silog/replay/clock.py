@@ -40,15 +40,23 @@ def check_rate(rate: float) -> float:
     return rate
 
 
+def as_number(value: object) -> float:
+    """``value`` as a float when it is a number or a numeric string (as JSON requests and the
+    CLI give them); nan for anything else, a bool included."""
+    if isinstance(value, bool):
+        return math.nan
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
 def parse_rate(value: object) -> float:
     """A rate as the CLI and the control queryable take it: a number (or numeric string) in
     [MIN_RATE, MAX_RATE], or ``"max"`` for UNPACED (``inf`` spelled out is refused)."""
     if value == "max":
         return UNPACED
-    try:
-        rate = math.nan if isinstance(value, bool) else float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError, OverflowError):
-        rate = math.nan
+    rate = as_number(value)
     if not _bounded(rate):
         raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] or max, got {value!r}")
     return rate

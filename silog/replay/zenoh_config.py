@@ -11,6 +11,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import re
+import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,14 @@ def describe_zenoh_error(exc: BaseException) -> str:
     if position and message:
         return f"at line:column {position}: {message}"
     return " ".join(lines)
+
+
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now (for a self-check's or a
+    test's session to listen on)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
 
 
 def check_endpoint(endpoint: str, *, allow_network: bool) -> None:

@@ -29,7 +29,7 @@ import zenoh
 from mcap.records import Schema
 
 from silog.messages import message_class, schema_text, serialize
-from silog.replay.clock import ReplayClock, parse_rate, rate_label
+from silog.replay.clock import ReplayClock, as_number, parse_rate, rate_label
 from silog.replay.source import LogMessage
 from silog.ros_builders import stamp
 
@@ -312,13 +312,7 @@ def _parse_command(query: zenoh.Query) -> dict[str, Any]:
 
 def _number(command: dict[str, Any], key: str) -> float:
     """``command[key]`` as a finite float (a number or a numeric string, not a bool)."""
-    value = command.get(key)
-    try:
-        if isinstance(value, bool):
-            raise TypeError
-        number = float(value)
-    except (TypeError, ValueError, OverflowError):
-        number = math.nan
+    number = as_number(command.get(key))
     if not math.isfinite(number):
         raise ValueError(f"command {command.get('cmd')!r} needs a finite number {key!r}")
     return number
