@@ -20,8 +20,9 @@ from click.testing import CliRunner
 
 from silog.cli import main
 from silog.replay.zenoh_config import free_loopback_port
+from silog.windows import write_windows
 from tests.cli_helpers import unwrapped
-from tests.test_rosbag_import import write_bag, write_mapping
+from tests.rosbag_builders import write_bag, write_mapping
 
 SILOG = [sys.executable, "-m", "silog"]
 CPU = ("--device", "cpu")
@@ -308,12 +309,12 @@ def test_distill_prints_no_torch_warning(data: Data) -> None:
     assert "Warning" not in result.stderr and "detach" not in result.stderr
     # The tiny checkpoint saw every clip: there is nothing held out, and the summary says so
     # instead of printing nan.
-    assert "nan" not in result.stderr
+    assert not re.search(r"\bnan\b", result.stderr)
     assert "no held-out clips" in unwrapped(result.stderr)
 
 
-def test_convert_rosbag_out_with_a_slash_on_a_file_is_refused(data: Data) -> None:
-    afile = data.root / "afile"
+def test_convert_rosbag_out_with_a_slash_on_a_file_is_refused(data: Data, tmp_path: Path) -> None:
+    afile = tmp_path / "afile"  # its own: the module's afile is asserted unchanged elsewhere
     afile.write_text("keep me\n")
     result = _silog("convert", "rosbag", data.bag, "--out", f"{afile}/", "--map", data.mapping)
     assert result.returncode == 2, result.stderr
@@ -324,7 +325,7 @@ def test_convert_rosbag_out_with_a_slash_on_a_file_is_refused(data: Data) -> Non
 def test_a_long_error_stays_on_one_line(data: Data) -> None:
     deep = data.root / ("a-rather-long-folder-name-" * 8) / "missing.mcap"
     windows = data.root / "deep_windows.jsonl"
-    windows.write_text(json.dumps({"log": str(deep), "t_start": 0.0, "t_end": 1.0}) + "\n")
+    write_windows(windows, [{"log": str(deep), "t_start": 0.0, "t_end": 1.0}])
     result = _silog("export", "--windows", windows, "--out", data.root / "deep_cuts")
     assert result.returncode == 1, result.stderr
     errors = [line for line in result.stderr.splitlines() if line.strip()]

@@ -17,6 +17,7 @@ from click.testing import CliRunner, Result
 
 from silog.cli import main
 from silog.log_reader import iter_raw_messages
+from silog.windows import write_windows
 from tests.readback import read_metadata
 
 README = Path(__file__).resolve().parent.parent / "README.md"
@@ -54,9 +55,7 @@ def _logs(root: Path, folder: str) -> list[Path]:
 
 
 def _write_windows(path: Path, windows: list[tuple[Path, float, float]]) -> Path:
-    path.write_text(
-        "".join(json.dumps({"log": str(p), "t_start": a, "t_end": b}) + "\n" for p, a, b in windows)
-    )
+    write_windows(path, [{"log": str(p), "t_start": a, "t_end": b} for p, a, b in windows])
     return path
 
 

@@ -337,7 +337,7 @@ def plan_trajectories(path: Path, run: str) -> dict[str, np.ndarray]:
 def test_live_planning_in_a_replay_matches_offline_planning(
     logs: Path, teacher: Path, tmp_path: Path
 ) -> None:
-    from tests.test_replay import replay_command, start_recorder
+    from tests.replay_helpers import replay_command, start_recorder
 
     log = sorted(logs.glob("*.mcap"))[1]
     run_silog(

@@ -25,14 +25,14 @@ from silog.replay.ros2_sink import Ros2Settings, Ros2Sink
 from silog.replay.source import LogMessage
 from silog.replay.zenoh_config import ZenohSettings, free_loopback_port, open_session
 from silog.replay.zenoh_sink import CLOCK_TOPIC, ZenohSink, clock_cdr, clock_schema
-from tests.test_replay import (
-    _control,
-    _wait_for,
+from tests.replay_helpers import (
+    control,
     make_log,
     messages,
     replay_command,
     serving_replay_command,
     start_recorder,
+    wait_for,
 )
 
 MS = 1_000_000
@@ -176,7 +176,7 @@ def test_zenoh_sink_clock_goes_on_after_a_loop_and_a_backward_seek(
     for times in PASSES:
         for sequence, t in enumerate(times):
             sink.publish(_item("/ego/state", t * MS, sequence))
-    _wait_for(lambda: len(got) >= len(EXPECTED_CLOCK), "/clock samples")
+    wait_for(lambda: len(got) >= len(EXPECTED_CLOCK), "/clock samples")
     time.sleep(0.2)
     assert got == [clock_cdr(t * MS) for t in EXPECTED_CLOCK]
     subscriber.undeclare()
@@ -194,7 +194,7 @@ def test_ros2_sink_clock_goes_on_after_a_loop_and_a_backward_seek(
     for times in PASSES:
         for sequence, t in enumerate(times):
             sink.publish(_item("/ego/state", t * MS, sequence))  # no schema: only /clock goes
-    _wait_for(lambda: len(got) >= len(EXPECTED_CLOCK), "/clock samples")
+    wait_for(lambda: len(got) >= len(EXPECTED_CLOCK), "/clock samples")
     time.sleep(0.2)
     assert got == [clock_cdr(t * MS) for t in EXPECTED_CLOCK]
     # A ros2msg schema that is not text is left out, not a crash.
@@ -326,7 +326,7 @@ def test_a_topic_without_a_schema_entry_asks_once(
     )
     recorder.start()
     foreign = session.declare_publisher("silog/raw/foreign")
-    _wait_for(lambda: foreign.matching_status.matching, "the recorder's subscriber")
+    wait_for(lambda: foreign.matching_status.matching, "the recorder's subscriber")
     for sequence in range(6):
         meta = json.dumps({"t": sequence * MS, "seq": sequence, "schema": "demo/msg/Foreign"})
         foreign.put(b"\x00\x01\x00\x00", attachment=meta.encode())
@@ -366,16 +366,16 @@ def test_malformed_control_requests_get_errors_and_the_replay_goes_on(small_log:
             b"\xff\xfe",
             [1, 2],
         ):
-            ok, error = _control(session, bad, "silog/ctl2")
+            ok, error = control(session, bad, "silog/ctl2")
             assert not ok and error["error"], bad
             assert player.poll() is None, f"{bad!r} ended the replay"
         replies = list(session.get("silog/ctl2/@control?cmd=seek;t=inf", timeout=5.0))
         assert replies and replies[0].err is not None
-        ok, status = _control(session, {"cmd": "status"}, "silog/ctl2")
+        ok, status = control(session, {"cmd": "status"}, "silog/ctl2")
         assert ok and status == {"paused": True, "rate": 1.0, "t": None}  # nothing applied
-        assert _control(session, {"cmd": "rate", "rate": "max"}, "silog/ctl2")[1]["rate"] == "max"
-        assert _control(session, {"cmd": "rate", "rate": 8}, "silog/ctl2")[1]["rate"] == 8.0
-        _control(session, {"cmd": "resume"}, "silog/ctl2")
+        assert control(session, {"cmd": "rate", "rate": "max"}, "silog/ctl2")[1]["rate"] == "max"
+        assert control(session, {"cmd": "rate", "rate": 8}, "silog/ctl2")[1]["rate"] == 8.0
+        control(session, {"cmd": "resume"}, "silog/ctl2")
         out, err = player.communicate(timeout=30)
     finally:
         session.close()

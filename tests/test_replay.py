@@ -10,11 +10,9 @@ import subprocess
 import sys
 import termios
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-import zenoh
 from mcap.reader import make_reader
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
@@ -29,18 +27,18 @@ from silog.replay.zenoh_config import (
     open_session,
 )
 from silog.schema_decoder import SchemaDecoder
+from tests.replay_helpers import (
+    SEQ,
+    SILOG,
+    control,
+    make_log,
+    messages,
+    replay_command,
+    serving_replay_command,
+    start_recorder,
+    wait_for,
+)
 from tests.wod_builders import sequence_frames, write_shards
-
-SILOG = [sys.executable, "-m", "silog"]
-SEQ = "e" * 32
-
-
-def make_log(tmp: Path, frames: int) -> Path:
-    convert_wod(
-        write_shards(tmp / "in", sequence_frames(SEQ, frames), shards=2),
-        ConvertOptions(out_dir=tmp / "logs"),
-    )
-    return log_path(tmp / "logs", SEQ)
 
 
 @pytest.fixture(scope="module")
@@ -51,68 +49,6 @@ def big_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return make_log(tmp_path_factory.mktemp("short"), 21)  # 2.0 s
-
-
-def start_recorder(prefix: str, out: Path, port: int, *extra: str) -> subprocess.Popen:
-    """`silog record` listening on ``port``, given time to come up before the replay connects."""
-    recorder = subprocess.Popen(
-        [
-            *SILOG,
-            "record",
-            f"{prefix}/**",
-            "--out",
-            str(out),
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            *extra,
-        ],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    time.sleep(0.5)
-    return recorder
-
-
-def serving_replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:
-    """`silog replay` listening on ``port`` for controllers and late subscribers."""
-    return [
-        *SILOG,
-        "replay",
-        str(log),
-        "--publish",
-        "zenoh",
-        "--key-prefix",
-        prefix,
-        "--listen",
-        f"tcp/127.0.0.1:{port}",
-        *extra,
-    ]
-
-
-def replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:
-    """`silog replay` connecting to a recorder on ``port`` and waiting for it."""
-    return [
-        *SILOG,
-        "replay",
-        str(log),
-        "--publish",
-        "zenoh",
-        "--key-prefix",
-        prefix,
-        "--connect",
-        f"tcp/127.0.0.1:{port}",
-        "--wait-subscribers",
-        "10",
-        *extra,
-    ]
-
-
-def messages(path: Path) -> list[tuple[str, int, int, bytes]]:
-    with open(path, "rb") as stream:
-        return [
-            (c.topic, m.log_time, m.sequence, m.data)
-            for _, c, m in make_reader(stream).iter_messages(log_time_order=True)
-        ]
 
 
 def test_replay_to_a_recorder_process_reproduces_every_message(
@@ -166,17 +102,6 @@ def test_replay_keeps_the_real_clock(short_log: Path, rate: float) -> None:
     assert report.to_json()["lag_p99_ms"] < 50
 
 
-def _control(
-    session: zenoh.Session, command: object, prefix: str = "silog/ctl"
-) -> tuple[bool, dict]:
-    payload = command if isinstance(command, bytes) else json.dumps(command).encode()
-    for reply in session.get(f"{prefix}/@control", payload=payload, timeout=5.0):
-        if reply.ok is not None:
-            return True, json.loads(reply.ok.payload.to_bytes())
-        return False, json.loads(reply.err.payload.to_bytes())
-    raise AssertionError("no reply from the control queryable")
-
-
 def test_pause_step_seek_rate_and_malformed_control(tmp_path: Path, short_log: Path) -> None:
     port = free_loopback_port()
     player = subprocess.Popen(
@@ -190,26 +115,26 @@ def test_pause_step_seek_rate_and_malformed_control(tmp_path: Path, short_log: P
         deadline = time.monotonic() + 20
         while True:
             try:
-                ok, status = _control(session, {"cmd": "status"})
+                ok, status = control(session, {"cmd": "status"})
                 break
             except AssertionError:
                 assert time.monotonic() < deadline, "the replay never answered"
                 time.sleep(0.2)
         assert ok and status["paused"] and status["t"] is None
         time.sleep(0.3)
-        assert _control(session, {"cmd": "status"})[1]["t"] is None  # paused: nothing played
-        _control(session, {"cmd": "step"})
+        assert control(session, {"cmd": "status"})[1]["t"] is None  # paused: nothing played
+        control(session, {"cmd": "step"})
         time.sleep(0.3)
-        assert _control(session, {"cmd": "status"})[1]["t"] == 0.0  # one message released
-        _control(session, {"cmd": "seek", "t": 1.5})
-        _control(session, {"cmd": "step"})
+        assert control(session, {"cmd": "status"})[1]["t"] == 0.0  # one message released
+        control(session, {"cmd": "seek", "t": 1.5})
+        control(session, {"cmd": "step"})
         time.sleep(0.3)
-        assert _control(session, {"cmd": "status"})[1]["t"] == 1.5
-        assert _control(session, {"cmd": "rate", "rate": 4})[1]["rate"] == 4.0
+        assert control(session, {"cmd": "status"})[1]["t"] == 1.5
+        assert control(session, {"cmd": "rate", "rate": 4})[1]["rate"] == 4.0
         for bad in (b"not json", {"cmd": "fly"}, {"cmd": "seek"}, {"cmd": "rate", "rate": -1}):
-            ok, error = _control(session, bad)
+            ok, error = control(session, bad)
             assert not ok and error["error"]
-        _control(session, {"cmd": "resume"})
+        control(session, {"cmd": "resume"})
         out, err = player.communicate(timeout=30)
     finally:
         session.close()
@@ -217,13 +142,6 @@ def test_pause_step_seek_rate_and_malformed_control(tmp_path: Path, short_log: P
     report = json.loads(out)
     # Seeking to 1.5 s skipped the first 15 frames: fewer messages than the log has.
     assert 0 < report["messages"] < len(messages(short_log))
-
-
-def _wait_for(check: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not check():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.05)
 
 
 def _canonical(fd: int) -> bool:
@@ -246,28 +164,28 @@ def test_keyboard_controls_on_a_terminal(short_log: Path) -> None:
 
     def status() -> dict:
         try:
-            return _control(session, {"cmd": "status"}, "silog/kbd")[1]
+            return control(session, {"cmd": "status"}, "silog/kbd")[1]
         except AssertionError:  # not serving yet
             return {}
 
     try:
         # Keys count once the replay has put the terminal in cbreak mode (what it types before
         # that is flushed); then it is paused with nothing played.
-        _wait_for(lambda: not _canonical(terminal), "the terminal in cbreak mode")
-        _wait_for(lambda: status().get("paused") is True, "the control queryable")
+        wait_for(lambda: not _canonical(terminal), "the terminal in cbreak mode")
+        wait_for(lambda: status().get("paused") is True, "the control queryable")
         assert status()["t"] is None
         os.write(master, b"\x1b[C")  # right arrow: one message
-        _wait_for(lambda: status()["t"] == 0.0, "a step")
+        wait_for(lambda: status()["t"] == 0.0, "a step")
         assert status()["paused"] is True
         os.write(master, b"\x1b[A\x1b[A")  # up, up: x4
-        _wait_for(lambda: status()["rate"] == 4.0, "the rate doubled twice")
+        wait_for(lambda: status()["rate"] == 4.0, "the rate doubled twice")
         os.write(master, b"\x1b")  # down, split across reads as a slow terminal may send it
         time.sleep(0.3)
         os.write(master, b"[B")
-        _wait_for(lambda: status()["rate"] == 2.0, "the rate halved")
+        wait_for(lambda: status()["rate"] == 2.0, "the rate halved")
         assert status()["paused"] is True and status()["t"] == 0.0  # still one message out
         os.write(master, b"x ")  # an unbound key is ignored; space resumes
-        _wait_for(lambda: status().get("paused") is False, "a resume")
+        wait_for(lambda: status().get("paused") is False, "a resume")
         out, err = player.communicate(timeout=30)
     finally:
         session.close()
@@ -290,7 +208,7 @@ def test_space_resumes_a_paused_replay_without_publishing(short_log: Path) -> No
         text=True,
     )
     try:
-        _wait_for(lambda: not _canonical(terminal), "the terminal in cbreak mode")
+        wait_for(lambda: not _canonical(terminal), "the terminal in cbreak mode")
         time.sleep(0.5)
         assert player.poll() is None  # paused: it waits for a key
         os.write(master, b"\x1b[C\x1b[A ")  # step, x2, resume

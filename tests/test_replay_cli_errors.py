@@ -20,7 +20,9 @@ from mcap.writer import Writer
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.zenoh_config import ZenohSettings, free_loopback_port, open_session
-from tests.test_replay import SEQ, SILOG, make_log, messages, serving_replay_command
+from silog.windows import write_windows
+from tests.cli_helpers import unwrapped
+from tests.replay_helpers import SEQ, SILOG, make_log, messages, serving_replay_command
 from tests.wod_builders import sequence_frames, write_shards
 
 TIMEOUT_S = 60  # a CLI that hangs on an open session fails here instead of blocking the suite
@@ -47,7 +49,7 @@ def assert_error(result: subprocess.CompletedProcess, code: int, *phrases: str) 
     assert result.returncode == code, result.stderr
     assert "Traceback" not in result.stderr, result.stderr
     # rich wraps long lines off a terminal: the message is one line before wrapping.
-    text = " ".join(result.stderr.split())
+    text = unwrapped(result.stderr)
     assert text.count("error:") == 1, result.stderr
     message = text[text.index("error:") :]
     for phrase in phrases:
@@ -200,7 +202,7 @@ def test_record_into_a_missing_folder_is_a_usage_error(tmp_path: Path) -> None:
 def test_a_range_that_cannot_play_is_a_usage_error(log: Path, args: list[str], phrase: str) -> None:
     result = silog("replay", log, "--publish", "zenoh", "--listen", loopback(), *args)
     assert result.returncode == EXIT_USAGE, result.stderr
-    assert "Traceback" not in result.stderr and phrase in " ".join(result.stderr.split())
+    assert "Traceback" not in result.stderr and phrase in unwrapped(result.stderr)
 
 
 def test_rate_max_plays_every_message_unpaced(log: Path) -> None:
@@ -209,11 +211,12 @@ def test_rate_max_plays_every_message_unpaced(log: Path) -> None:
     assert result.returncode == 0, result.stderr
     unpaced = json.loads(result.stdout)
     assert unpaced["messages"] == paced["messages"] > 0 and unpaced["bytes"] == paced["bytes"]
+    assert "xmax" in result.stderr  # the clock played unpaced, not at some finite rate
 
 
 def test_start_with_windows_is_a_usage_error(tmp_path: Path, log: Path) -> None:
     windows = tmp_path / "w.jsonl"
-    windows.write_text(json.dumps({"log": str(log), "t_start": 0, "t_end": 1}) + "\n")
+    write_windows(windows, [{"log": str(log), "t_start": 0, "t_end": 1}])
     result = silog("replay", log, "--windows", windows, "--start", "0.5")
     assert_error(result, EXIT_USAGE, "--start/--end do not apply to --windows")
 
@@ -226,7 +229,7 @@ def test_windows_on_other_logs_only_are_a_usage_error(
     if target == "not MCAP":
         named.write_text("not a log\n")
     windows = tmp_path / "w.jsonl"
-    windows.write_text(json.dumps({"log": str(named), "t_start": 0, "t_end": 1}) + "\n")
+    write_windows(windows, [{"log": str(named), "t_start": 0, "t_end": 1}])
     result = silog(
         "replay", log, "--windows", windows, "--publish", "zenoh", "--listen", loopback()
     )
@@ -237,11 +240,8 @@ def test_only_the_windows_on_the_given_logs_play(tmp_path: Path, log: Path) -> N
     other = tmp_path / "other.mcap"
     shutil.copy(log, other)
     windows = tmp_path / "w.jsonl"
-    windows.write_text(
-        "".join(
-            json.dumps({"log": str(path), "t_start": 0.0, "t_end": 0.5}) + "\n"
-            for path in (log, other, other)
-        )
+    write_windows(
+        windows, [{"log": str(path), "t_start": 0.0, "t_end": 0.5} for path in (log, other, other)]
     )
     alone = silog("replay", log, "--windows", windows, "--rate", "1000", "--json")
     assert alone.returncode == 0, alone.stderr
@@ -298,7 +298,7 @@ def test_a_replay_that_plays_nothing_warns(log: Path) -> None:
     result = silog("replay", log, "--topics", "^/no/such/topic$", "--json")
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout)["messages"] == 0
-    assert "warning: no message played" in " ".join(result.stderr.split())
+    assert "warning: no message played" in unwrapped(result.stderr)
 
 
 # ------------------------------------------------------------------------- Zenoh configs
