@@ -44,6 +44,15 @@ class LogSummary:
     metadata: dict[str, dict[str, str]]
     chunk_indexes: list[ChunkIndex]
 
+    @property
+    def sequence_id(self) -> str | None:
+        """The sequence the log holds, as its writer recorded it (None: not recorded)."""
+        for record in ("silog", "wod"):
+            value = self.metadata.get(record, {}).get("sequence_id")
+            if value:
+                return value
+        return None
+
 
 def channel_time_ranges(summary: LogSummary) -> dict[int, tuple[int, int]]:
     """First and last log time per channel, from the chunks' message indexes alone (no

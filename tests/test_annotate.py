@@ -269,3 +269,30 @@ def test_test_split_clips_have_no_kinematics_and_keep_imported_intents(tmp_path:
     imported = [m for _, m in read_log(log_path(tmp_path / "import", SEQ))["/label/clip"]]
     assert imported[1].intent == "yielding" and not imported[1].validator_overrode
     assert imported[1].intent_source == "import" and imported[0].intent == ""
+
+
+def test_annotate_takes_the_sequence_from_the_log_not_its_file_name(tmp_path: Path, shards) -> None:
+    convert_wod(shards, ConvertOptions(out_dir=tmp_path / "logs"))
+    renamed = tmp_path / "cuts" / "val_cut_1500-2500.mcap"  # as export names its cuts
+    renamed.parent.mkdir()
+    log_path(tmp_path / "logs", SEQ).rename(renamed)
+    labels = _labels_file(tmp_path / "l.jsonl", [_label(15, "decelerating")])
+    result = subprocess.run(
+        [
+            *SILOG,
+            "annotate",
+            str(renamed),
+            "--out",
+            str(tmp_path / "relabelled"),
+            "--annotator",
+            "import",
+            "--labels",
+            str(labels),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr
+    clips = [m for _, m in read_log(tmp_path / "relabelled" / renamed.name)["/label/clip"]]
+    assert [c.annotator for c in clips] == ["rules", "rules", "import", "rules"]

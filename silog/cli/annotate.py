@@ -46,15 +46,15 @@ def annotate(
 
     Exit codes: 1 also when no line of --labels names a frame of the logs, 3 when the VLM did
     not answer for some clips and the rules labelled them."""
-    from converters.wod.frame import split_frame_name
     from silog.annotate.relabel import relabel_log
-    from silog.log_reader import LogError
+    from silog.log_reader import LogError, read_summary
 
     choice = annotator_choice(annotator, labels, vlm)
     paths = log_paths(logs)
     try:
-        sequences = [split_frame_name(f"{path.stem}-0")[0] for path in paths]
-    except ValueError as exc:
+        # As the log records it: a cut or a copy is named otherwise (the name is the fallback).
+        sequences = [read_summary(path).sequence_id or path.stem for path in paths]
+    except LogError as exc:
         fail(str(exc))
     if choice.name == "import" and not choice.labelled_sequences & set(sequences):
         fail(f"no line of {labels} is for the sequences of these logs; wrong file or split?")

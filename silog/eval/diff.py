@@ -97,17 +97,9 @@ class PairedClip:
     b: RunPlan
 
 
-def log_sequence_id(summary: LogSummary) -> str | None:
-    for record in ("silog", "wod"):
-        value = summary.metadata.get(record, {}).get("sequence_id")
-        if value:
-            return value
-    return None
-
-
 def same_sequence(log_a: Path, log_b: Path) -> bool:
     """Both logs name the same sequence in their metadata."""
-    first, second = (log_sequence_id(_summary(p)) for p in (log_a, log_b))
+    first, second = (_summary(p).sequence_id for p in (log_a, log_b))
     return first is not None and first == second
 
 
