@@ -50,36 +50,17 @@ def start_recorder(prefix: str, out: Path, port: int, *extra: str) -> subprocess
 
 def serving_replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:
     """`silog replay` listening on ``port`` for controllers and late subscribers."""
-    return [
-        *SILOG,
-        "replay",
-        str(log),
-        "--publish",
-        "zenoh",
-        "--key-prefix",
-        prefix,
-        "--listen",
-        f"tcp/127.0.0.1:{port}",
-        *extra,
-    ]
+    return _publishing(log, prefix, "--listen", f"tcp/127.0.0.1:{port}", *extra)
 
 
 def replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:
     """`silog replay` connecting to a recorder on ``port`` and waiting for it."""
-    return [
-        *SILOG,
-        "replay",
-        str(log),
-        "--publish",
-        "zenoh",
-        "--key-prefix",
-        prefix,
-        "--connect",
-        f"tcp/127.0.0.1:{port}",
-        "--wait-subscribers",
-        "10",
-        *extra,
-    ]
+    connect = ("--connect", f"tcp/127.0.0.1:{port}", "--wait-subscribers", "10")
+    return _publishing(log, prefix, *connect, *extra)
+
+
+def _publishing(log: Path, prefix: str, *args: str) -> list[str]:
+    return [*SILOG, "replay", str(log), "--publish", "zenoh", "--key-prefix", prefix, *args]
 
 
 def messages(path: Path) -> list[tuple[str, int, int, bytes]]:

@@ -190,6 +190,13 @@ def _raw_messages(path: Path) -> list[tuple[str, int, int, int, bytes]]:
         ]
 
 
+def _annotate_with_labels(logs: Path, out: Path, labels: Path) -> subprocess.CompletedProcess:
+    command = ["annotate", logs, "--out", out, "--annotator", "import", "--labels", labels]
+    return subprocess.run(
+        [*SILOG, *map(str, command), "--json"], capture_output=True, text=True, timeout=300
+    )
+
+
 def test_annotate_relabels_into_new_files_and_copies_everything_else_bit_exact(
     tmp_path: Path, shards
 ) -> None:
@@ -197,22 +204,7 @@ def test_annotate_relabels_into_new_files_and_copies_everything_else_bit_exact(
     original = log_path(tmp_path / "logs", SEQ)
     before = original.read_bytes()
     labels = _labels_file(tmp_path / "l.jsonl", [_label(15, "decelerating")])
-    result = subprocess.run(
-        [
-            *SILOG,
-            "annotate",
-            str(tmp_path / "logs"),
-            "--out",
-            str(tmp_path / "relabelled"),
-            "--annotator",
-            "import",
-            "--labels",
-            str(labels),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    result = _annotate_with_labels(tmp_path / "logs", tmp_path / "relabelled", labels)
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout)["clips"] == 4
     assert original.read_bytes() == before  # the original is untouched
@@ -277,22 +269,7 @@ def test_annotate_takes_the_sequence_from_the_log_not_its_file_name(tmp_path: Pa
     renamed.parent.mkdir()
     log_path(tmp_path / "logs", SEQ).rename(renamed)
     labels = _labels_file(tmp_path / "l.jsonl", [_label(15, "decelerating")])
-    result = subprocess.run(
-        [
-            *SILOG,
-            "annotate",
-            str(renamed),
-            "--out",
-            str(tmp_path / "relabelled"),
-            "--annotator",
-            "import",
-            "--labels",
-            str(labels),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    result = _annotate_with_labels(renamed, tmp_path / "relabelled", labels)
     assert result.returncode == 0, result.stderr
     clips = [m for _, m in read_log(tmp_path / "relabelled" / renamed.name)["/label/clip"]]
     assert [c.annotator for c in clips] == ["rules", "rules", "import", "rules"]
