@@ -231,7 +231,7 @@ def sendings(log: Path, end_s: float | None = None) -> list[tuple[str, bytes, by
     first, last = time_range([log])
     end = last if end_s is None else first + round(end_s * 1e9)
     return [
-        (topic_key(PREFIX, item.channel.topic), item.message.data, attachment(item), item.log_time)
+        (topic_key(PREFIX, item.channel.topic), item.data, attachment(item), item.log_time)
         for item in merged_messages([log], start_ns=first, end_ns=end)
     ]
 
@@ -308,8 +308,7 @@ def read_put_loop(log: Path, keys: list[str]) -> dict:
                         publishers[topic_key(PREFIX, item.channel.topic)].put,
                         attachment_template(item.schema),
                     )
-                message = item.message
-                route[0](message.data, attachment=route[1] % (message.log_time, message.sequence))
+                route[0](item.data, attachment=route[1] % (item.log_time, item.sequence))
     return got
 
 
@@ -403,7 +402,7 @@ def read_only(log: Path) -> dict:
         started = time.monotonic()
         for item in merged_messages([log], check_crc=False):
             n += 1
-            size += len(item.message.data)
+            size += len(item.data)
         seconds = time.monotonic() - started
     return timed_row(n, size, seconds)
 

@@ -20,7 +20,7 @@ from planner.plan_log import PlanRunInfo, plan_messages
 from planner.results import ClipPlan
 from silog.messages import schema_text, serialize
 from silog.replay.player import Sink
-from silog.replay.source import LogMessage
+from silog.replay.source import LogMessage, Send
 from silog.schema_decoder import SchemaDecoder
 
 # Channel ids of the plan topics, far from any a log's own writer hands out.
@@ -55,18 +55,28 @@ class PlanningSink:
         self._pending: dict[int, _Pending] = {}
         self._last_time: dict[int, int] = {}
         self._channels: dict[str, tuple[Schema, Channel]] = {}
+        self._plan_senders: dict[str, Send] = {}
         self._sequence = 0
         self.plans: list[ClipPlan] = []
 
-    def publish(self, item: LogMessage) -> bool:
-        delivered = self.inner.publish(item) if self._forward(item.channel.topic) else True
+    def sender(self, item: LogMessage) -> Send:
+        forward = self.inner.sender(item) if self._forward(item.channel.topic) else None
+
+        def send(item: LogMessage) -> bool:
+            delivered = forward(item) if forward is not None else True
+            self._observe(item)
+            return delivered
+
+        return send
+
+    def _observe(self, item: LogMessage) -> None:
         log = item.log_index
         if item.log_time < self._last_time.get(log, -1):
             self._planner(log).reset()  # seek or loop: history no longer precedes this clip
             self._pending.pop(log, None)
         self._last_time[log] = item.log_time
         if item.channel.topic not in CLIP_TOPICS:
-            return delivered
+            return
         pending = self._pending.setdefault(log, _Pending())
         if pending.log_time != item.log_time:
             pending.log_time, pending.messages = item.log_time, []
@@ -75,7 +85,6 @@ class PlanningSink:
         if topics_seen == set(CLIP_TOPICS):
             self._plan(log, pending.messages)
             pending.messages = []
-        return delivered
 
     def _planner(self, log: int) -> StreamingPlanner:
         planner = self._planners.get(log)
@@ -94,15 +103,20 @@ class PlanningSink:
         for topic, typename, message in plan_messages(plan, self._info):
             schema, channel = self._channel(topic, typename)
             self._sequence += 1
-            data = serialize(message, typename)
-            record = Message(
-                channel_id=channel.id,
+            item = LogMessage(
                 log_time=plan.log_time_ns,
-                data=data,
+                log_index=log,
+                position=0,
+                schema=schema,
+                channel=channel,
+                data=serialize(message, typename),
                 publish_time=plan.log_time_ns,
                 sequence=self._sequence,
             )
-            self.inner.publish(LogMessage(log, schema, channel, record))
+            send = self._plan_senders.get(topic)
+            if send is None:
+                send = self._plan_senders[topic] = self.inner.sender(item)
+            send(item)
 
     def _channel(self, topic: str, typename: str) -> tuple[Schema, Channel]:
         found = self._channels.get(topic)

@@ -72,7 +72,11 @@ def _kill(process: subprocess.Popen) -> None:
 def _item(topic: str, t_ns: int, sequence: int, schema: Schema | None = None) -> LogMessage:
     channel = Channel(id=1, topic=topic, message_encoding="cdr", metadata={}, schema_id=0)
     message = Message(1, t_ns, b"\x00\x01\x00\x00", t_ns, sequence)
-    return LogMessage(0, schema, channel, message)
+    return LogMessage.of_record(0, schema, channel, message)
+
+
+def _send(sink: ZenohSink | Ros2Sink, item: LogMessage) -> bool:
+    return sink.sender(item)(item)
 
 
 # ------------------------------------------------------------------- the recorder's bookkeeping
@@ -175,7 +179,7 @@ def test_zenoh_sink_clock_goes_on_after_a_loop_and_a_backward_seek(
     assert sink.wait_for_subscribers(10)
     for times in PASSES:
         for sequence, t in enumerate(times):
-            sink.publish(_item("/ego/state", t * MS, sequence))
+            _send(sink, _item("/ego/state", t * MS, sequence))
     wait_for(lambda: len(got) >= len(EXPECTED_CLOCK), "/clock samples")
     time.sleep(0.2)
     assert got == [clock_cdr(t * MS) for t in EXPECTED_CLOCK]
@@ -193,7 +197,7 @@ def test_ros2_sink_clock_goes_on_after_a_loop_and_a_backward_seek(
     assert sink.wait_for_subscribers(10)
     for times in PASSES:
         for sequence, t in enumerate(times):
-            sink.publish(_item("/ego/state", t * MS, sequence))  # no schema: only /clock goes
+            _send(sink, _item("/ego/state", t * MS, sequence))  # no schema: only /clock goes
     wait_for(lambda: len(got) >= len(EXPECTED_CLOCK), "/clock samples")
     time.sleep(0.2)
     assert got == [clock_cdr(t * MS) for t in EXPECTED_CLOCK]
@@ -205,34 +209,39 @@ def test_ros2_sink_clock_goes_on_after_a_loop_and_a_backward_seek(
     sink.close()
 
 
-# ------------------------------------------------------------------------ routes per schema
+# ------------------------------------------------------------------------ topics per schema
 
 
-def test_equal_schemas_from_other_reads_keep_the_route(
-    linked: tuple[zenoh.Session, zenoh.Session], monkeypatch: pytest.MonkeyPatch
+def test_a_topic_with_another_schema_in_another_log_keeps_one_publisher(
+    linked: tuple[zenoh.Session, zenoh.Session],
 ) -> None:
-    session, _peer = linked
-    sink = ZenohSink(session, "silog/routes", ReplayClock())
-    built: list[str] = []
-    original = sink._route
-    monkeypatch.setattr(
-        sink, "_route", lambda topic, item: built.append(item.schema.name) or original(topic, item)
+    """Logs may disagree on a topic's schema: one publisher for the topic, and each message's
+    attachment names its own schema."""
+    session, peer = linked
+    named: list[str] = []
+    subscriber = peer.declare_subscriber(
+        "silog/topics/shared",
+        lambda sample: named.append(json.loads(sample.attachment.to_bytes())["schema"]),
     )
+    sink = ZenohSink(session, "silog/topics", ReplayClock())
 
     def schema(name: str, data: bytes = b"float64 x") -> Schema:
         return Schema(id=1, name=name, encoding="ros2msg", data=data)
 
-    a, b, c = schema("demo/msg/A"), schema("demo/msg/A"), schema("demo/msg/A")
-    for sequence in range(20):  # two logs sharing the topic, then a loop's new read
-        sink.publish(_item("/shared", sequence * MS, sequence, (a, b)[sequence % 2]))
-    sink.publish(_item("/shared", 0, 0, c))
-    assert built == ["demo/msg/A"]
-    route = sink._routes["/shared"]
-    sink.publish(_item("/shared", 0, 0, schema("demo/msg/A", b"float32 x")))  # another schema
-    sink.publish(_item("/shared", 0, 0, schema("demo/msg/B")))
-    assert built == ["demo/msg/A", "demo/msg/A", "demo/msg/B"]
-    assert b'"schema": "demo/msg/B"' in sink._routes["/shared"].template
-    assert route is not sink._routes["/shared"]
+    # Two reads of one log (equal schemas, other objects), then a log with another schema.
+    items = [
+        _item("/shared", 0, 0, schema("demo/msg/A")),
+        _item("/shared", MS, 1, schema("demo/msg/A")),
+        _item("/shared", 2 * MS, 2, schema("demo/msg/B", b"float32 x")),
+    ]
+    senders = [sink.sender(item) for item in items]
+    assert list(sink._publishers) == ["/shared"]
+    assert sink.wait_for_subscribers(10)
+    for send, item in zip(senders, items, strict=True):
+        assert send(item)
+    wait_for(lambda: len(named) == 3, "three samples")
+    assert named == ["demo/msg/A", "demo/msg/A", "demo/msg/B"]
+    subscriber.undeclare()
     sink.close()
 
 

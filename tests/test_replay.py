@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.clock import ReplayClock
 from silog.replay.player import ReplayOptions, replay
-from silog.replay.source import LogMessage
+from silog.replay.source import LogMessage, Send
 from silog.replay.zenoh_config import (
     ZenohConfigError,
     ZenohSettings,
@@ -82,6 +82,9 @@ class Collect:
 
     def __init__(self) -> None:
         self.times: list[int] = []
+
+    def sender(self, item: LogMessage) -> Send:
+        return self.publish
 
     def publish(self, item: LogMessage) -> bool:
         self.times.append(item.log_time)
@@ -396,7 +399,7 @@ def test_reader_order_matches_the_mcap_reader(tmp_path: Path, compression: str) 
     )
     log = log_path(tmp_path / "logs", SEQ)  # its clip labels sit in a chunk overlapping others
     ours = [
-        (m.log_time, m.channel.topic, m.message.sequence, m.message.publish_time, m.message.data)
+        (m.log_time, m.channel.topic, m.sequence, m.publish_time, m.data)
         for m in merged_messages([log])
     ]
     with open(log, "rb") as stream:
@@ -435,6 +438,9 @@ def test_replay_restores_the_interpreter_settings_it_tunes(short_log: Path) -> N
 
         def __init__(self) -> None:
             self.seen = 0
+
+        def sender(self, item: LogMessage) -> Send:
+            return self.publish
 
         def publish(self, item: LogMessage) -> bool:
             self.seen += 1

@@ -21,7 +21,7 @@ from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.log_reader import LogError
 from silog.replay.clock import UNPACED, ReplayClock, check_rate, parse_rate, rate_label
 from silog.replay.player import ReplayOptions, ReplayRangeError, replay
-from silog.replay.source import LogMessage, TopicFilter, merged_messages
+from silog.replay.source import LogMessage, Send, TopicFilter, merged_messages
 from silog.windows import Window
 from tests.wod_builders import sequence_frames, write_shards
 
@@ -46,6 +46,9 @@ class Keeper:
     def __init__(self, on_message=None) -> None:
         self.times: list[int] = []
         self.on_message = on_message
+
+    def sender(self, item: LogMessage) -> Send:
+        return self.publish
 
     def publish(self, item: LogMessage) -> bool:
         self.times.append(item.log_time)
@@ -238,6 +241,24 @@ def test_a_loop_plays_the_log_again(log: Path) -> None:
     assert sink.times[:total] == sink.times[total : 2 * total]
 
 
+def test_the_sink_is_asked_for_a_sender_once_per_channel_of_each_read(log: Path) -> None:
+    class Counting(Keeper):
+        def __init__(self) -> None:
+            super().__init__()
+            self.asked: list[str] = []
+
+        def sender(self, item: LogMessage) -> Send:
+            self.asked.append(item.channel.topic)
+            return self.publish
+
+    topics = {m.channel.topic for m in merged_messages([log])}
+    sink = Counting()
+    replay([log, log], sink, ReplayClock(UNPACED), ReplayOptions(rate=UNPACED))
+    assert len(sink.times) == 2 * sum(1 for _ in merged_messages([log]))
+    # Two logs (one file, twice), read once each: each has its own channels.
+    assert sorted(sink.asked) == sorted([*topics, *topics])
+
+
 def test_a_corrupt_record_length_is_an_error_not_a_short_replay(tmp_path: Path, log: Path) -> None:
     broken = tmp_path / "broken.mcap"
     shutil.copy(log, broken)
@@ -293,10 +314,7 @@ def test_reader_order_across_many_overlapping_chunks(tmp_path: Path, log: Path) 
             (c.topic, m.log_time, m.sequence, m.data)
             for _, c, m in make_reader(stream).iter_messages(log_time_order=True)
         ]
-    ours = [
-        (m.channel.topic, m.log_time, m.message.sequence, m.message.data)
-        for m in merged_messages([small])
-    ]
+    ours = [(m.channel.topic, m.log_time, m.sequence, m.data) for m in merged_messages([small])]
     assert ours == theirs
     start = theirs[0][1] + 500_000_000
     end = start + 700_000_000

@@ -9,7 +9,7 @@ import os
 import re
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -521,8 +521,12 @@ def _plan_summary(planning: Any, run_name: str) -> dict[str, Any]:
 class _NullSink:
     drops_known = True
 
-    def publish(self, item: Any) -> bool:
-        return True
+    def sender(self, item: Any) -> Callable[[Any], bool]:
+        return _delivered
+
+
+def _delivered(item: Any) -> bool:
+    return True
 
 
 def _next_rate(rate: float, faster: bool) -> float:

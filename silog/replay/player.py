@@ -11,18 +11,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+from mcap.records import Channel
+
 from silog.log_reader import read_summary
 from silog.replay.clock import ReplayClock
-from silog.replay.source import LogMessage, TopicFilter, merged_batches, time_range
-from silog.replay.timing import COMPACT_ROWS, TimingReport
+from silog.replay.source import LogMessage, Send, TopicFilter, merged_batches, time_range
+from silog.replay.timing import COMPACT_ROWS, ROW_FIELDS, TimingReport
 from silog.windows import Window, merge_overlapping
 
 
 class Sink(Protocol):
     drops_known: bool  # False when the transport cannot tell the sender what it dropped
 
-    def publish(self, item: LogMessage) -> bool:
-        """Send one message; False when it was dropped (best-effort mode)."""
+    def sender(self, item: LogMessage) -> Send:
+        """The function that publishes messages like ``item``, of its channel and schema, and
+        returns False for one it dropped (best-effort mode). The replay asks once per channel
+        of each read of a log, and calls the function for every message."""
         ...
 
 
@@ -185,43 +189,48 @@ def _publish_all(
     """Publish the messages of ``batches`` on the clock's schedule: True when they ran out,
     ``_INTERRUPTED`` when the clock was stopped or a seek asks to start elsewhere."""
     # This loop runs once per message and at max rate competes with put() itself: everything
-    # per topic is looked up once, the bookkeeping is a tuple appended to a list, and the
+    # per topic is looked up once, the bookkeeping is four ints added to a list, and the
     # messages of one log time (a frame's cameras, its poses) are one instant: the clock is
     # asked once for the first of them, and again only if a control came meanwhile.
     wait_until = clock.wait_until
-    publish = sink.publish
     now = time.monotonic_ns
     rows = report.rows
-    add_row = rows.append
-    indexes: dict[str, int] = {}
+    add_row = rows.extend
+    # By channel object (a dataclass, not hashable), held in the entry so that its id stays
+    # its own: each read of a log has its own, and logs may disagree on a topic's schema.
+    senders: dict[int, tuple[int, Send, Channel]] = {}
     next_progress = 0
     instant: int | None = None  # the log time last waited for, on the clock's ``schedule``
     schedule = None
     for batch in batches:
         for item in batch:
-            message = item.message
-            log_time = message.log_time
+            log_time = item.log_time
             if log_time != instant or schedule is None or clock.playing is not schedule:
                 due = wait_until(log_time)
                 if due is None:
                     return _INTERRUPTED
                 instant, schedule = log_time, clock.playing
+            route = senders.get(id(item.channel))
+            if route is None:
+                channel = item.channel
+                route = senders[id(channel)] = (
+                    report.topic_index(channel.topic),
+                    sink.sender(item),
+                    channel,
+                )
+            index, send, _ = route
             # Read afresh: what ran since the last put (a batch read, a progress update) is
             # lag, not put time, which would count it as a blocked put.
             before = now()
-            delivered = publish(item)
+            delivered = send(item)
             after = now()
-            topic = item.channel.topic
-            index = indexes.get(topic)
-            if index is None:
-                index = indexes[topic] = report.topic_index(topic)
-            add_row((index, before - due, after - before, len(message.data)))
+            add_row((index, before - due, after - before, len(item.data)))
             if not delivered:
                 report.drop(index)
             if after >= next_progress and on_progress is not None:
                 next_progress = after + PROGRESS_NS
                 lag_ms = (before - due) / 1e6
                 on_progress(log_time, segment.start_ns, segment.end_ns, lag_ms)
-        if len(rows) >= COMPACT_ROWS:
+        if len(rows) >= COMPACT_ROWS * ROW_FIELDS:
             report.compact()
     return True

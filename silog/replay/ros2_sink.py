@@ -32,7 +32,7 @@ from silog.replay.ros2_keys import (
     qualified_topic,
     type_hash,
 )
-from silog.replay.source import LogMessage
+from silog.replay.source import LogMessage, Send
 from silog.replay.zenoh_sink import (
     CLOCK_TOPIC,
     LATCHED_SUFFIXES,
@@ -108,21 +108,27 @@ class Ros2Sink:
         self._last_clock: int | None = None
         self._node_token = session.liveliness().declare_token(self.identity.node_token())
 
-    def publish(self, item: LogMessage) -> bool:
+    def sender(self, item: LogMessage) -> Send:
+        """The function that publishes messages of ``item``'s topic (the topic's first schema
+        decides its ROS 2 type)."""
         topic = item.channel.topic
         entry = self.topics.get(topic)
         if entry is None:
             entry = self.declare(topic, item.schema, item.channel.message_encoding)
-        if self.clock_period_ns is not None:
-            self._publish_clock(item.log_time)
-        if entry is None:
-            return True  # not a ROS 2 topic: nothing to lose
-        data = item.message.data
-        if len(data) < 4 or data[:2] not in _CDR_HEADERS:
-            self.malformed += 1
-            return True
-        self._put(entry, data)
-        return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
+
+        def send(item: LogMessage) -> bool:
+            if self.clock_period_ns is not None:
+                self._publish_clock(item.log_time)
+            if entry is None:
+                return True  # not a ROS 2 topic: nothing to lose
+            data = item.data
+            if len(data) < 4 or data[:2] not in _CDR_HEADERS:
+                self.malformed += 1
+                return True
+            self._put(entry, data)
+            return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
+
+        return send
 
     def _put(self, entry: Ros2Topic, data: bytes) -> None:
         entry.sequence += 1

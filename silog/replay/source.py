@@ -12,10 +12,9 @@ import mmap
 import re
 import struct
 from bisect import bisect_left
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass
 from itertools import chain, islice
-from operator import itemgetter
 from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
@@ -43,16 +42,49 @@ class TopicFilter:
 
 
 class LogMessage(NamedTuple):
-    # A tuple rather than a frozen dataclass: one is built per message, and a frozen
-    # dataclass's __init__ costs as much as the rest of the reading.
+    """A message of one of the logs being read. LogMessages sort in replay order: by log
+    time, then by log (its place on the command line), then by place in the log.
+
+    A tuple with the record's fields flat rather than a frozen dataclass holding an mcap
+    ``Message``: one is built per message, and the dataclasses cost as much as the rest of
+    the reading."""
+
+    log_time: int
     log_index: int
+    position: int  # orders the log's messages as they are in the file (chunk, then record)
     schema: Schema | None
     channel: Channel
-    message: Message
+    data: bytes
+    publish_time: int
+    sequence: int
+
+    @classmethod
+    def of_record(
+        cls,
+        log_index: int,
+        schema: Schema | None,
+        channel: Channel,
+        message: Message,
+        position: int = 0,
+    ) -> LogMessage:
+        return cls(
+            message.log_time,
+            log_index,
+            position,
+            schema,
+            channel,
+            message.data,
+            message.publish_time,
+            message.sequence,
+        )
 
     @property
-    def log_time(self) -> int:
-        return self.message.log_time
+    def message(self) -> Message:
+        """The mcap record, for writers and decoders."""
+        return Message(self.channel.id, self.log_time, self.data, self.publish_time, self.sequence)
+
+
+Send = Callable[[LogMessage], bool]  # publishes a message; False when it was dropped
 
 
 def time_range(paths: list[Path]) -> tuple[int, int]:
@@ -103,7 +135,7 @@ def merged_batches(
     files = [_file_batches(n, p, start_ns, end_ns, topics, check_crc) for n, p in enumerate(paths)]
     if len(files) == 1:
         return files[0]
-    merged = _merge([_keyed(chain.from_iterable(f), n) for n, f in enumerate(files)])
+    merged = heapq.merge(*map(chain.from_iterable, files))  # LogMessages sort in replay order
     return _whole_instants(iter(lambda: list(islice(merged, MERGED_BATCH)), []))
 
 
@@ -114,9 +146,9 @@ def _whole_instants(
     for run in runs:
         if carried:
             run = carried + run
-        last = run[-1].message.log_time
+        last = run[-1].log_time
         cut = len(run) - 1
-        while cut > 0 and run[cut - 1].message.log_time == last:
+        while cut > 0 and run[cut - 1].log_time == last:
             cut -= 1
         if cut == 0:  # the whole run is one instant, which may go on in the next
             carried = run
@@ -125,21 +157,6 @@ def _whole_instants(
         yield run[:cut]
     if carried:
         yield carried
-
-
-def _merge(iterators: list[Iterator[tuple[int, int, int, LogMessage]]]) -> Iterator[LogMessage]:
-    for _, _, _, item in heapq.merge(*iterators):
-        yield item
-
-
-def _keyed(
-    messages: Iterator[LogMessage], number: int
-) -> Iterator[tuple[int, int, int, LogMessage]]:
-    for order, item in enumerate(messages):
-        yield item.message.log_time, number, order, item
-
-
-_Pending = list[tuple[int, int, int, LogMessage]]  # (log time, chunk offset, order, message)
 
 
 def _file_batches(
@@ -169,23 +186,24 @@ def _ordered_batches(
     messages.
 
     Chunks are opened lazily in order of their first message time, so only the chunks that
-    overlap the current time are in memory. Their messages are kept in one list sorted by
-    (log time, chunk offset, order): a chunk's messages are nearly sorted already, so sorting
+    overlap the current time are in memory. Their messages are kept in one sorted list (a
+    LogMessage sorts by log time, then place in the file): a chunk's messages are nearly
+    sorted already, so sorting
     after each load costs little, and everything before the next chunk's start goes out as one
     run. Files without a chunk index go through the mcap reader instead.
     """
     reader = make_reader(stream, validate_crcs=check_crc)
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes:
-        for schema, channel, message in reader.iter_messages(
-            starting_at=start_ns, ending_at=end_ns, log_time_order=True
+        for order, (schema, channel, message) in enumerate(
+            reader.iter_messages(starting_at=start_ns, ending_at=end_ns, log_time_order=True)
         ):
             if topics(channel.topic):
-                yield [LogMessage(number, schema, channel, message)]
+                yield [LogMessage.of_record(number, schema, channel, message, order)]
         return
     # The filter is decided once per channel, not once per message.
     channels = {
-        channel_id: (number, summary.schemas.get(channel.schema_id), channel)
+        channel_id: (summary.schemas.get(channel.schema_id), channel)
         for channel_id, channel in summary.channels.items()
         if topics(channel.topic)
     }
@@ -202,7 +220,7 @@ def _ordered_batches(
     if not channels or not chunks:
         return
     with _ChunkBodies(stream) as bodies:
-        pending: _Pending = []
+        pending: list[LogMessage] = []
         at = 0  # pending[:at] has gone out
         opened = 0
         while True:
@@ -213,7 +231,7 @@ def _ordered_batches(
             ):
                 del pending[:at]
                 at = 0
-                _load_chunk(bodies, chunks[opened], lo, hi, channels, pending, check_crc)
+                _load_chunk(bodies, number, chunks[opened], lo, hi, channels, pending, check_crc)
                 pending.sort()
                 opened += 1
             if at == len(pending):
@@ -223,7 +241,7 @@ def _ordered_batches(
                 until = bisect_left(pending, (chunks[opened].message_start_time,), at)
             else:
                 until = len(pending)
-            batch = list(map(_message_of, pending[at:until]))
+            batch = pending[at:until]
             at = until
             yield batch
 
@@ -261,17 +279,17 @@ _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, com
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_OPCODE = 0x05
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # both at once: a message record's whole head
-_message_of = itemgetter(3)
 _new_tuple = tuple.__new__  # LogMessage(...) without its keyword handling, once per message
 
 
 def _load_chunk(
     bodies: _ChunkBodies,
+    number: int,
     index: ChunkIndex,
     lo: int,
     hi: int,
-    channels: dict[int, tuple[int, Schema | None, Channel]],
-    pending: _Pending,
+    channels: dict[int, tuple[Schema | None, Channel]],
+    pending: list[LogMessage],
     check_crc: bool,
 ) -> None:
     """Append a chunk's selected messages to ``pending``, parsing the records directly: the
@@ -303,25 +321,26 @@ def _load_chunk(
             actual = crc32(part)
         if actual != crc:
             raise _corrupt(index, f"fails its checksum ({actual:#010x}, recorded {crc:#010x})")
-    _parse_records(records, position, end, index, lo, hi, channels, pending)
+    _parse_records(records, position, end, number, index, lo, hi, channels, pending)
 
 
 def _parse_records(
     records: mmap.mmap | bytes,
     position: int,
     end: int,
+    number: int,
     index: ChunkIndex,
     lo: int,
     hi: int,
-    channels: dict[int, tuple[int, Schema | None, Channel]],
-    pending: _Pending,
+    channels: dict[int, tuple[Schema | None, Channel]],
+    pending: list[LogMessage],
 ) -> None:
-    chunk_offset = index.chunk_start_offset
     append = pending.append
     unpack_head = _MESSAGE_RECORD.unpack_from
     record_head = _RECORD_HEAD.size
     data_at = _MESSAGE_RECORD.size
-    order = 0
+    # A record's place in the file: its chunk's offset, then its number in the chunk.
+    order = index.chunk_start_offset << 32
     while position < end:
         try:
             # Read as if every record were a message (they nearly all are) and check after.
@@ -343,11 +362,15 @@ def _parse_records(
         found = channels.get(channel_id)
         if found is None or not lo <= log_time <= hi:
             continue
+        schema, channel = found
         # Slices of an mmap or of bytes are copies: the message owns its bytes.
-        message = Message(
-            channel_id, log_time, records[start + data_at : position], publish_time, sequence
+        data = records[start + data_at : position]
+        append(
+            _new_tuple(
+                LogMessage,
+                (log_time, number, order, schema, channel, data, publish_time, sequence),
+            )
         )
-        append((log_time, chunk_offset, order, _new_tuple(LogMessage, (*found, message))))
 
 
 def _corrupt(index: ChunkIndex, what: str) -> LogError:

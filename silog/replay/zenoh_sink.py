@@ -30,7 +30,7 @@ from mcap.records import Schema
 
 from silog.messages import message_class, schema_text, serialize
 from silog.replay.clock import ReplayClock, as_number, parse_rate, rate_label
-from silog.replay.source import LogMessage
+from silog.replay.source import LogMessage, Send
 from silog.ros_builders import stamp
 
 LATCHED_SUFFIXES = ("/tf_static", "/camera_info")
@@ -51,13 +51,6 @@ def clock_due(last_clock: int | None, log_time: int, period_ns: int) -> bool:
     """Whether /clock is due at ``log_time``: a period of log time after the last one, or
     before it (a loop or a backward seek starts the log over)."""
     return last_clock is None or not 0 <= log_time - last_clock < period_ns
-
-
-def same_schema(a: Schema | None, b: Schema | None) -> bool:
-    """Equal schemas, whichever read of which log they come from (their ids may differ)."""
-    if a is None or b is None:
-        return a is b
-    return a.name == b.name and a.encoding == b.encoding and a.data == b.data
 
 
 def schema_entry(
@@ -99,7 +92,7 @@ def topic_key(prefix: str, topic: str) -> str:
 
 
 def attachment(item: LogMessage) -> bytes:
-    return attachment_template(item.schema) % (item.log_time, item.message.sequence)
+    return attachment_template(item.schema) % (item.log_time, item.sequence)
 
 
 def attachment_template(schema: Schema | None) -> bytes:
@@ -108,21 +101,6 @@ def attachment_template(schema: Schema | None) -> bytes:
     names are ROS type names, which need no JSON escaping."""
     name = schema.name.encode().replace(b"%", b"%%") if schema is not None else b""
     return b'{"t": %%d, "seq": %%d, "schema": "%s"}' % name
-
-
-class _Route:
-    """What publishing on one topic needs, looked up once instead of per message."""
-
-    __slots__ = ("latched", "previous", "put", "schema", "template")
-
-    def __init__(self, publisher: zenoh.Publisher, topic: str, schema: Schema | None) -> None:
-        self.put = publisher.put
-        self.schema = schema
-        # An equal schema object seen before ``schema`` (another log's, or an earlier read's):
-        # two logs that share a topic alternate between two objects by identity alone.
-        self.previous = schema
-        self.template = attachment_template(schema)
-        self.latched = topic.endswith(LATCHED_SUFFIXES)
 
 
 class ZenohSink:
@@ -144,7 +122,6 @@ class ZenohSink:
         self.drops_known = not best_effort
         self.start_ns = start_ns
         self._publishers: dict[str, zenoh.Publisher] = {}
-        self._routes: dict[str, _Route] = {}
         self._schemas: dict[str, dict[str, str]] = {}
         self._latched: dict[str, tuple[bytes, bytes]] = {}
         # /clock (rosgraph_msgs/Clock) every clock_period_ns of log time, for ROS-style nodes.
@@ -158,40 +135,36 @@ class ZenohSink:
             session.declare_queryable(f"{self.prefix}/@control", self._on_control),
         ]
 
-    def publish(self, item: LogMessage) -> bool:
+    def sender(self, item: LogMessage) -> Send:
+        """The function that publishes messages of ``item``'s topic and schema."""
         topic = item.channel.topic
-        route = self._routes.get(topic)
-        if route is None or route.schema is not item.schema:
-            route = self._matching_route(topic, route, item)
-        message = item.message
-        if self.clock_period_ns is not None:
-            self._publish_clock(message.log_time)
-        data = message.data
-        meta = route.template % (message.log_time, message.sequence)
-        if route.latched:
-            with self._lock:
-                self._latched[topic] = (data, meta)
-        route.put(data, attachment=meta)
-        return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
-
-    def _matching_route(self, topic: str, route: _Route | None, item: LogMessage) -> _Route:
-        # Each read of a log has its own schema objects (a seek or loop reads it again), and
-        # logs may share a topic: an equal schema keeps the route, a different one (logs may
-        # disagree on a topic's schema) gets a route whose attachment names its own.
-        schema = item.schema
-        if route is None:
-            return self._route(topic, item)
-        if route.previous is schema or same_schema(route.schema, schema):
-            route.previous, route.schema = route.schema, schema
-            return route
-        return self._route(topic, item)
-
-    def _route(self, topic: str, item: LogMessage) -> _Route:
         publisher = self._publishers.get(topic)
         if publisher is None:
             publisher = self.declare(topic, item.schema, item.channel.message_encoding)
-        route = self._routes[topic] = _Route(publisher, topic, item.schema)
-        return route
+        put = publisher.put
+        # Logs may disagree on a topic's schema: each message's attachment names its own.
+        template = attachment_template(item.schema)
+
+        def send(item: LogMessage) -> bool:
+            put(item.data, attachment=template % (item.log_time, item.sequence))
+            return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
+
+        def send_latched(item: LogMessage) -> bool:
+            meta = template % (item.log_time, item.sequence)
+            with self._lock:
+                self._latched[topic] = (item.data, meta)
+            put(item.data, attachment=meta)
+            return True
+
+        chosen = send_latched if topic.endswith(LATCHED_SUFFIXES) else send
+        if self.clock_period_ns is None:
+            return chosen
+
+        def send_with_clock(item: LogMessage) -> bool:
+            self._publish_clock(item.log_time)
+            return chosen(item)
+
+        return send_with_clock
 
     def _publish_clock(self, log_time: int) -> None:
         if not clock_due(self._last_clock, log_time, self.clock_period_ns):
