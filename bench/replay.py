@@ -26,6 +26,7 @@ import dataclasses
 import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import time
@@ -437,6 +438,16 @@ def median_run(runs: list[dict], key: str) -> dict:
     return ordered[len(ordered) // 2]
 
 
+def paired_ratio(runs: list[dict], against: list[dict]) -> float:
+    """The median over repeats of each run's rate against the ``against`` run of the same
+    repeat, measured seconds before it: the machine's speed drifts by a quarter over minutes
+    here (other tenants), which a ratio of two medians of runs far apart takes for the
+    replay's."""
+    return statistics.median(
+        run["msgs_per_s"] / base["msgs_per_s"] for run, base in zip(runs, against, strict=True)
+    )
+
+
 def cpu_per_message(run: dict, key: str) -> str:
     """A run's CPU seconds under ``key`` as microseconds a message, or "-" if not measured."""
     seconds = run.get(key)
@@ -449,7 +460,8 @@ def met(ok: bool) -> str:
 
 def throughput_rows(cases: list[tuple[str, Path]], repeats: int) -> list[tuple]:
     """Every max-rate run of each case, ``repeats`` times interleaved: per case and run kind,
-    (case, bare median, attached median, the kind's median, kind)."""
+    (case, the kind's median run, its paired ratio to the bare loop and to the attached
+    loop, kind)."""
     rows = []
     for label, log in cases:
         items = sendings(log)
@@ -484,10 +496,10 @@ def throughput_rows(cases: list[tuple[str, Path]], repeats: int) -> list[tuple]:
             for run in group:
                 if name != "copy" and (run["n"] != len(items) or run["bytes"] != total_bytes):
                     print(f"  [{name}] subscriber got {run['n']} of {len(items)} messages!")
-        bare = median_run(runs["bare"], "msgs_per_s")
-        attached = median_run(runs["attached"], "msgs_per_s")
         for name, group in runs.items():
-            rows.append((label, bare, attached, median_run(group, "msgs_per_s"), name))
+            ratio = paired_ratio(group, runs["bare"])
+            same = paired_ratio(group, runs["attached"])
+            rows.append((label, median_run(group, "msgs_per_s"), ratio, same, name))
         print(
             "  msgs/s per run: "
             + "; ".join(
@@ -504,7 +516,7 @@ def main() -> None:
     parser.add_argument("--real-frames", type=int, default=200, help="972x1079 images")
     parser.add_argument("--small-copies", type=int, default=5, help="the small log, repeated")
     parser.add_argument("--real-copies", type=int, default=3, help="the real-size log, repeated")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--schedule-s", type=float, default=30.0, help="length of the 1.0 runs")
     parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "replay")
     parser.add_argument(
@@ -553,12 +565,10 @@ def main() -> None:
         f"{'pub us':>8}{'sub us':>8}  target >= {RATE_TARGET}"
     )
     current = None
-    for label, bare, attached, run, name in rows:
+    for label, run, ratio, same, name in rows:
         if label != current:
             print(label)
             current = label
-        ratio = run["msgs_per_s"] / bare["msgs_per_s"]
-        same = run["msgs_per_s"] / attached["msgs_per_s"]
         replays = ("cli", "cli_no_crc", "inproc")
         verdict = met(ratio >= RATE_TARGET) if name in replays else ""
         print(
@@ -569,8 +579,9 @@ def main() -> None:
     print(
         "(msgs/s and MB/s as the subscriber process received them, first to last message;\n"
         " pub s: the publisher's own time for the whole log, the bare loop's puts only;\n"
-        " ratio: against the bare put loop (payloads only); same: against the bare loop of the\n"
-        " same samples, attachments included; read + put: the floor of any replay that reads\n"
+        " ratio: against the bare put loop (payloads only) of the same repeat, the median over\n"
+        " repeats; same: the same against the bare loop of the same samples, attachments\n"
+        " included; read + put: the floor of any replay that reads\n"
         " its log while it publishes; the read alone and the copy alone are timed in this\n"
         " process, the copy as the log's messages over its time; every loop in this process but\n"
         " the copy runs with the replay's interpreter settings; pub us, sub us: CPU time per\n"

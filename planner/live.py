@@ -19,8 +19,8 @@ from planner.inference import StreamingPlanner
 from planner.plan_log import PlanRunInfo, plan_messages
 from planner.results import ClipPlan
 from silog.messages import schema_text, serialize
-from silog.replay.player import Sink
-from silog.replay.source import LogMessage, Send
+from silog.replay.player import Send, Sink
+from silog.replay.source import LogMessage
 from silog.schema_decoder import SchemaDecoder
 
 # Channel ids of the plan topics, far from any a log's own writer hands out.

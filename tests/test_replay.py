@@ -17,8 +17,8 @@ from mcap.reader import make_reader
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.clock import ReplayClock
-from silog.replay.player import ReplayOptions, replay
-from silog.replay.source import LogMessage, Send
+from silog.replay.player import ReplayOptions, Send, replay
+from silog.replay.source import LogMessage
 from silog.replay.zenoh_config import (
     ZenohConfigError,
     ZenohSettings,

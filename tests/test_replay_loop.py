@@ -20,8 +20,8 @@ from mcap.writer import CompressionType, Writer
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.log_reader import LogError
 from silog.replay.clock import UNPACED, ReplayClock, check_rate, parse_rate, rate_label
-from silog.replay.player import ReplayOptions, ReplayRangeError, replay
-from silog.replay.source import LogMessage, Send, TopicFilter, merged_messages
+from silog.replay.player import ReplayOptions, ReplayRangeError, Send, replay
+from silog.replay.source import LogMessage, TopicFilter, merged_messages
 from silog.windows import Window
 from tests.wod_builders import sequence_frames, write_shards
 

@@ -15,9 +15,11 @@ from mcap.records import Channel
 
 from silog.log_reader import read_summary
 from silog.replay.clock import ReplayClock
-from silog.replay.source import LogMessage, Send, TopicFilter, merged_batches, time_range
+from silog.replay.source import LogMessage, TopicFilter, merged_batches, time_range
 from silog.replay.timing import COMPACT_ROWS, ROW_FIELDS, TimingReport
 from silog.windows import Window, merge_overlapping
+
+Send = Callable[[LogMessage], bool]  # publishes one message; False when it was dropped
 
 
 class Sink(Protocol):

@@ -19,6 +19,7 @@ import zenoh
 import zenoh.ext
 from mcap.records import Schema
 
+from silog.replay.player import Send
 from silog.replay.ros2_keys import (
     NodeIdentity,
     Qos,
@@ -32,7 +33,7 @@ from silog.replay.ros2_keys import (
     qualified_topic,
     type_hash,
 )
-from silog.replay.source import LogMessage, Send
+from silog.replay.source import LogMessage
 from silog.replay.zenoh_sink import (
     CLOCK_TOPIC,
     LATCHED_SUFFIXES,

@@ -12,7 +12,7 @@ import mmap
 import re
 import struct
 from bisect import bisect_left
-from collections.abc import Callable, Generator, Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from itertools import chain, islice
 from pathlib import Path
@@ -82,9 +82,6 @@ class LogMessage(NamedTuple):
     def message(self) -> Message:
         """The mcap record, for writers and decoders."""
         return Message(self.channel.id, self.log_time, self.data, self.publish_time, self.sequence)
-
-
-Send = Callable[[LogMessage], bool]  # publishes a message; False when it was dropped
 
 
 def time_range(paths: list[Path]) -> tuple[int, int]:
@@ -188,9 +185,9 @@ def _ordered_batches(
     Chunks are opened lazily in order of their first message time, so only the chunks that
     overlap the current time are in memory. Their messages are kept in one sorted list (a
     LogMessage sorts by log time, then place in the file): a chunk's messages are nearly
-    sorted already, so sorting
-    after each load costs little, and everything before the next chunk's start goes out as one
-    run. Files without a chunk index go through the mcap reader instead.
+    sorted already, so sorting after each load costs little, and everything before the next
+    chunk's start goes out as one run. Files without a chunk index go through the mcap reader
+    instead.
     """
     reader = make_reader(stream, validate_crcs=check_crc)
     summary = reader.get_summary()

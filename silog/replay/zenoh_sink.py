@@ -30,7 +30,8 @@ from mcap.records import Schema
 
 from silog.messages import message_class, schema_text, serialize
 from silog.replay.clock import ReplayClock, as_number, parse_rate, rate_label
-from silog.replay.source import LogMessage, Send
+from silog.replay.player import Send
+from silog.replay.source import LogMessage
 from silog.ros_builders import stamp
 
 LATCHED_SUFFIXES = ("/tf_static", "/camera_info")
