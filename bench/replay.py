@@ -111,7 +111,9 @@ class Subscriber:
 
     cores: set[int] | None = None
 
-    def __init__(self, expected: int, idle_s: float = 3.0) -> None:
+    # Silence long enough that a run the machine stalls for a few seconds is not cut short
+    # and its unread messages counted as lost.
+    def __init__(self, expected: int, idle_s: float = 10.0) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         cores = self.cores
         self.process = subprocess.Popen(

@@ -421,6 +421,9 @@ def test_reader_order_matches_the_mcap_reader(tmp_path: Path, compression: str) 
     # Time order across files; at equal times the first file's messages come first.
     assert twice == sorted(twice, key=lambda pair: (pair[1], pair[0]))
     assert len(twice) == 2 * len(ours)
+    with open(log, "rb") as stream:  # each message still reads back as the mcap record
+        records = [m for _, _, m in make_reader(stream).iter_messages(log_time_order=True)]
+    assert [m.message for m in merged_messages([log])] == records
     for paths in ([log], [log, log]):
         runs = list(merged_batches(paths))
         if len(paths) > 1:
