@@ -72,7 +72,7 @@ def _kill(process: subprocess.Popen) -> None:
 def _item(topic: str, t_ns: int, sequence: int, schema: Schema | None = None) -> LogMessage:
     channel = Channel(id=1, topic=topic, message_encoding="cdr", metadata={}, schema_id=0)
     message = Message(1, t_ns, b"\x00\x01\x00\x00", t_ns, sequence)
-    return LogMessage.of_record(0, schema, channel, message)
+    return LogMessage.from_record(0, schema, channel, message)
 
 
 def _send(sink: ZenohSink | Ros2Sink, item: LogMessage) -> bool:

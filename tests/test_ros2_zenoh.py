@@ -434,7 +434,7 @@ def test_channels_that_cannot_be_ros2_topics_are_left_out() -> None:
         channel = Channel(id=1, topic="/chatter", message_encoding="cdr", metadata={}, schema_id=1)
         for data in (b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00", b"{}"):
             message = Message(channel_id=1, sequence=0, log_time=0, publish_time=0, data=data)
-            item = LogMessage.of_record(0, text, channel, message)
+            item = LogMessage.from_record(0, text, channel, message)
             assert sink.sender(item)(item)
         assert sink.malformed == 1 and sink.topics["/chatter"].sequence == 1
     finally:

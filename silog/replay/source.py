@@ -59,7 +59,7 @@ class LogMessage(NamedTuple):
     sequence: int
 
     @classmethod
-    def of_record(
+    def from_record(
         cls,
         log_index: int,
         schema: Schema | None,
@@ -196,7 +196,7 @@ def _ordered_batches(
             reader.iter_messages(starting_at=start_ns, ending_at=end_ns, log_time_order=True)
         ):
             if topics(channel.topic):
-                yield [LogMessage.of_record(number, schema, channel, message, order)]
+                yield [LogMessage.from_record(number, schema, channel, message, order)]
         return
     # The filter is decided once per channel, not once per message.
     channels = {
