@@ -45,9 +45,9 @@ class LogMessage(NamedTuple):
     """A message of one of the logs being read. LogMessages sort in replay order: by log
     time, then by log (its place on the command line), then by place in the log.
 
-    A tuple with the record's fields flat rather than a frozen dataclass holding an mcap
-    ``Message``: one is built per message, and the dataclasses cost as much as the rest of
-    the reading."""
+    The record's fields are flat rather than in an mcap ``Message``: building that dataclass
+    per message cost a fifth of the reading, and sorting the tuples themselves saves a sort
+    key per message."""
 
     log_time: int
     log_index: int
