@@ -41,6 +41,7 @@ from silog.replay.zenoh_sink import (
     clock_due,
     clock_schema,
     wait_matching,
+    with_clock,
 )
 
 DEFAULT_NODE_NAME = "silog_replay"
@@ -118,8 +119,6 @@ class Ros2Sink:
             entry = self.declare(topic, item.schema, item.channel.message_encoding)
 
         def send(item: LogMessage) -> bool:
-            if self.clock_period_ns is not None:
-                self._publish_clock(item.log_time)
             if entry is None:
                 return True  # not a ROS 2 topic: nothing to lose
             data = item.data
@@ -129,7 +128,9 @@ class Ros2Sink:
             self._put(entry, data)
             return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
 
-        return send
+        if self.clock_period_ns is None:
+            return send
+        return with_clock(send, self._publish_clock)
 
     def _put(self, entry: Ros2Topic, data: bytes) -> None:
         entry.sequence += 1

@@ -54,6 +54,17 @@ def clock_due(last_clock: int | None, log_time: int, period_ns: int) -> bool:
     return last_clock is None or not 0 <= log_time - last_clock < period_ns
 
 
+def with_clock(send: Send, publish_clock: Callable[[int], None]) -> Send:
+    """``send``, with ``publish_clock(log time)`` first (it publishes /clock when one is due):
+    only a sink asked for /clock wraps its senders, so the others pay nothing per message."""
+
+    def send_with_clock(item: LogMessage) -> bool:
+        publish_clock(item.log_time)
+        return send(item)
+
+    return send_with_clock
+
+
 def schema_entry(
     prefix: str, topic: str, schema: Schema | None, message_encoding: str
 ) -> dict[str, str]:
@@ -160,12 +171,7 @@ class ZenohSink:
         chosen = send_latched if topic.endswith(LATCHED_SUFFIXES) else send
         if self.clock_period_ns is None:
             return chosen
-
-        def send_with_clock(item: LogMessage) -> bool:
-            self._publish_clock(item.log_time)
-            return chosen(item)
-
-        return send_with_clock
+        return with_clock(chosen, self._publish_clock)
 
     def _publish_clock(self, log_time: int) -> None:
         if not clock_due(self._last_clock, log_time, self.clock_period_ns):
