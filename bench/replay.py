@@ -42,6 +42,7 @@ from _cache import cached_folder  # noqa: E402
 from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.log_reader import read_summary  # noqa: E402
 from silog.log_writer import LogWriter  # noqa: E402
+from silog.replay.chunk_records import NATIVE  # noqa: E402
 from silog.replay.clock import SPIN_NS, UNPACED, ReplayClock  # noqa: E402
 from silog.replay.player import ReplayOptions, realtime_interpreter, replay  # noqa: E402
 from silog.replay.source import merged_messages, time_range  # noqa: E402
@@ -472,7 +473,7 @@ def throughput_rows(cases: list[tuple[str, Path]], repeats: int) -> list[tuple]:
         total_mb = total_bytes / 1e6
         print(
             f"\n{label}: {log.name}, {len(items)} messages, {total_mb:.1f} MB, "
-            f"{len(set(keys))} keys",
+            f"{len(set(keys))} keys; records walked in {'C' if NATIVE else 'Python'}",
             flush=True,
         )
         runs: dict[str, list[dict]] = {

@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Creates .venv and installs silog with its test tools (and the viewer check's npm packages when
-# npm is present); a no-op when nothing it installs from has changed.
+# npm is present); a no-op when nothing it installs or compiles from has changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python=${PYTHON:-python3}
 stamp=.venv/.silog-installed
-want=$(cat pyproject.toml tools/viewer_check/package-lock.json | sha256sum | cut -d' ' -f1)
+# The C module is compiled at install, so a change to its source reinstalls too.
+want=$(cat pyproject.toml setup.py silog/replay/_chunk_records.c \
+  tools/viewer_check/package-lock.json | sha256sum | cut -d' ' -f1)
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi

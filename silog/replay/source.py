@@ -25,6 +25,7 @@ from mcap.records import Channel, ChunkIndex, Message, Schema
 from mcap.stream_reader import CRCValidationError
 
 from silog.log_reader import LogError, read_summary
+from silog.replay.chunk_records import parse_message_records
 
 
 @dataclass(frozen=True)
@@ -228,8 +229,13 @@ def _ordered_batches(
             ):
                 del pending[:at]
                 at = 0
-                _load_chunk(bodies, number, chunks[opened], lo, hi, channels, pending, check_crc)
-                pending.sort()
+                loaded = len(pending)
+                in_order = _load_chunk(
+                    bodies, number, chunks[opened], lo, hi, channels, pending, check_crc
+                )
+                follows = loaded in (0, len(pending)) or pending[loaded - 1] <= pending[loaded]
+                if not (in_order and follows):
+                    pending.sort()
                 opened += 1
             if at == len(pending):
                 return
@@ -274,9 +280,6 @@ class _ChunkBodies:
 
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _RECORD_HEAD = struct.Struct("<BQ")
-_MESSAGE_OPCODE = 0x05
-_MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # both at once: a message record's whole head
-_new_tuple = tuple.__new__  # LogMessage(...) without its keyword handling, once per message
 
 
 def _load_chunk(
@@ -288,10 +291,11 @@ def _load_chunk(
     channels: dict[int, tuple[Schema | None, Channel]],
     pending: list[LogMessage],
     check_crc: bool,
-) -> None:
+) -> bool:
     """Append a chunk's selected messages to ``pending``, parsing the records directly: the
     mcap reader's generic record reader costs more than everything else in a replay. With
-    ``check_crc`` the chunk's checksum must match first (LogError otherwise)."""
+    ``check_crc`` the chunk's checksum must match first (LogError otherwise). True when the
+    appended messages are in log-time order (they usually are), so need no sorting."""
     body_at = index.chunk_start_offset + _RECORD_HEAD.size
     body_length = index.chunk_length - _RECORD_HEAD.size
     buffer, base = bodies.read(body_at, body_length)
@@ -318,56 +322,14 @@ def _load_chunk(
             actual = crc32(part)
         if actual != crc:
             raise _corrupt(index, f"fails its checksum ({actual:#010x}, recorded {crc:#010x})")
-    _parse_records(records, position, end, number, index, lo, hi, channels, pending)
-
-
-def _parse_records(
-    records: mmap.mmap | bytes,
-    position: int,
-    end: int,
-    number: int,
-    index: ChunkIndex,
-    lo: int,
-    hi: int,
-    channels: dict[int, tuple[Schema | None, Channel]],
-    pending: list[LogMessage],
-) -> None:
-    append = pending.append
-    unpack_head = _MESSAGE_RECORD.unpack_from
-    record_head = _RECORD_HEAD.size
-    data_at = _MESSAGE_RECORD.size
     # A record's place in the file: its chunk's offset, then its number in the chunk.
     order = index.chunk_start_offset << 32
-    while position < end:
-        try:
-            # Read as if every record were a message (they nearly all are) and check after.
-            opcode, length, channel_id, sequence, log_time, publish_time = unpack_head(
-                records, position
-            )
-        except struct.error:  # a short record at the very end, which is no message
-            try:
-                opcode, length = _RECORD_HEAD.unpack_from(records, position)
-            except struct.error:
-                raise _corrupt(index, "ends inside a record header") from None
-        start = position
-        position += record_head + length
-        if position > end:
-            raise _corrupt(index, f"has a record running {position - end} bytes past its end")
-        order += 1
-        if opcode != _MESSAGE_OPCODE:
-            continue
-        found = channels.get(channel_id)
-        if found is None or not lo <= log_time <= hi:
-            continue
-        schema, channel = found
-        # Slices of an mmap or of bytes are copies: the message owns its bytes.
-        data = records[start + data_at : position]
-        append(
-            _new_tuple(
-                LogMessage,
-                (log_time, number, order, schema, channel, data, publish_time, sequence),
-            )
+    try:
+        return parse_message_records(
+            records, position, end, number, order, lo, hi, channels, pending, LogMessage
         )
+    except ValueError as exc:
+        raise _corrupt(index, str(exc)) from None
 
 
 def _corrupt(index: ChunkIndex, what: str) -> LogError:

@@ -1,0 +1,85 @@
+"""The walk over a chunk's message records: the replay's one per-message loop besides
+publishing, so it runs in C (``_chunk_records.c``) where the package was built with a
+compiler, and in Python otherwise. The two do the same thing, and the tests run both."""
+
+from __future__ import annotations
+
+import mmap
+import struct
+from typing import Any
+
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # a message record's whole head, read at once
+_MESSAGE_FIELDS = _MESSAGE_RECORD.size - _RECORD_HEAD.size
+_new_tuple = tuple.__new__  # cls(...) without a NamedTuple's keyword handling, per message
+
+
+def parse_message_records_in_python(
+    records: mmap.mmap | bytes,
+    position: int,
+    end: int,
+    number: int,
+    order: int,
+    lo: int,
+    hi: int,
+    channels: dict[int, tuple[Any, Any]],
+    pending: list[Any],
+    cls: type[tuple[Any, ...]],
+) -> bool:
+    """Append ``cls(log_time, number, order + k, schema, channel, data, publish_time,
+    sequence)`` to ``pending`` for each message record (the k-th record of
+    ``records[position:end]``, counting from 1) whose channel id is in ``channels`` (id to
+    (schema, channel)) and whose log time is in ``lo..hi``. True when those messages are in
+    log-time order, which they are unless the log was written out of order. Raises ValueError
+    saying what is wrong with a damaged chunk; what was appended before stays."""
+    append = pending.append
+    unpack_head = _MESSAGE_RECORD.unpack_from
+    record_head = _RECORD_HEAD.size
+    data_at = _MESSAGE_RECORD.size
+    last_time = -1
+    in_order = True
+    while position < end:
+        try:
+            # Read as if every record were a message (they nearly all are) and check after.
+            opcode, length, channel_id, sequence, log_time, publish_time = unpack_head(
+                records, position
+            )
+        except struct.error:  # a short record at the very end, which is no message
+            try:
+                opcode, length = _RECORD_HEAD.unpack_from(records, position)
+            except struct.error:
+                raise ValueError("ends inside a record header") from None
+        start = position
+        position += record_head + length
+        if position > end:
+            raise ValueError(f"has a record running {position - end} bytes past its end")
+        order += 1
+        if opcode != _MESSAGE_OPCODE:
+            continue
+        if length < _MESSAGE_FIELDS:
+            raise ValueError(
+                f"has a message record of {length} bytes, shorter than a message's fields"
+            )
+        found = channels.get(channel_id)
+        if found is None or not lo <= log_time <= hi:
+            continue
+        if log_time < last_time:
+            in_order = False
+        last_time = log_time
+        schema, channel = found
+        # Slices of an mmap or of bytes are copies: the message owns its bytes.
+        data = records[start + data_at : position]
+        append(
+            _new_tuple(
+                cls, (log_time, number, order, schema, channel, data, publish_time, sequence)
+            )
+        )
+    return in_order
+
+
+try:
+    from silog.replay._chunk_records import parse_message_records
+except ImportError:  # installed without a compiler
+    parse_message_records = parse_message_records_in_python
+NATIVE = parse_message_records is not parse_message_records_in_python
