@@ -591,7 +591,8 @@ def main() -> None:
         " and the subscribing process, Zenoh's threads included (pub us not for the CLI, whose\n"
         " process also starts up): where the two add up to every core the machine has over the\n"
         " run, each microsecond the publisher spends per message slows the run; the read alone\n"
-        " tracks the machine's own speed, which other tenants' load can halve;\n"
+        " tracks the machine's own speed, which other tenants' load can halve; every session\n"
+        " has Zenoh's shared memory off, silog's default;\n"
         f" {cores_used})"
     )
     print(

@@ -299,6 +299,10 @@ def test_non_loopback_endpoints_are_refused(short_log: Path) -> None:
     assert result.returncode == 2 and "not on loopback" in result.stderr
     config = build_config(ZenohSettings(listen=["tcp/127.0.0.1:7447"]))
     assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+    # Zenoh's shared memory can lose messages of a reliable publisher: off unless asked for.
+    assert json.loads(config.get_json("transport/shared_memory/enabled")) is False
+    shared = build_config(ZenohSettings(listen=["tcp/127.0.0.1:7447"], shared_memory=True))
+    assert json.loads(shared.get_json("transport/shared_memory/enabled")) is True
 
 
 def test_zenoh_doctor_self_check() -> None:

@@ -357,4 +357,23 @@ def test_doctor_reports_the_config_it_would_open(tmp_path: Path) -> None:
     assert effective["scouting/multicast/enabled"] is False
     assert effective["scouting/gossip/enabled"] is False
     assert effective["mode"] == "peer"
+    assert effective["transport/shared_memory/enabled"] is False
     assert report["self_check"]["ok"]
+
+
+def test_shared_memory_is_opt_in_whatever_a_config_file_says(tmp_path: Path) -> None:
+    config = tmp_path / "zenoh.json5"
+    config.write_text(
+        json.dumps(
+            {
+                "listen": {"endpoints": [loopback()]},
+                "transport": {"shared_memory": {"enabled": True}},
+            }
+        )
+    )
+    for extra, enabled in (((), False), (("--shared-memory",), True)):
+        result = silog("zenoh", "doctor", "--zenoh-config", config, "--json", *extra)
+        assert result.returncode == 0, result.stderr
+        report = json.loads(result.stdout)
+        assert report["effective"]["transport/shared_memory/enabled"] is enabled
+        assert report["self_check"]["ok"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import functools
 import os
 import sys
 from collections.abc import Callable
@@ -220,6 +221,8 @@ def print_label_warnings(warnings: list[str], shown: int = 10) -> None:
 
 
 def zenoh_options(command: Any) -> Any:
+    """The Zenoh session options, handed to ``command`` as one ``zenoh_settings``
+    (silog.replay.zenoh_config.ZenohSettings)."""
     options = [
         click.option(
             "--zenoh-config",
@@ -233,26 +236,42 @@ def zenoh_options(command: Any) -> Any:
         ),
         click.option("--connect", multiple=True, help="Endpoint to connect to (repeatable)."),
         click.option("--allow-network", is_flag=True, help="Allow endpoints off loopback."),
+        click.option(
+            "--shared-memory",
+            is_flag=True,
+            help="Pass large messages to processes on this machine through Zenoh's shared "
+            "memory: fewer copies, but Zenoh 1.10 can silently lose some when a process is "
+            "descheduled under load, so it is off by default.",
+        ),
     ]
+
+    @functools.wraps(command)
+    def with_settings(
+        *args: Any,
+        zenoh_config: Path | None,
+        listen: tuple[str, ...],
+        connect: tuple[str, ...],
+        allow_network: bool,
+        shared_memory: bool,
+        **kwargs: Any,
+    ) -> Any:
+        from silog.replay.zenoh_config import ZenohSettings
+
+        settings = ZenohSettings(
+            list(listen), list(connect), zenoh_config, allow_network, shared_memory
+        )
+        return command(*args, zenoh_settings=settings, **kwargs)
+
     for option in reversed(options):
-        command = option(command)
-    return command
+        with_settings = option(with_settings)
+    return with_settings
 
 
-def zenoh_session(
-    zenoh_config: Path | None,
-    listen: tuple[str, ...],
-    connect: tuple[str, ...],
-    allow_network: bool,
-) -> Any:
-    from silog.replay.zenoh_config import (
-        ZenohConfigError,
-        ZenohSettings,
-        describe_zenoh_error,
-        open_session,
-    )
+def zenoh_session(settings: Any) -> Any:
+    """The session ``settings`` (ZenohSettings) describe; exit 2 for settings that are refused,
+    1 when Zenoh cannot open it."""
+    from silog.replay.zenoh_config import ZenohConfigError, describe_zenoh_error, open_session
 
-    settings = ZenohSettings(list(listen), list(connect), zenoh_config, allow_network)
     try:
         return open_session(settings)
     except ZenohConfigError as exc:

@@ -11,7 +11,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -29,6 +29,9 @@ from silog.cli.common import (
 )
 from silog.replay.clock import MAX_RATE, MIN_RATE, UNPACED, parse_rate, rate_label
 from silog.windows import Window, read_windows
+
+if TYPE_CHECKING:
+    from silog.replay.zenoh_config import ZenohSettings
 
 
 def _rate(_ctx: Any, _param: Any, rate: str) -> float:
@@ -169,10 +172,7 @@ def replay(
     best_effort: bool,
     no_crc_check: bool,
     wait_subscribers: float,
-    zenoh_config: Path | None,
-    listen: tuple[str, ...],
-    connect: tuple[str, ...],
-    allow_network: bool,
+    zenoh_settings: ZenohSettings,
     plan: bool,
     checkpoint: Path | None,
     run_name: str,
@@ -236,7 +236,7 @@ def replay(
     with contextlib.ExitStack() as resources:
         sink: Any = _NullSink()
         if publish == "zenoh":
-            session = zenoh_session(zenoh_config, listen, connect, allow_network)
+            session = zenoh_session(zenoh_settings)
             resources.callback(session.close)
             with _zenoh_errors("cannot publish on Zenoh"):
                 if ros2_settings is not None:
@@ -607,10 +607,7 @@ def record(
     idle_s: float | None,
     max_messages: int | None,
     prefix: str | None,
-    zenoh_config: Path | None,
-    listen: tuple[str, ...],
-    connect: tuple[str, ...],
-    allow_network: bool,
+    zenoh_settings: ZenohSettings,
 ) -> None:
     """Record a live stream (e.g. 'silog/demo/**') into an MCAP file with the sender's schemas;
     Ctrl-C finishes the file."""
@@ -621,7 +618,7 @@ def record(
         fail(f"--out {out}: there is no folder {out.parent}", EXIT_USAGE)
     stop = stop_on_signals()
     with contextlib.ExitStack() as resources, _zenoh_errors(f"cannot record {key_expr}"):
-        session = zenoh_session(zenoh_config, listen, connect, allow_network)
+        session = zenoh_session(zenoh_settings)
         resources.callback(session.close)
         try:
             count, missing = run_record(
@@ -652,10 +649,7 @@ def echo(
     as_json: bool,
     max_messages: int | None,
     prefix: str | None,
-    zenoh_config: Path | None,
-    listen: tuple[str, ...],
-    connect: tuple[str, ...],
-    allow_network: bool,
+    zenoh_settings: ZenohSettings,
 ) -> None:
     """Print live messages of a replay (e.g. 'silog/demo/ego/state')."""
     from silog.replay.record import Receiver, describe, fetch_schemas
@@ -664,7 +658,7 @@ def echo(
     prefix = _receiver_prefix(key_expr, prefix)
     stop = stop_on_signals()
     with contextlib.ExitStack() as resources, _zenoh_errors(f"cannot echo {key_expr}"):
-        session = zenoh_session(zenoh_config, listen, connect, allow_network)
+        session = zenoh_session(zenoh_settings)
         resources.callback(session.close)
         receiver = Receiver(session, key_expr, prefix=prefix)
         resources.callback(receiver.close)
@@ -704,10 +698,7 @@ def zenoh() -> None:
 @zenoh_options
 @click.option("--json", "as_json", is_flag=True)
 def zenoh_doctor(
-    zenoh_config: Path | None,
-    listen: tuple[str, ...],
-    connect: tuple[str, ...],
-    allow_network: bool,
+    zenoh_settings: ZenohSettings,
     as_json: bool,
 ) -> None:
     """Print the session settings replay, record and echo would use (read back from the
@@ -722,23 +713,28 @@ def zenoh_doctor(
         read_back,
     )
 
-    settings = ZenohSettings(list(listen), list(connect), zenoh_config, allow_network)
     try:
-        config = build_config(settings)  # refused as replay would refuse it, nothing opened
+        config = build_config(zenoh_settings)  # refused as replay would refuse it, nothing opened
     except ZenohConfigError as exc:
         fail(str(exc), EXIT_USAGE)
+    config_file = zenoh_settings.config_file
     effective = {
         **read_back(config),
-        "config_file": str(zenoh_config) if zenoh_config else None,
-        "allow_network": allow_network,
+        "config_file": str(config_file) if config_file else None,
+        "allow_network": zenoh_settings.allow_network,
     }
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     got = threading.Event()
     key = "silog/doctor/self-check"
     with contextlib.ExitStack() as resources, _zenoh_errors("self-check"):
-        publisher_session = zenoh_session(None, (endpoint,), (), False)
+        shared_memory = zenoh_settings.shared_memory
+        publisher_session = zenoh_session(
+            ZenohSettings(listen=[endpoint], shared_memory=shared_memory)
+        )
         resources.callback(publisher_session.close)
-        subscriber_session = zenoh_session(None, (), (endpoint,), False)
+        subscriber_session = zenoh_session(
+            ZenohSettings(connect=[endpoint], shared_memory=shared_memory)
+        )
         resources.callback(subscriber_session.close)
         subscriber = subscriber_session.declare_subscriber(key, lambda _sample: got.set())
         resources.callback(subscriber.undeclare)

@@ -22,7 +22,14 @@ DEFAULT_PORT = 7447
 _ENDPOINT = re.compile(r"^(?P<proto>[a-z]+)/(?P<host>\[[^\]]+\]|[^:/]+):(?P<port>\d+)$")
 _ENDPOINT_KEYS = ("listen/endpoints", "connect/endpoints")
 # What `silog zenoh doctor` reads back from the config a session is opened with.
-REPORTED_KEYS = ("mode", "scouting/multicast/enabled", "scouting/gossip/enabled", *_ENDPOINT_KEYS)
+_SHARED_MEMORY = "transport/shared_memory/enabled"
+REPORTED_KEYS = (
+    "mode",
+    "scouting/multicast/enabled",
+    "scouting/gossip/enabled",
+    *_ENDPOINT_KEYS,
+    _SHARED_MEMORY,
+)
 # zenoh's errors name the Rust source line that raised them (each nested error its own).
 _SOURCE_LOCATION = re.compile(r"\s+at /\S+\.rs:\d+\.?")
 
@@ -38,6 +45,12 @@ class ZenohSettings:
     connect: list[str] = field(default_factory=list)
     config_file: Path | None = None
     allow_network: bool = False
+    # Zenoh 1.10's shared-memory transport (its default for large messages between processes
+    # on one machine) lost messages of a reliable, blocking publisher while the machine was
+    # loaded: 3 of 15 runs of 200,000 messages lost 1 to 1,512; with it off, 19 runs lost
+    # none. eclipse-zenoh/zenoh#2628 describes the same for a receiver descheduled 100 ms. A
+    # replay that loses messages is wrong, so shared memory is opt-in.
+    shared_memory: bool = False
 
 
 def describe_zenoh_error(exc: BaseException) -> str:
@@ -87,8 +100,8 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
 
 def build_config(settings: ZenohSettings) -> zenoh.Config:
     """The session's config: the file (or zenoh's defaults), then peer mode, no multicast or
-    gossip, and --listen/--connect over the file's. Without ``allow_network`` every endpoint
-    of the result must be tcp on loopback."""
+    gossip, shared memory only when asked for, and --listen/--connect over the file's. Without
+    ``allow_network`` every endpoint of the result must be tcp on loopback."""
     for endpoint in (*settings.listen, *settings.connect):
         check_endpoint(endpoint, allow_network=settings.allow_network)
     config = _load(settings.config_file) if settings.config_file else zenoh.Config()
@@ -96,6 +109,7 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
     # Never multicast, and never learn about peers other than the ones named here.
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
+    config.insert_json5(_SHARED_MEMORY, json.dumps(settings.shared_memory))
     if settings.listen or not settings.config_file:
         config.insert_json5("listen/endpoints", json.dumps(settings.listen))
     if settings.connect or not settings.config_file:
