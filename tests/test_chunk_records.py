@@ -11,16 +11,14 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 import silog.replay.source as source
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.chunk_records import (
     NATIVE,
     parse_message_records,
     parse_message_records_in_python,
 )
 from silog.replay.source import LogMessage, merged_messages
-from tests.wod_builders import sequence_frames, write_shards
+from tests.replay_helpers import make_log
 
-SEQ = "c" * 32
 WALKS = [
     pytest.param(parse_message_records, id="native"),
     pytest.param(parse_message_records_in_python, id="python"),
@@ -159,12 +157,7 @@ def test_a_memory_map_walks_like_bytes(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp = tmp_path_factory.mktemp("records")
-    convert_wod(
-        write_shards(tmp / "in", sequence_frames(SEQ, 6), shards=1),
-        ConvertOptions(out_dir=tmp / "logs"),
-    )
-    return log_path(tmp / "logs", SEQ)
+    return make_log(tmp_path_factory.mktemp("records"), 6)
 
 
 def log_channels(log: Path) -> dict[int, tuple]:
