@@ -13,7 +13,9 @@ same order to the same keys, from the same loop with the replay's attachments, a
 that only reads the log and puts (the floor of any replay that reads while it publishes); then
 the lag (actual publish - scheduled) of a 30 s replay at rate 1.0, to a subscriber, with
 `--publish none`, and for a bare loop putting the same preloaded messages on the same schedule
-(the floor). Everything runs on loopback (tcp/127.0.0.1, no scouting). The max-rate runs keep
+(the floor). Zenoh's shared memory is off, as silog's default, except in two runs that show
+what `--shared-memory` buys: the bare loop and `silog replay` with it on at both ends.
+Everything runs on loopback (tcp/127.0.0.1, no scouting). The max-rate runs keep
 the publishing side on core 0 and the subscriber on the other cores (--shared-cores: anywhere).
 Targets (issue): replay >= 0.8x the bare put loop; lag p99 < 2 ms at rate 1.0.
 """
@@ -75,6 +77,7 @@ _SUBSCRIBER = (
     "from silog.replay.zenoh_config import ZenohSettings, open_session\n"
     "endpoint, key, expected, idle = sys.argv[2], sys.argv[3], int(sys.argv[4]), "
     "float(sys.argv[5])\n"
+    "shared_memory = sys.argv[6] == 'shm'\n"
     "s = {'n': 0, 'bytes': 0, 'first': None, 'last': None}\n"
     "lock, done = threading.Lock(), threading.Event()\n"
     "def on_sample(sample):\n"
@@ -87,7 +90,7 @@ _SUBSCRIBER = (
     "        s['last'] = now\n"
     "        if s['n'] >= expected:\n"
     "            done.set()\n"
-    "session = open_session(ZenohSettings(listen=[endpoint]))\n"
+    "session = open_session(ZenohSettings(listen=[endpoint], shared_memory=shared_memory))\n"
     "subscriber = session.declare_subscriber(key, on_sample)\n"
     "print('ready', flush=True)\n"
     "started = time.monotonic()\n"
@@ -114,7 +117,7 @@ class Subscriber:
 
     # Silence long enough that a run the machine stalls for a few seconds is not cut short
     # and its unread messages counted as lost.
-    def __init__(self, expected: int, idle_s: float = 10.0) -> None:
+    def __init__(self, expected: int, idle_s: float = 10.0, shared_memory: bool = False) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         cores = self.cores
         self.process = subprocess.Popen(
@@ -127,6 +130,7 @@ class Subscriber:
                 f"{PREFIX}/**",
                 str(expected),
                 str(idle_s),
+                "shm" if shared_memory else "tcp",
             ],
             stdout=subprocess.PIPE,
             text=True,
@@ -257,12 +261,16 @@ def reliable_publishers(session: zenoh.Session, keys: list[str]) -> dict[str, ze
 
 
 @contextlib.contextmanager
-def to_subscriber(expected: int) -> Iterator[tuple[zenoh.Session, dict]]:
+def to_subscriber(
+    expected: int, shared_memory: bool = False
+) -> Iterator[tuple[zenoh.Session, dict]]:
     """A session connected to a fresh subscriber process that waits for ``expected``
     messages, and the run's row: the subscriber's figures go in once the block has sent them
-    all, then the session closes."""
-    subscriber = Subscriber(expected)
-    session = open_session(ZenohSettings(connect=[subscriber.endpoint]))
+    all, then the session closes. Both ends use Zenoh's shared memory with ``shared_memory``."""
+    subscriber = Subscriber(expected, shared_memory=shared_memory)
+    session = open_session(
+        ZenohSettings(connect=[subscriber.endpoint], shared_memory=shared_memory)
+    )
     got: dict = {}
     try:
         yield session, got
@@ -282,10 +290,12 @@ def publisher_time(got: dict) -> Iterator[None]:
         got["publisher_cpu_s"] = time.process_time() - cpu
 
 
-def bare_loop(items: list[tuple[str, bytes, bytes, int]], *, attached: bool) -> dict:
+def bare_loop(
+    items: list[tuple[str, bytes, bytes, int]], *, attached: bool, shared_memory: bool = False
+) -> dict:
     """Declared publishers, then nothing but put() of the stored bytes (and, when
     ``attached``, the replay's attachments: the same samples the replay sends)."""
-    with to_subscriber(len(items)) as (session, got):
+    with to_subscriber(len(items), shared_memory) as (session, got):
         publishers = reliable_publishers(session, [key for key, _, _, _ in items])
         with publisher_time(got):
             if attached:
@@ -365,11 +375,12 @@ def replay_in_process(log: Path, rate: float, expected: int) -> dict:
 def replay_cli(
     log: Path, rate: float | str, expected: int, *extra: str, publish: bool = True
 ) -> dict:
-    """`silog replay` as a user runs it (progress bar and all), to a subscriber process."""
+    """`silog replay` as a user runs it (progress bar and all), to a subscriber process (with
+    shared memory when ``extra`` asks for it)."""
     command = [sys.executable, "-m", "silog", "replay", str(log), "--rate", str(rate), "--json"]
     subscriber = None
     if publish:
-        subscriber = Subscriber(expected)
+        subscriber = Subscriber(expected, shared_memory="--shared-memory" in extra)
         command += [
             "--publish",
             "zenoh",
@@ -483,6 +494,8 @@ def throughput_rows(cases: list[tuple[str, Path]], repeats: int) -> list[tuple]:
             "cli": [],
             "cli_no_crc": [],
             "inproc": [],
+            "bare_shm": [],
+            "cli_shm": [],
             "read": [],
             "copy": [],
         }
@@ -493,6 +506,8 @@ def throughput_rows(cases: list[tuple[str, Path]], repeats: int) -> list[tuple]:
             runs["cli"].append(replay_cli(log, "max", len(items)))
             runs["cli_no_crc"].append(replay_cli(log, "max", len(items), "--no-crc-check"))
             runs["inproc"].append(replay_in_process(log, UNPACED, len(items)))
+            runs["bare_shm"].append(bare_loop(items, attached=False, shared_memory=True))
+            runs["cli_shm"].append(replay_cli(log, "max", len(items), "--shared-memory"))
             runs["read"].append(read_only(log))
             runs["copy"].append(copy_only(log, len(items)))
         for name, group in runs.items():
@@ -500,8 +515,11 @@ def throughput_rows(cases: list[tuple[str, Path]], repeats: int) -> list[tuple]:
                 if name != "copy" and (run["n"] != len(items) or run["bytes"] != total_bytes):
                     print(f"  [{name}] subscriber got {run['n']} of {len(items)} messages!")
         for name, group in runs.items():
-            ratio = paired_ratio(group, runs["bare"])
-            same = paired_ratio(group, runs["attached"])
+            if name.endswith("_shm"):  # against the bare loop over shared memory
+                ratio = same = paired_ratio(group, runs["bare_shm"])
+            else:
+                ratio = paired_ratio(group, runs["bare"])
+                same = paired_ratio(group, runs["attached"])
             rows.append((label, median_run(group, "msgs_per_s"), ratio, same, name))
         print(
             "  msgs/s per run: "
@@ -559,6 +577,8 @@ def main() -> None:
         "cli": "silog replay --rate max",
         "cli_no_crc": "the same, --no-crc-check",
         "inproc": "replay() + ZenohSink, in-process",
+        "bare_shm": "bare put loop, shared memory",
+        "cli_shm": "silog replay --shared-memory",
         "read": "(log read alone, no publish)",
         "copy": "(the file's bytes copied, alone)",
     }
@@ -572,7 +592,7 @@ def main() -> None:
         if label != current:
             print(label)
             current = label
-        replays = ("cli", "cli_no_crc", "inproc")
+        replays = ("cli", "cli_no_crc", "inproc", "cli_shm")
         verdict = met(ratio >= RATE_TARGET) if name in replays else ""
         print(
             f"  {names[name]:32}{run['msgs_per_s']:9.0f}{run['mb_per_s']:9.1f}"
@@ -591,8 +611,9 @@ def main() -> None:
         " and the subscribing process, Zenoh's threads included (pub us not for the CLI, whose\n"
         " process also starts up): where the two add up to every core the machine has over the\n"
         " run, each microsecond the publisher spends per message slows the run; the read alone\n"
-        " tracks the machine's own speed, which other tenants' load can halve; every session\n"
-        " has Zenoh's shared memory off, silog's default;\n"
+        " tracks the machine's own speed, which other tenants' load can halve; Zenoh's shared\n"
+        " memory is off, silog's default, but in the two shared-memory rows, which are against\n"
+        " the bare loop over shared memory in both columns;\n"
         f" {cores_used})"
     )
     print(
