@@ -593,7 +593,8 @@ def main() -> None:
             print(label)
             current = label
         replays = ("cli", "cli_no_crc", "inproc", "cli_shm")
-        verdict = met(ratio >= RATE_TARGET) if name in replays else ""
+        # Met only against both bare loops: which of the two is faster varies from run to run.
+        verdict = met(min(ratio, same) >= RATE_TARGET) if name in replays else ""
         print(
             f"  {names[name]:32}{run['msgs_per_s']:9.0f}{run['mb_per_s']:9.1f}"
             f"{run['publisher_s']:7.2f}{ratio:7.2f}{same:7.2f}"
@@ -604,16 +605,17 @@ def main() -> None:
         " pub s: the publisher's own time for the whole log, the bare loop's puts only;\n"
         " ratio: against the bare put loop (payloads only) of the same repeat, the median over\n"
         " repeats; same: the same against the bare loop of the same samples, attachments\n"
-        " included; read + put: the floor of any replay that reads its log while it publishes;\n"
-        " the read alone and the copy alone are timed in this process, the copy as the log's\n"
-        " messages over its time; every loop in this process but the copy runs with the\n"
-        " replay's interpreter settings; pub us, sub us: CPU time per message of the publishing\n"
-        " and the subscribing process, Zenoh's threads included (pub us not for the CLI, whose\n"
-        " process also starts up): where the two add up to every core the machine has over the\n"
-        " run, each microsecond the publisher spends per message slows the run; the read alone\n"
-        " tracks the machine's own speed, which other tenants' load can halve; Zenoh's shared\n"
-        " memory is off, silog's default, but in the two shared-memory rows, which are against\n"
-        " the bare loop over shared memory in both columns;\n"
+        " included (the target holds for both); read + put: the floor of any replay that\n"
+        " reads its log while it publishes; the read alone and the copy alone are timed in\n"
+        " this process, the copy as the log's messages over its time; every loop in this\n"
+        " process but the copy runs with the replay's interpreter settings; pub us, sub us:\n"
+        " CPU time per message of the publishing and the subscribing process, Zenoh's threads\n"
+        " included (pub us not for the CLI, whose process also starts up): where the two add\n"
+        " up to every core the machine has over the run, each microsecond the publisher\n"
+        " spends per message slows the run; the read alone tracks the machine's own speed,\n"
+        " which other tenants' load can halve; Zenoh's shared memory is off, silog's default,\n"
+        " but in the two shared-memory rows, which are against the bare loop over shared\n"
+        " memory in both columns;\n"
         f" {cores_used})"
     )
     print(
