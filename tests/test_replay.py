@@ -1,5 +1,7 @@
 """Replay over Zenoh between OS processes on loopback: exactness, timing, control, late joiners."""
 
+import dataclasses
+import io
 import itertools
 import json
 import os
@@ -12,10 +14,13 @@ import termios
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
+from PIL import Image
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
+from converters.wod.frame import CameraImage
 from silog.replay.clock import ReplayClock
 from silog.replay.player import ReplayOptions, Send, replay
 from silog.replay.source import LogMessage
@@ -281,6 +286,46 @@ def test_a_killed_subscriber_does_not_stop_the_publisher(tmp_path: Path, short_l
     out, err = player.communicate(timeout=30)
     assert player.returncode == 0, err
     assert json.loads(out)["messages"] == len(messages(short_log))
+
+
+def noisy_jpeg(seed: int) -> bytes:
+    """A camera frame of noise: about 10 KB, over Zenoh's 3 KB shared-memory threshold."""
+    pixels = np.random.default_rng(seed).integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    buffer = io.BytesIO()
+    Image.fromarray(pixels).save(buffer, "JPEG")
+    return buffer.getvalue()
+
+
+def test_replay_and_record_over_shared_memory_when_asked(tmp_path: Path) -> None:
+    """--shared-memory on both ends (off by default): the camera frames go through Zenoh's
+    shared memory, and the copy is still exact."""
+    frames = [
+        dataclasses.replace(
+            frame,
+            images=[
+                CameraImage(i.name, noisy_jpeg(n * 10 + k)) for k, i in enumerate(frame.images)
+            ],
+        )
+        for n, frame in enumerate(sequence_frames(SEQ, 6))
+    ]
+    convert_wod(
+        write_shards(tmp_path / "in", frames, shards=1), ConvertOptions(out_dir=tmp_path / "logs")
+    )
+    log = log_path(tmp_path / "logs", SEQ)
+    original = messages(log)
+    assert sum(len(data) > 3072 for *_, data in original) == 6 * 8
+    port = free_loopback_port()
+    recorded = tmp_path / "shm.mcap"
+    recorder = start_recorder("silog/shm", recorded, port, "--idle", "2", "--shared-memory")
+    played = subprocess.run(
+        replay_command(log, "silog/shm", port, "--rate", "max", "--shared-memory"),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert played.returncode == 0, played.stderr
+    assert recorder.wait(timeout=30) == 0, recorder.stderr.read()
+    assert sorted(messages(recorded)) == sorted(original)
 
 
 def test_non_loopback_endpoints_are_refused(short_log: Path) -> None:
