@@ -14,6 +14,7 @@ import zenoh
 from mcap.reader import make_reader
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.replay.zenoh_config import free_loopback_port
 from tests.wod_builders import sequence_frames, write_shards
 
 SILOG = [sys.executable, "-m", "silog"]
@@ -46,6 +47,24 @@ def start_recorder(prefix: str, out: Path, port: int, *extra: str) -> subprocess
     )
     time.sleep(0.5)
     return recorder
+
+
+def replay_into_recorder(
+    log: Path, prefix: str, out: Path, *replay_args: str, recorder_args: tuple[str, ...] = ()
+) -> subprocess.CompletedProcess:
+    """`silog replay` of ``log`` into `silog record` writing ``out`` in another process (which
+    stops after 2 s of silence); both must succeed."""
+    port = free_loopback_port()
+    recorder = start_recorder(prefix, out, port, "--idle", "2", *recorder_args)
+    played = subprocess.run(
+        replay_command(log, prefix, port, *replay_args),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert played.returncode == 0, played.stderr
+    assert recorder.wait(timeout=60) == 0, recorder.stderr.read()
+    return played
 
 
 def serving_replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:

@@ -39,6 +39,7 @@ from tests.replay_helpers import (
     make_log,
     messages,
     replay_command,
+    replay_into_recorder,
     serving_replay_command,
     start_recorder,
     wait_for,
@@ -59,17 +60,8 @@ def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_replay_to_a_recorder_process_reproduces_every_message(
     tmp_path: Path, big_log: Path
 ) -> None:
-    port = free_loopback_port()
     recorded = tmp_path / "rec.mcap"
-    recorder = start_recorder("silog/exact", recorded, port, "--idle", "2")
-    played = subprocess.run(
-        replay_command(big_log, "silog/exact", port, "--rate", "1000", "--json"),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert played.returncode == 0, played.stderr
-    assert recorder.wait(timeout=60) == 0, recorder.stderr.read()
+    played = replay_into_recorder(big_log, "silog/exact", recorded, "--rate", "1000", "--json")
     original, copy = messages(big_log), messages(recorded)
     assert len(original) >= 10_000
     assert json.loads(played.stdout)["messages"] == len(original)
@@ -314,17 +306,9 @@ def test_replay_and_record_over_shared_memory_when_asked(tmp_path: Path) -> None
     log = log_path(tmp_path / "logs", SEQ)
     original = messages(log)
     assert sum(len(data) > 3072 for *_, data in original) == 6 * 8
-    port = free_loopback_port()
     recorded = tmp_path / "shm.mcap"
-    recorder = start_recorder("silog/shm", recorded, port, "--idle", "2", "--shared-memory")
-    played = subprocess.run(
-        replay_command(log, "silog/shm", port, "--rate", "max", "--shared-memory"),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert played.returncode == 0, played.stderr
-    assert recorder.wait(timeout=30) == 0, recorder.stderr.read()
+    shared = ("--shared-memory",)
+    replay_into_recorder(log, "silog/shm", recorded, "--rate", "max", *shared, recorder_args=shared)
     assert sorted(messages(recorded)) == sorted(original)
 
 
