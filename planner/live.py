@@ -19,7 +19,7 @@ from planner.inference import StreamingPlanner
 from planner.plan_log import PlanRunInfo, plan_messages
 from planner.results import ClipPlan
 from silog.messages import schema_text, serialize
-from silog.replay.player import Send, Sink
+from silog.replay.player import Send, Sink, send_nothing
 from silog.replay.source import LogMessage
 from silog.schema_decoder import SchemaDecoder
 
@@ -60,10 +60,10 @@ class PlanningSink:
         self.plans: list[ClipPlan] = []
 
     def sender(self, item: LogMessage) -> Send:
-        forward = self.inner.sender(item) if self._forward(item.channel.topic) else None
+        forward = self.inner.sender(item) if self._forward(item.channel.topic) else send_nothing
 
         def send(item: LogMessage) -> bool:
-            delivered = forward(item) if forward is not None else True
+            delivered = forward(item)
             self._observe(item)
             return delivered
 

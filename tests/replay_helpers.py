@@ -4,6 +4,7 @@ command lines, a log's messages read back, the control queryable, and waiting fo
 from __future__ import annotations
 
 import json
+import struct
 import subprocess
 import sys
 import time
@@ -12,6 +13,8 @@ from pathlib import Path
 
 import zenoh
 from mcap.reader import make_reader
+from mcap.records import ChunkIndex
+from mcap.writer import CompressionType, Writer
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.zenoh_config import free_loopback_port
@@ -80,6 +83,48 @@ def replay_command(log: Path, prefix: str, port: int, *extra: str) -> list[str]:
 
 def _publishing(log: Path, prefix: str, *args: str) -> list[str]:
     return [*SILOG, "replay", str(log), "--publish", "zenoh", "--key-prefix", prefix, *args]
+
+
+def rewrite_in_chunks(
+    log: Path, out: Path, chunk_size: int, compression: CompressionType = CompressionType.NONE
+) -> Path:
+    """``log``'s messages in file order into ``out`` with chunks of ``chunk_size`` bytes: the
+    clip labels, which the converter writes last, then overlap many chunks in time."""
+    with open(log, "rb") as source, open(out, "wb") as stream:
+        writer = Writer(stream, chunk_size=chunk_size, compression=compression)
+        writer.start()
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        for schema, channel, message in make_reader(source).iter_messages(log_time_order=False):
+            if channel.id not in channel_ids:
+                if schema.id not in schema_ids:
+                    schema_ids[schema.id] = writer.register_schema(
+                        schema.name, schema.encoding, schema.data
+                    )
+                channel_ids[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_ids[schema.id]
+                )
+            writer.add_message(
+                channel_ids[channel.id],
+                message.log_time,
+                message.data,
+                message.publish_time,
+                message.sequence,
+            )
+        writer.finish()
+    return out
+
+
+def uncompressed_records(data: bytes, chunk: ChunkIndex) -> tuple[int, int]:
+    """Where the records of an uncompressed ``chunk`` lie in the log's bytes ``data``: past
+    the chunk record's opcode and length, its start, end, size and CRC, then its (empty)
+    compression name and the records' length."""
+    head = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4
+    (name_length,) = struct.unpack_from("<I", data, head)
+    assert name_length == 0, "a compressed chunk"
+    (length,) = struct.unpack_from("<Q", data, head + 4)
+    start = head + 4 + 8
+    return start, start + length
 
 
 def messages(path: Path) -> list[tuple[str, int, int, bytes]]:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 import silog.replay.source as source
 from silog.replay.chunk_records import (
@@ -17,7 +17,7 @@ from silog.replay.chunk_records import (
     parse_message_records_in_python,
 )
 from silog.replay.source import LogMessage, merged_messages
-from tests.replay_helpers import make_log
+from tests.replay_helpers import make_log, rewrite_in_chunks, uncompressed_records
 
 WALKS = [
     pytest.param(parse_message_records, id="native"),
@@ -171,15 +171,8 @@ def uncompressed_chunk_records(log: Path) -> list[bytes]:
     with open(log, "rb") as stream:
         summary = make_reader(stream).get_summary()
     data = log.read_bytes()
-    chunks = []
-    for index in summary.chunk_indexes:
-        head = index.chunk_start_offset + 9
-        (name_length,) = struct.unpack_from("<I", data, head + 28)
-        assert name_length == 0
-        records_at = head + 32 + 8
-        (length,) = struct.unpack_from("<Q", data, records_at - 8)
-        chunks.append(data[records_at : records_at + length])
-    return chunks
+    spans = (uncompressed_records(data, index) for index in summary.chunk_indexes)
+    return [data[start:end] for start, end in spans]
 
 
 def test_real_chunks_walk_the_same(log: Path) -> None:
@@ -194,21 +187,7 @@ def test_the_python_walk_reads_logs_like_the_native_one(
     tmp_path: Path, log: Path, compression: CompressionType, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Through the whole reader, on compressed small chunks that overlap in time."""
-    small = tmp_path / "small.mcap"
-    with open(log, "rb") as stream, open(small, "wb") as out:
-        writer = Writer(out, chunk_size=4096, compression=compression)
-        writer.start()
-        ids: dict[int, int] = {}
-        for schema, channel, message in make_reader(stream).iter_messages(log_time_order=False):
-            if channel.id not in ids:
-                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
-                ids[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schema_id
-                )
-            writer.add_message(
-                ids[channel.id], message.log_time, message.data, message.publish_time
-            )
-        writer.finish()
+    small = rewrite_in_chunks(log, tmp_path / "small.mcap", 4096, compression)
     native = [(m.log_time, m.channel.topic, m.data) for m in merged_messages([small])]
     monkeypatch.setattr(source, "parse_message_records", parse_message_records_in_python)
     python = [(m.log_time, m.channel.topic, m.data) for m in merged_messages([small])]

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 
 from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.log_reader import LogError
@@ -23,6 +22,7 @@ from silog.replay.clock import UNPACED, ReplayClock, check_rate, parse_rate, rat
 from silog.replay.player import ReplayOptions, ReplayRangeError, Send, replay
 from silog.replay.source import LogMessage, TopicFilter, merged_messages
 from silog.windows import Window
+from tests.replay_helpers import rewrite_in_chunks, uncompressed_records
 from tests.wod_builders import sequence_frames, write_shards
 
 SEQ = "f" * 32
@@ -265,12 +265,9 @@ def test_a_corrupt_record_length_is_an_error_not_a_short_replay(tmp_path: Path, 
     data = bytearray(broken.read_bytes())
     with open(log, "rb") as stream:
         summary = make_reader(stream).get_summary()
-    chunk = summary.chunk_indexes[0]
-    # The first record inside the chunk's records: opcode (1) + length (8) past the chunk head.
-    head = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4
-    (name_length,) = struct.unpack_from("<I", data, head)
-    records = head + 4 + name_length + 8
-    struct.pack_into("<Q", data, records + 1, 1 << 40)  # a record "longer" than the file
+    records, _ = uncompressed_records(data, summary.chunk_indexes[0])
+    # The first record's length, past its opcode: "longer" than the file.
+    struct.pack_into("<Q", data, records + 1, 1 << 40)
     broken.write_bytes(bytes(data))
     with pytest.raises(LogError, match="corrupt"):
         list(merged_messages([broken]))
@@ -279,30 +276,7 @@ def test_a_corrupt_record_length_is_an_error_not_a_short_replay(tmp_path: Path, 
 def test_reader_order_across_many_overlapping_chunks(tmp_path: Path, log: Path) -> None:
     """A log rewritten with 2 KB chunks in file order (the clip labels, written last, overlap
     every other chunk) comes out in the mcap reader's log-time order, ties in file order."""
-    small = tmp_path / "small_chunks.mcap"
-    with open(log, "rb") as source, open(small, "wb") as out:
-        reader = make_reader(source)
-        writer = Writer(out, chunk_size=2048, compression=CompressionType.NONE)
-        writer.start()
-        schema_ids: dict[int, int] = {}
-        channel_ids: dict[int, int] = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.id not in channel_ids:
-                if schema.id not in schema_ids:
-                    schema_ids[schema.id] = writer.register_schema(
-                        schema.name, schema.encoding, schema.data
-                    )
-                channel_ids[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schema_ids[schema.id]
-                )
-            writer.add_message(
-                channel_ids[channel.id],
-                message.log_time,
-                message.data,
-                message.publish_time,
-                message.sequence,
-            )
-        writer.finish()
+    small = rewrite_in_chunks(log, tmp_path / "small_chunks.mcap", chunk_size=2048)
     with open(small, "rb") as stream:
         summary = make_reader(stream).get_summary()
         chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)

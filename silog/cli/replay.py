@@ -522,11 +522,9 @@ class _NullSink:
     drops_known = True
 
     def sender(self, item: Any) -> Callable[[Any], bool]:
-        return _delivered
+        from silog.replay.player import send_nothing
 
-
-def _delivered(item: Any) -> bool:
-    return True
+        return send_nothing
 
 
 def _next_rate(rate: float, faster: bool) -> float:

@@ -22,6 +22,12 @@ from silog.windows import Window, merge_overlapping
 Send = Callable[[LogMessage], bool]  # publishes one message; False when it was dropped
 
 
+def send_nothing(item: LogMessage) -> bool:
+    """The sender of messages that go nowhere (a topic a sink does not publish): none is
+    lost."""
+    return True
+
+
 class Sink(Protocol):
     drops_known: bool  # False when the transport cannot tell the sender what it dropped
 

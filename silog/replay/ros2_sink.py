@@ -19,7 +19,7 @@ import zenoh
 import zenoh.ext
 from mcap.records import Schema
 
-from silog.replay.player import Send
+from silog.replay.player import Send, send_nothing
 from silog.replay.ros2_keys import (
     NodeIdentity,
     Qos,
@@ -119,8 +119,6 @@ class Ros2Sink:
             entry = self.declare(topic, item.schema, item.channel.message_encoding)
 
         def send(item: LogMessage) -> bool:
-            if entry is None:
-                return True  # not a ROS 2 topic: nothing to lose
             data = item.data
             if len(data) < 4 or data[:2] not in _CDR_HEADERS:
                 self.malformed += 1
@@ -128,9 +126,10 @@ class Ros2Sink:
             self._put(entry, data)
             return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
 
+        chosen = send if entry is not None else send_nothing  # not a ROS 2 topic
         if self.clock_period_ns is None:
-            return send
-        return with_clock(send, self._publish_clock)
+            return chosen
+        return with_clock(chosen, self._publish_clock)
 
     def _put(self, entry: Ros2Topic, data: bytes) -> None:
         entry.sequence += 1
