@@ -25,9 +25,9 @@ def text_ids(tokenizer: WordTokenizer, text: str, limit: int) -> list[int]:
     return ([tokenizer.bos_id, *tokenizer.encode(text), tokenizer.eos_id])[:limit]
 
 
-def from_intent_mask(tokenizer: WordTokenizer, ids: torch.Tensor) -> torch.Tensor:
-    """True from each row's first <intent> token to its end."""
-    return torch.cumsum((ids == tokenizer.intent_open_id).long(), dim=1) > 0
+def from_token_mask(ids: torch.Tensor, token_id: int) -> torch.Tensor:
+    """True from each row's first ``token_id`` to its end."""
+    return torch.cumsum((ids == token_id).long(), dim=1) > 0
 
 
 def pad_rows(rows: Sequence[Sequence[int]], pad: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -42,7 +42,39 @@ def pad_rows(rows: Sequence[Sequence[int]], pad: int) -> tuple[torch.Tensor, tor
 
 def text_inputs(tokenizer: WordTokenizer, rows: Sequence[Sequence[int]]) -> TextInputs:
     ids, valid = pad_rows(rows, tokenizer.pad_id)
-    return TextInputs(ids, valid, from_intent_mask(tokenizer, ids) & valid)
+    return TextInputs(
+        ids,
+        valid,
+        from_token_mask(ids, tokenizer.intent_open_id) & valid,
+        from_token_mask(ids, tokenizer.plan_tag_id) & valid,
+    )
+
+
+def observation_window(clips: ClipArrays, indices: np.ndarray, frames: int) -> np.ndarray:
+    """uint8 (B, frames, cameras, H, W, 3): each clip's images, then its predecessors' (0.5 s,
+    1 s ... earlier in the same log). Where the log has no earlier clip the oldest one found
+    repeats, as it does for a streaming planner that has just started."""
+    predecessor = predecessor_positions(clips)
+    window = np.empty((len(indices), frames), dtype=np.int64)
+    window[:, 0] = indices
+    for f in range(1, frames):
+        before = predecessor[window[:, f - 1]]
+        window[:, f] = np.where(before >= 0, before, window[:, f - 1])
+    return np.asarray(clips.images[window.reshape(-1)]).reshape(
+        len(indices), frames, *clips.images.shape[1:]
+    )
+
+
+def predecessor_positions(clips: ClipArrays) -> np.ndarray:
+    """Position of each clip's predecessor (same log, clip index one less), -1 where none."""
+    order = np.lexsort((clips.clip_index, clips.log_index))
+    before = np.full(len(clips), -1, dtype=np.int64)
+    if len(order) > 1:
+        follows = (clips.log_index[order[1:]] == clips.log_index[order[:-1]]) & (
+            clips.clip_index[order[1:]] == clips.clip_index[order[:-1]] + 1
+        )
+        before[order[1:][follows]] = order[:-1][follows]
+    return before
 
 
 def clip_inputs(
@@ -52,8 +84,10 @@ def clip_inputs(
     config: ModelConfig,
     prev_intent: np.ndarray,
     questions: Sequence[str] | None = None,
+    images: np.ndarray | None = None,
 ) -> ClipInputs:
-    """Inputs of clips ``indices``; ``questions`` default to the chain-of-thought question."""
+    """Inputs of clips ``indices``; ``questions`` default to the chain-of-thought question;
+    ``images`` (B, frames, ...) default to each clip's observation window within ``clips``."""
     routes = [ROUTES[int(r)] for r in clips.route[indices]]
     asked = questions if questions is not None else [COT_QUESTION] * len(indices)
     q_ids, q_valid = pad_rows(
@@ -64,7 +98,13 @@ def clip_inputs(
         tokenizer.pad_id,
     )
     return ClipInputs(
-        images=torch.from_numpy(np.ascontiguousarray(clips.images[indices])),
+        images=torch.from_numpy(
+            np.ascontiguousarray(
+                observation_window(clips, indices, config.observation_frames)
+                if images is None
+                else images
+            )
+        ),
         past=torch.from_numpy(np.ascontiguousarray(clips.past[indices], dtype=np.float32)),
         question=q_ids,
         question_valid=q_valid,
@@ -85,9 +125,9 @@ def text_to(text: TextInputs, device: torch.device | str) -> TextInputs:
 def previous_intents(clips: ClipArrays, uncond: int) -> np.ndarray:
     """The trusted intent of each clip's predecessor in its log, ``uncond`` when there is none."""
     prev = np.full(len(clips), uncond, dtype=np.int64)
-    for i in range(1, len(clips)):
-        same_log = clips.log_index[i] == clips.log_index[i - 1]
-        consecutive = clips.clip_index[i] == clips.clip_index[i - 1] + 1
-        if same_log and consecutive and clips.intent[i - 1] >= 0 and not clips.pseudo_label[i - 1]:
-            prev[i] = clips.intent[i - 1]
+    before = predecessor_positions(clips)
+    has = before >= 0
+    trusted = np.zeros(len(clips), dtype=bool)
+    trusted[has] = (clips.intent[before[has]] >= 0) & ~clips.pseudo_label[before[has]]
+    prev[trusted] = clips.intent[before[trusted]]
     return prev

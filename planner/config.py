@@ -12,7 +12,10 @@ from typing import Any
 
 from silog.annotate.taxonomy import INTENTS
 
-COT_VISIBILITY = ("full", "no_intent_span", "none")
+# What the action block may read of the chain of thought: everything; all but the intent span;
+# all but the Plan step (which spells the maneuver out, so the span alone is not the only leak);
+# nothing.
+COT_VISIBILITY = ("full", "no_intent_span", "no_plan", "none")
 
 
 class ConfigError(ValueError):
@@ -25,10 +28,17 @@ class ModelConfig:
     n_layers: int = 4
     n_heads: int = 4
     ffn_mult: int = 4
-    image_size: tuple[int, int] = (64, 112)  # (height, width) of each front camera
-    vision_channels: tuple[int, ...] = (24, 48, 96)
-    vision_grid: tuple[int, int] = (3, 5)  # tokens per camera after pooling
+    # (height, width) of each front camera: WOD-E2E's 972 x 1079 portrait aspect, kept.
+    image_size: tuple[int, int] = (88, 80)
+    # Output widths of the strided stages of the camera CNN (each halves the resolution and
+    # adds one residual 3x3 block); every cell of the last feature map is one token.
+    vision_channels: tuple[int, ...] = (24, 48, 96, 128)
     cameras: int = 3  # front_left, front, front_right
+    # The seed's past observation window: this clip's frames and those of the clips 0.5 s,
+    # 1 s ... earlier, stacked as input channels of the CNN (early fusion keeps one frame's
+    # token count while letting the features see motion: a pedestrian stepping out, a lead
+    # closing in).
+    observation_frames: int = 3
     past_steps: int = 16
     horizon: int = 20  # T: 4 Hz waypoints, 5 s
     action_dim: int = 2  # D: x, y
@@ -41,7 +51,20 @@ class ModelConfig:
     vocab_size: int = 0  # set from the tokenizer
     # What the action block may read of the text: "no_intent_span" hides <INTENT>name</INTENT>
     # so the CFG embedder is the only intent channel (dropped rows are truly unconditional).
-    fm_cot_visibility: str = "no_intent_span"
+    fm_cot_visibility: str = "no_plan"
+
+    @property
+    def vision_grid(self) -> tuple[int, int]:
+        """Tokens per camera: the feature map after len(vision_channels) stride-2 stages."""
+        height, width = self.image_size
+        for _ in self.vision_channels:
+            height, width = (height + 1) // 2, (width + 1) // 2
+        return height, width
+
+    @property
+    def vision_tokens(self) -> int:
+        rows, columns = self.vision_grid
+        return self.cameras * rows * columns
 
     @property
     def uncond_index(self) -> int:
@@ -60,6 +83,13 @@ class ModelConfig:
             )
         if self.vocab_size <= 0:
             raise ConfigError("vocab_size is unset; build the config from a tokenizer")
+        if self.observation_frames < 1:
+            raise ConfigError(f"observation_frames must be >= 1, not {self.observation_frames}")
+        if not self.vision_channels or min(self.image_size) < 2 ** len(self.vision_channels):
+            raise ConfigError(
+                f"image_size {self.image_size} is too small for {len(self.vision_channels)} "
+                "stride-2 vision stages"
+            )
 
 
 @dataclass(frozen=True)
@@ -78,13 +108,15 @@ class TrainConfig:
     weight_decay: float = 0.1
     betas: tuple[float, float] = (0.9, 0.999)
     warmup_fraction: float = 0.05
-    grad_clip: float = 0.5
+    grad_clip: float = 1.0
     cfg_dropout: float = 0.15
     prev_intent_dropout: float = 0.15
     vqa_fraction: float = 2 / 3  # share of steps supervised with VQA (when the data has VQA)
     fm_weight: float = 1.0
+    grad_norm_every: int = 10  # steps between per-loss gradient-norm measurements (0: never)
     proto_weight: float = 0.1
     val_fraction: float = 0.1
+    val_decode_windows: int = 6  # held-out windows decoded after each epoch (CoT, intent, plan)
     seed: int = 0
     # The seed trains pseudo-labelled clips (here: rule labels the rules could not decide)
     # unconditionally; a data set labelled only by rules then has no intent to learn from.
@@ -105,23 +137,27 @@ PRESETS: dict[str, Preset] = {
             d_model=64,
             n_layers=2,
             n_heads=4,
-            image_size=(32, 64),
+            image_size=(32, 28),
             vision_channels=(8, 16, 32),
-            vision_grid=(2, 3),
+            observation_frames=2,
             intent_hidden=64,
             memory_tokens=2,
             memory_clips=2,
         ),
         TrainConfig(epochs=2, batch_size=4, window_clips=2, lr=2e-3),
     ),
-    "small": Preset(ModelConfig(), TrainConfig(epochs=12, batch_size=16, lr=1e-3)),
+    # Sized to train on `silog synth wod --split training --sequences 160` in under 20 minutes
+    # on 2 CPU cores; the CoT steps are three quarters so the decoded intent is learned first.
+    "small": Preset(
+        ModelConfig(), TrainConfig(epochs=10, batch_size=8, lr=2e-3, vqa_fraction=0.25)
+    ),
     "medium": Preset(
         ModelConfig(
             d_model=192,
             n_layers=6,
             n_heads=6,
-            image_size=(96, 160),
-            vision_channels=(32, 64, 128),
+            image_size=(176, 160),
+            vision_channels=(32, 64, 128, 192),
             intent_hidden=256,
             memory_tokens=4,
             memory_clips=4,

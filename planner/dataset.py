@@ -77,6 +77,11 @@ class ClipArrays:
     vqa: tuple[tuple[tuple[str, str], ...], ...]  # per clip, (question, answer) pairs
     lon_actions: tuple[str, ...]
     lat_actions: tuple[str, ...]
+    # Counterfactual groups (silog synth wod): sequences that share ego history and route at
+    # their decision clips but whose futures depend on what the cameras show; "" when none.
+    counterfactual_group: tuple[str, ...]
+    counterfactual_variant: tuple[str, ...]
+    counterfactual_decision: np.ndarray  # bool (N,): a decision clip of its group
     log_paths: tuple[Path, ...]
     data_hash: str  # sha256 hex over the clips' content and the image size, not their paths
     clip_digests: tuple[str, ...] = ()  # sha256 hex per clip; what data_hash is made of
@@ -121,6 +126,9 @@ class ClipArrays:
             vqa=tuple(self.vqa[i] for i in picked),
             lon_actions=tuple(self.lon_actions[i] for i in picked),
             lat_actions=tuple(self.lat_actions[i] for i in picked),
+            counterfactual_group=tuple(self.counterfactual_group[i] for i in picked),
+            counterfactual_variant=tuple(self.counterfactual_variant[i] for i in picked),
+            counterfactual_decision=self.counterfactual_decision[picked],
             log_paths=self.log_paths,
             data_hash=data_hash,
             clip_digests=digests,
@@ -282,6 +290,9 @@ class _LogColumns:
     vqa: tuple[tuple[tuple[str, str], ...], ...]
     lon_actions: tuple[str, ...]
     lat_actions: tuple[str, ...]
+    counterfactual_group: tuple[str, ...]
+    counterfactual_variant: tuple[str, ...]
+    counterfactual_decision: np.ndarray
     digests: tuple[str, ...]
 
     def to_json(self) -> dict[str, Any]:
@@ -301,6 +312,9 @@ class _LogColumns:
             "vqa": [[list(pair) for pair in pairs] for pairs in self.vqa],
             "lon_actions": list(self.lon_actions),
             "lat_actions": list(self.lat_actions),
+            "counterfactual_group": list(self.counterfactual_group),
+            "counterfactual_variant": list(self.counterfactual_variant),
+            "counterfactual_decision": self.counterfactual_decision.tolist(),
             "digests": list(self.digests),
         }
 
@@ -322,10 +336,16 @@ class _LogColumns:
             vqa=tuple(tuple((str(q), str(a)) for q, a in pairs) for pairs in meta["vqa"]),
             lon_actions=tuple(str(s) for s in meta["lon_actions"]),
             lat_actions=tuple(str(s) for s in meta["lat_actions"]),
+            counterfactual_group=tuple(str(s) for s in meta["counterfactual_group"]),
+            counterfactual_variant=tuple(str(s) for s in meta["counterfactual_variant"]),
+            counterfactual_decision=np.asarray(meta["counterfactual_decision"], dtype=bool).reshape(
+                n
+            ),
             digests=tuple(str(s) for s in meta["digests"]),
         )
         texts = (columns.frame_names, columns.cot_texts, columns.vqa, columns.lon_actions)
-        if any(len(t) != n for t in (*texts, columns.lat_actions, columns.digests)):
+        others = (columns.lat_actions, columns.counterfactual_group, columns.counterfactual_variant)
+        if any(len(t) != n for t in (*texts, *others, columns.digests)):
             raise ValueError("metadata columns of different lengths")
         return columns
 
@@ -346,6 +366,9 @@ class _Clip:
     vqa: tuple[tuple[str, str], ...]
     lon_action: str
     lat_action: str
+    counterfactual_group: str
+    counterfactual_variant: str
+    counterfactual_decision: bool
     images: np.ndarray  # (3, H, W, 3) uint8
 
     def digest(self) -> str:
@@ -363,6 +386,9 @@ class _Clip:
                 self.vqa,
                 self.lon_action,
                 self.lat_action,
+                self.counterfactual_group,
+                self.counterfactual_variant,
+                self.counterfactual_decision,
             ]
         )
         h = hashlib.sha256(text.encode())
@@ -480,6 +506,10 @@ def _add_clip(
             vqa=tuple((str(p.question), str(p.answer)) for p in label.vqa),
             lon_action=str(label.lon_action),
             lat_action=str(label.lat_action),
+            # Logs written before counterfactual groups existed have no such fields.
+            counterfactual_group=str(getattr(label, "counterfactual_group", "")),
+            counterfactual_variant=str(getattr(label, "counterfactual_variant", "")),
+            counterfactual_decision=bool(getattr(label, "counterfactual_decision", False)),
             images=np.stack(images),
         )
     )
@@ -571,6 +601,9 @@ def _columns(clips: list[_Clip]) -> _LogColumns:
         vqa=tuple(c.vqa for c in clips),
         lon_actions=tuple(c.lon_action for c in clips),
         lat_actions=tuple(c.lat_action for c in clips),
+        counterfactual_group=tuple(c.counterfactual_group for c in clips),
+        counterfactual_variant=tuple(c.counterfactual_variant for c in clips),
+        counterfactual_decision=np.array([c.counterfactual_decision for c in clips], dtype=bool),
         digests=tuple(c.digest() for c in clips),
     )
 
@@ -613,6 +646,9 @@ def _assemble(
         vqa=joined("vqa"),
         lon_actions=joined("lon_actions"),
         lat_actions=joined("lat_actions"),
+        counterfactual_group=joined("counterfactual_group"),
+        counterfactual_variant=joined("counterfactual_variant"),
+        counterfactual_decision=cat("counterfactual_decision"),
         log_paths=paths,
         data_hash=_data_hash(size, log_index, digests),
         clip_digests=digests,

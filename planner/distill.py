@@ -117,7 +117,9 @@ def _prefix_states(
             active = torch.tensor([len(w) > c for w in window], device=device)
             inputs, text, _ = builder.labelled(indices, device)
             state = model.encode_prefix(inputs, bank)
-            state, _ = model.append_text(state, text.ids, 0, text.from_intent, text.valid)
+            state, _ = model.append_text(
+                state, text.ids, 0, text.from_intent, text.from_plan, text.valid
+            )
             states.append((state, indices))
             bank = bank.push(
                 model.compress(state.hidden, state.valid), inputs.pose, inputs.time_s, active

@@ -7,6 +7,7 @@ per-clip noise, so two checkpoints (or settings) evaluated here are directly com
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -18,9 +19,11 @@ from planner.inference import PlanSettings, StreamingPlanner
 from planner.results import ClipPlan
 from silog.annotate.taxonomy import INTENTS
 from silog.eval.baselines import BASELINES
+from silog.eval.counterfactual import CounterfactualClip, pair_accuracy
 from silog.eval.displacement import displacement_metrics
 from silog.eval.diversity import sweep_diversity
 from silog.eval.faithfulness import faithfulness, labeler_ceiling
+from silog.eval.no_camera import NoCameraBaseline
 
 
 @dataclass
@@ -52,6 +55,60 @@ def clip_order(clips: ClipArrays) -> np.ndarray:
     return np.lexsort((clips.clip_index, clips.log_index))
 
 
+IMAGE_ABLATIONS = ("zeros", "other_logs")
+
+
+def ablated_images(clips: ClipArrays, how: str) -> np.ndarray:
+    """The clips' images replaced: ``zeros`` (black frames), or ``other_logs`` (each log's
+    clips shown the images of another log, clip by clip, cycling when it is shorter). The
+    planner then sees everything but its own cameras."""
+    if how == "zeros":
+        return np.zeros_like(clips.images)
+    if how != "other_logs":
+        raise ValueError(f"unknown image ablation {how!r}; choose one of {IMAGE_ABLATIONS}")
+    logs = np.unique(clips.log_index)
+    if len(logs) < 2:
+        raise ValueError("images of other logs need at least two logs")
+    members = {int(log): np.flatnonzero(clips.log_index == log) for log in logs}
+    for rows in members.values():
+        rows[:] = rows[np.argsort(clips.clip_index[rows], kind="stable")]
+    images = np.empty_like(clips.images)
+    shift = len(logs) // 2  # far from the log itself in any order
+    for position, log in enumerate(logs):
+        rows = members[int(log)]
+        donor = members[int(logs[(position + shift) % len(logs)])]
+        images[rows] = clips.images[donor[np.arange(len(rows)) % len(donor)]]
+    return images
+
+
+def counterfactual_logs(clips: ClipArrays) -> np.ndarray:
+    """Positions of the clips of logs that hold a decision clip of a counterfactual group."""
+    logs = np.unique(clips.log_index[clips.counterfactual_decision])
+    return np.flatnonzero(np.isin(clips.log_index, logs))
+
+
+def pair_score(
+    clips: ClipArrays, order: np.ndarray, trajectories: np.ndarray, decoded: np.ndarray
+) -> dict[str, Any]:
+    """Counterfactual pair accuracy of plans/intents given in ``order`` (see
+    silog.eval.counterfactual); the labelled intent of a pseudo-labelled clip never counts."""
+    trusted = ~clips.pseudo_label[order] & (clips.intent[order] >= 0)
+    records = [
+        CounterfactualClip(
+            group=clips.counterfactual_group[i],
+            variant=clips.counterfactual_variant[i],
+            decision=bool(clips.counterfactual_decision[i]) and bool(clips.has_future[i]),
+            moment=int(clips.clip_index[i]),
+            decoded_intent=int(decoded[row]),
+            label_intent=int(clips.intent[i]) if trusted[row] else -1,
+            plan=trajectories[row],
+            future=clips.future[i],
+        )
+        for row, i in enumerate(order)
+    ]
+    return pair_accuracy(records).to_dict()
+
+
 def evaluate(
     teacher: Checkpoint,
     clips: ClipArrays,
@@ -59,16 +116,26 @@ def evaluate(
     student: Checkpoint | None = None,
     sweep: bool = True,
     guidance_scales: tuple[float, ...] = (1.0,),
+    no_camera: NoCameraBaseline | None = None,
+    image_ablations: tuple[str, ...] = (),
 ) -> dict[str, Any]:
-    """The figures the planner issue asks to be shown, as one JSON-able dict."""
+    """The figures the planner issue asks to be shown, as one JSON-able dict.
+
+    ``no_camera``: a fitted learned baseline (ego history + route, no images) shown beside the
+    kinematic ones. ``image_ablations``: the teacher re-run with its images replaced (see
+    ``ablated_images``), on the logs that hold counterfactual decision clips (all logs when
+    none do), beside the unablated teacher on the same clips.
+    """
     order = clip_order(clips)
     truth = clips.future[order]
     past = clips.past[order]
+    routes = clips.route[order]
     has_future = clips.has_future[order]
     labelled = (clips.intent[order] >= 0) & ~clips.pseudo_label[order]
     report: dict[str, Any] = {
         "clips": len(order),
         "logs": len(np.unique(clips.log_index)),
+        "decision_clips": int(clips.counterfactual_decision.sum()),
     }
 
     base = PlanSettings.from_checkpoint(teacher, sweep=sweep)
@@ -85,23 +152,55 @@ def evaluate(
             "student",
         )
 
-    displacement: dict[str, dict[str, float]] = {}
+    predictions: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # name -> (plans, intents)
+    no_intent = np.full(len(order), -1)
     for name, baseline in BASELINES.items():
-        displacement[name] = displacement_metrics(baseline(past)[has_future], truth[has_future])
+        predictions[name] = (baseline(past), no_intent)
+    if no_camera is not None:
+        predictions["no_camera"] = (
+            no_camera.predict_trajectory(past, routes),
+            no_camera.predict_intent(past, routes),
+        )
     for name, run in runs.items():
-        displacement[name] = displacement_metrics(run.trajectories()[has_future], truth[has_future])
-    report["displacement"] = displacement
+        predictions[name] = (
+            run.trajectories(),
+            np.array([p.decoded_intent_index if p.parse_ok else -1 for p in run.plans]),
+        )
+    report["displacement"] = {
+        name: displacement_metrics(plans[has_future], truth[has_future])
+        for name, (plans, _) in predictions.items()
+    }
+    labels = clips.intent[order]
+    with_intents = [*runs, "no_camera"]  # the kinematic baselines name no intent
+    report["intent_accuracy"] = {
+        name: float((intents[labelled] == labels[labelled]).mean()) if labelled.any() else None
+        for name, (_, intents) in predictions.items()
+        if name in with_intents
+    }
+    report["pairs"] = {
+        name: pair_score(clips, order, plans, intents)
+        for name, (plans, intents) in predictions.items()
+    }
 
     decoded = np.array([p.decoded_intent_index for p in runs["teacher_cfg"].plans])
-    labels = clips.intent[order]
     report["intent"] = {
         "accuracy": float((decoded[labelled] == labels[labelled]).mean())
         if labelled.any()
         else None,
         "labelled_clips": int(labelled.sum()),
         "parse_failure_rate": float(np.mean([not p.parse_ok for p in runs["teacher_cfg"].plans])),
+        # Where the decoding constraint had to force the span's form: not learned there.
+        "constrained_rate": float(np.mean([p.constrained for p in runs["teacher_cfg"].plans])),
         "per_intent": _per_intent_accuracy(decoded[labelled], labels[labelled]),
     }
+    report["roughness"] = {
+        name: plan_roughness(run.trajectories()[has_future]) for name, run in runs.items()
+    }
+    report["roughness"]["logged_future"] = plan_roughness(truth[has_future])
+    if image_ablations:
+        report["image_ablations"] = _image_ablations(
+            teacher, base, clips, image_ablations, predictions
+        )
     if sweep:
         report["sweep"] = {name: _sweep_report(run, past) for name, run in runs.items()}
         gt_records = [
@@ -134,6 +233,62 @@ def evaluate(
     return report
 
 
+def plan_roughness(trajectories: np.ndarray) -> float:
+    """Mean norm (m) of the second difference of consecutive waypoints, the origin included: a
+    zig-zag plan scores far above a logged drive."""
+    if len(trajectories) == 0:
+        return float("nan")
+    points = np.concatenate([np.zeros_like(trajectories[:, :1]), trajectories], axis=1)
+    return float(np.linalg.norm(np.diff(points, n=2, axis=1), axis=-1).mean())
+
+
+def _image_ablations(
+    teacher: Checkpoint,
+    settings: PlanSettings,
+    clips: ClipArrays,
+    ablations: tuple[str, ...],
+    predictions: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> dict[str, Any]:
+    """Teacher runs with replaced images on the counterfactual logs, and every other row's
+    figures on the same clips."""
+    chosen = counterfactual_logs(clips)
+    subset = clips.subset(chosen) if len(chosen) else clips
+    order = clip_order(subset)
+    # Rows of the full evaluation order that belong to the subset, in the subset's order.
+    full_order = clip_order(clips)
+    keys = {
+        (clips.log_paths[clips.log_index[i]], int(clips.clip_index[i])): row
+        for row, i in enumerate(full_order)
+    }
+    rows = np.array(
+        [keys[(subset.log_paths[subset.log_index[i]], int(subset.clip_index[i]))] for i in order]
+    )
+    truth, has_future = subset.future[order], subset.has_future[order]
+    labelled = (subset.intent[order] >= 0) & ~subset.pseudo_label[order]
+    labels = subset.intent[order]
+    figures: dict[str, Any] = {"clips": len(order), "logs": len(np.unique(subset.log_index))}
+    rows_of: dict[str, tuple[np.ndarray, np.ndarray]] = {
+        name: (plans[rows], intents[rows]) for name, (plans, intents) in predictions.items()
+    }
+    no_sweep = replace(settings, sweep=False)
+    for how in ablations:
+        ablated = dataclasses.replace(subset, images=ablated_images(subset, how))
+        run = plan_clips(teacher, no_sweep, ablated, f"images_{how}")
+        rows_of[f"teacher_cfg_images_{how}"] = (
+            run.trajectories(),
+            np.array([p.decoded_intent_index if p.parse_ok else -1 for p in run.plans]),
+        )
+    for name, (plans, intents) in rows_of.items():
+        figures[name] = {
+            "displacement": displacement_metrics(plans[has_future], truth[has_future]),
+            "intent_accuracy": float((intents[labelled] == labels[labelled]).mean())
+            if labelled.any() and not name.startswith("constant_")
+            else None,
+            "pairs": pair_score(subset, order, plans, intents),
+        }
+    return figures
+
+
 def _per_intent_accuracy(decoded: np.ndarray, labels: np.ndarray) -> dict[str, dict[str, float]]:
     result = {}
     for k in np.unique(labels):
@@ -157,3 +312,13 @@ def _sweep_report(run: RunPlans, past: np.ndarray) -> dict[str, Any]:
         "mped3_m": float(np.mean([d.mped3 for d in diversity])),
         "label_classes": float(np.mean([d.label_classes for d in diversity])),
     }
+
+
+def fit_no_camera(clips: ClipArrays) -> NoCameraBaseline:
+    """The learned no-camera baseline fitted on ``clips`` (the planner's own training clips):
+    ego history and route to trajectory and intent; pseudo-labels train the trajectory only."""
+    intent = np.where(clips.pseudo_label, -1, clips.intent)
+    groups = [str(clips.log_paths[i]) for i in clips.log_index]
+    return NoCameraBaseline.fit(
+        clips.past, clips.route, clips.future, intent, sample_mask=clips.has_future, groups=groups
+    )

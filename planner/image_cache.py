@@ -26,7 +26,7 @@ from PIL import Image
 
 # Bump when the decode, the resize or the metadata layout changes: old entries then stop
 # matching and are rebuilt.
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 _SETS_DIR = "sets"
 _SETS_KEPT = 4  # concatenated arrays kept per image size (e.g. train, val, a query or two)
 
@@ -47,8 +47,9 @@ def decode_image(data: bytes, image_size: tuple[int, int]) -> np.ndarray:
 
     ``draft`` lets libjpeg decode straight at 1/2 .. 1/8 scale (never below the target), which
     is most of the saving on real 972 x 1079 frames; the bilinear resize then filters over the
-    whole source footprint, so the downscale is antialiased. The aspect ratio is not kept: the
-    full field of view is squeezed into the target.
+    whole source footprint, so the downscale is antialiased. The aspect ratio is kept: a source
+    of another aspect is cropped about its centre to the target's, so shapes (a pedestrian, a
+    light head) are not squashed.
     """
     global _decodes
     height, width = image_size
@@ -60,8 +61,24 @@ def decode_image(data: bytes, image_size: tuple[int, int]) -> np.ndarray:
         raise ImageDecodeError(f"cannot decode the image: {exc}") from exc
     _decodes += 1
     if rgb.size != (width, height):
-        rgb = rgb.resize((width, height), Image.Resampling.BILINEAR)
+        rgb = rgb.resize(
+            (width, height), Image.Resampling.BILINEAR, box=aspect_crop(rgb.size, image_size)
+        )
     return np.asarray(rgb, dtype=np.uint8)
+
+
+def aspect_crop(source: tuple[int, int], image_size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """The centred (left, top, right, bottom) box of a ``source`` (width, height) image that has
+    the aspect of ``image_size`` = (height, width)."""
+    source_width, source_height = source
+    height, width = image_size
+    if source_width * height > width * source_height:  # source wider: crop the sides
+        kept = source_height * width / height
+        left = (source_width - kept) / 2
+        return round(left), 0, round(left + kept), source_height
+    kept = source_width * height / width
+    top = (source_height - kept) / 2
+    return 0, round(top), source_width, round(top + kept)
 
 
 @dataclass(frozen=True)

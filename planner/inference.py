@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -81,13 +82,36 @@ class StreamingPlanner:
         config = self.model.config
         self.bank = MemoryBank.empty(1, config.bank_capacity, config.d_model, self.device)
         self.prev_intent = config.uncond_index
+        # (clip index, images) of the clips planned last: the next clips' observation window.
+        self.history: deque[tuple[int, np.ndarray]] = deque(maxlen=config.observation_frames - 1)
+
+    def observation_window(self, clips: ClipArrays, index: int) -> np.ndarray:
+        """(1, frames, cameras, H, W, 3): clip ``index`` and the clips planned just before it,
+        as long as their clip indices run consecutively (batching.observation_window's rule,
+        so a log planned in order sees what training showed)."""
+        clip_index = int(clips.clip_index[index])
+        frames = [np.asarray(clips.images[index])]
+        for earlier_index, images in reversed(self.history):
+            if earlier_index != clip_index - len(frames):
+                break
+            frames.append(images)
+        self.history.append((clip_index, frames[0]))
+        frames += [frames[-1]] * (self.model.config.observation_frames - len(frames))
+        return np.stack(frames)[None]
 
     @torch.no_grad()
     def plan_clip(self, clips: ClipArrays, index: int) -> ClipPlan:
         config = self.model.config
         indices = np.array([index])
         inputs = inputs_to(
-            clip_inputs(clips, indices, self.tokenizer, config, np.array([self.prev_intent])),
+            clip_inputs(
+                clips,
+                indices,
+                self.tokenizer,
+                config,
+                np.array([self.prev_intent]),
+                images=self.observation_window(clips, index),
+            ),
             self.device,
         )
         started = time.perf_counter()
@@ -146,6 +170,7 @@ class StreamingPlanner:
             cot_latency_ms=(cot_done - started) * 1e3,
             action_latency_ms=(action_done - cot_done) * 1e3,
             sweep=None if sweep is None else sweep.astype(np.float32),
+            constrained=bool(decoded.constrained[0]),
         )
 
     def plan_log(self, clips: ClipArrays, log_index: int) -> Iterator[ClipPlan]:

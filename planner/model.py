@@ -3,7 +3,7 @@
 Token layout of one clip (block order = attention order):
 
     memory   prev-intent token, FIFO bank tokens (+ SE(2) ego-motion encoding)   bidirectional
-    vision   3 front cameras x grid tokens                                         bidirectional
+    vision   3 front cameras x CNN cells (observation window fused)             bidirectional
     past     16 past states at 4 Hz                                               bidirectional
     question route word + question words                                          bidirectional
     text     <bos> CoT ... <intent> name </intent> <eos>  (or a VQA answer)       causal
@@ -35,7 +35,7 @@ WAYPOINT_DT_S = 0.25
 class ClipInputs:
     """What the planner sees of a clip before it says anything."""
 
-    images: torch.Tensor  # uint8 (B, cameras, H, W, 3)
+    images: torch.Tensor  # uint8 (B, frames, cameras, H, W, 3): this clip first, then earlier
     past: torch.Tensor  # (B, 16, 6): x, y, vx, vy, ax, ay in the ego frame
     question: torch.Tensor  # long (B, Q): route word then question words
     question_valid: torch.Tensor  # bool (B, Q)
@@ -51,6 +51,8 @@ class TextInputs:
     # bool (B, L): <intent> and every token after it (the name, </intent>, <eos>). The tokens after
     # the span read the name, so hiding the span alone would still leak it.
     from_intent: torch.Tensor
+    # bool (B, L): the Plan step's tag and every token after it (the plan names the maneuver).
+    from_plan: torch.Tensor
 
 
 @dataclass
@@ -85,28 +87,50 @@ def sinusoid(t: torch.Tensor, width: int) -> torch.Tensor:
     return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
+class ResidualBlock(nn.Module):
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(channels, channels, 3, padding=1)
+        nn.init.zeros_(self.conv.weight)  # starts as the identity
+        nn.init.zeros_(self.conv.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.conv(F.gelu(x))
+
+
 class VisionEncoder(nn.Module):
-    """A strided CNN per camera (shared weights), pooled to a grid of tokens."""
+    """A CNN per camera (shared weights) over the observation window stacked as channels; every
+    cell of its last feature map is a token, so a cue a few pixels wide keeps a token of its own
+    instead of being averaged away."""
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
         layers: list[nn.Module] = []
-        channels = 3
+        channels = 3 * config.observation_frames
         for width in config.vision_channels:
-            layers += [nn.Conv2d(channels, width, 3, stride=2, padding=1), nn.GELU()]
+            layers += [
+                nn.Conv2d(channels, width, 3, stride=2, padding=1),
+                nn.GELU(),
+                ResidualBlock(width),
+            ]
             channels = width
         self.convs = nn.Sequential(*layers)
-        self.pool = nn.AdaptiveAvgPool2d(config.vision_grid)
+        self.norm = nn.LayerNorm(channels)
         self.project = nn.Linear(channels, config.d_model)
-        cells = config.vision_grid[0] * config.vision_grid[1]
+        rows, columns = config.vision_grid
         self.camera = nn.Parameter(torch.randn(config.cameras, 1, config.d_model) * 0.02)
-        self.cell = nn.Parameter(torch.randn(1, cells, config.d_model) * 0.02)
+        self.cell = nn.Parameter(torch.randn(1, rows * columns, config.d_model) * 0.02)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        batch, cameras = images.shape[:2]
-        pixels = images.flatten(0, 1).permute(0, 3, 1, 2).float() / 255.0 - 0.5
-        features = self.pool(self.convs(pixels)).flatten(2).transpose(1, 2)
-        tokens = self.project(features).view(batch, cameras, -1, self.project.out_features)
+        """``images`` uint8 (B, frames, cameras, H, W, 3) -> (B, cameras * cells, d)."""
+        batch, frames, cameras, height, width, _ = images.shape
+        pixels = images.permute(0, 2, 1, 5, 3, 4).reshape(
+            batch * cameras, frames * 3, height, width
+        )
+        features = self.convs(pixels.float() / 255.0 - 0.5).flatten(2).transpose(1, 2)
+        tokens = self.project(self.norm(features)).view(
+            batch, cameras, -1, self.project.out_features
+        )
         return (tokens + self.camera + self.cell).flatten(1, 2)
 
 
@@ -121,6 +145,9 @@ class SIPlanner(nn.Module):
         self.past_in = nn.Linear(6, d)
         self.past_step = nn.Parameter(torch.randn(1, config.past_steps, d) * 0.02)
         self.tokens = nn.Embedding(config.vocab_size, d)
+        # Untied from the input embedding: a tied head at the embedding's scale starts the
+        # cross-entropy far above log(vocab) and fights the inputs for the same vectors.
+        self.text_head = nn.Linear(d, config.vocab_size, bias=False)
         self.question_position = nn.Parameter(torch.randn(1, config.max_question_tokens, d) * 0.02)
         self.text_position = nn.Parameter(torch.randn(1, config.max_text_tokens, d) * 0.02)
         # Kept apart from the CFG embedder so their gradients do not interfere (seed, §2.2).
@@ -135,14 +162,31 @@ class SIPlanner(nn.Module):
         self.waypoint_in = nn.Linear(config.action_dim, d)
         self.waypoint_index = nn.Parameter(torch.randn(1, config.horizon, d) * 0.02)
         self.velocity_out = nn.Linear(d, config.action_dim)
-        nn.init.zeros_(self.velocity_out.weight)
-        nn.init.zeros_(self.velocity_out.bias)
         self.prototype_head = nn.Linear(d, config.horizon * config.action_dim)
         # Trajectories are learned as z-scored residuals over constant velocity; the statistics
         # and the per-intent prototypes come from the training data and travel with the weights.
         self.register_buffer("trajectory_mean", torch.zeros(config.horizon, config.action_dim))
         self.register_buffer("trajectory_std", torch.ones(config.horizon, config.action_dim))
         self.register_buffer("prototypes", torch.zeros(k, config.horizon, config.action_dim))
+        self._initialize()
+
+    def _initialize(self) -> None:
+        """GPT-style: N(0, 0.02) linear and embedding weights, zero biases, residual output
+        projections scaled by 1/sqrt(2 n_layers) so the stream's scale does not grow with depth;
+        the velocity head starts at zero (the first flow step is the mean trajectory)."""
+        residual_std = 0.02 / math.sqrt(2 * self.config.n_layers)
+        for name, module in self.named_modules():  # the CNN keeps PyTorch's fan-in init
+            if isinstance(module, nn.Linear):
+                is_residual_out = name.endswith(("attention.out", "ffn.2"))
+                nn.init.normal_(module.weight, std=residual_std if is_residual_out else 0.02)
+                if module.bias is not None:
+                    nn.init.zeros_(module.bias)
+            elif isinstance(module, nn.Embedding) and name != "intent_embedder.table":
+                # The intent table keeps N(0, 1): it feeds an MLP, and classes must start
+                # apart for CFG (and its distillation) to have a direction at all.
+                nn.init.normal_(module.weight, std=0.02)
+        nn.init.zeros_(self.velocity_out.weight)
+        nn.init.zeros_(self.velocity_out.bias)
 
     # ----------------------------------------------------------------------------------------
     # trajectory normalisation
@@ -204,13 +248,19 @@ class SIPlanner(nn.Module):
         return torch.cat([time[:, None], waypoints], dim=1) + bias[:, None]
 
     def action_visibility(
-        self, prefix_valid: torch.Tensor, text_valid: torch.Tensor, from_intent: torch.Tensor
+        self,
+        prefix_valid: torch.Tensor,
+        text_valid: torch.Tensor,
+        from_intent: torch.Tensor,
+        from_plan: torch.Tensor,
     ) -> torch.Tensor:
         mode = self.config.fm_cot_visibility
         if mode == "full":
             text_visible = text_valid
         elif mode == "no_intent_span":
             text_visible = text_valid & ~from_intent
+        elif mode == "no_plan":
+            text_visible = text_valid & ~from_intent & ~from_plan
         else:
             text_visible = torch.zeros_like(text_valid)
         return torch.cat([prefix_valid, text_visible], dim=1)
@@ -238,11 +288,11 @@ class SIPlanner(nn.Module):
         mask = joint_mask(
             prefix_valid,
             text.valid,
-            self.action_visibility(prefix_valid, text.valid, text.from_intent),
+            self.action_visibility(prefix_valid, text.valid, text.from_intent, text.from_plan),
             actions.shape[1],
         )
         hidden, _ = self.backbone(x, mask)
-        logits = hidden[:, p : p + n] @ self.tokens.weight.T
+        logits = self.text_head(hidden[:, p : p + n])
         velocity = self.velocity_out(hidden[:, p + n + 1 :])
         context_valid = torch.cat([prefix_valid, text.valid], dim=1)
         memory = self.compress(hidden[:, : p + n], context_valid)
@@ -266,6 +316,7 @@ class SIPlanner(nn.Module):
         ids: torch.Tensor,
         start: int,
         from_intent: torch.Tensor,
+        from_plan: torch.Tensor,
         valid: torch.Tensor | None = None,
     ) -> tuple[PrefixState, torch.Tensor]:
         """Feed text tokens ``ids`` (B, n) at positions start.. and return next-token logits.
@@ -281,14 +332,14 @@ class SIPlanner(nn.Module):
             dim=2,
         )
         hidden, added = self.backbone(x, mask, state.cache)
-        visible = self.action_visibility(state.action_visible, valid, from_intent)
+        visible = self.action_visibility(state.action_visible, valid, from_intent, from_plan)
         new_state = PrefixState(
             state.cache.extend(added),
             torch.cat([state.valid, valid], dim=1),
             visible,
             torch.cat([state.hidden, hidden], dim=1),
         )
-        return new_state, hidden @ self.tokens.weight.T
+        return new_state, self.text_head(hidden)
 
     def cached_velocity(
         self,

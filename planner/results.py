@@ -27,4 +27,6 @@ class ClipPlan:
     cot_latency_ms: float
     action_latency_ms: float
     sweep: np.ndarray | None = None  # (20, 20, 2): one trajectory per intent, taxonomy order
+    # The decoding constraint overrode the model's own choice to give the CoT its span.
+    constrained: bool = False
     extra: dict[str, float] = field(default_factory=dict)

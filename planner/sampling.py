@@ -18,6 +18,9 @@ class DecodedText:
     state: PrefixState  # the prefix cache extended by the decoded tokens
     ids: list[list[int]]  # per row, <bos> ... up to and including <eos> when reached
     text_valid: torch.Tensor  # (B, L)
+    # (B,) the intent constraint overrode the model's own choice somewhere in the row (the span
+    # opened for it, a name or a close forced): how often the model has not learned the form.
+    constrained: torch.Tensor
 
 
 @torch.no_grad()
@@ -30,9 +33,12 @@ def decode_text(
 ) -> DecodedText:
     """Greedy decoding until every row has emitted <eos> or the text budget is spent.
 
-    With ``constrain_intent`` the token after <intent> is restricted to the 20 intent names and
-    the one after the name to </intent>, so a decoded span is always well formed; a row that
-    never opens a span still fails to parse, and that failure is what the bridge reports.
+    With ``constrain_intent`` the token after <intent> is restricted to the 20 intent names, the
+    one after the name to </intent> and the one after that to <eos>, and a row that has not
+    opened its span when only the span's four tokens still fit is made to open it, and <eos>
+    waits for the span: every decoded chain of thought then ends in a well-formed span, as every
+    training text does, and ``DecodedText.constrained`` says where that took overriding.
+    Without it a row that never opens a span fails to parse, which the bridge reports.
     """
     batch = state.valid.shape[0]
     device = state.valid.device
@@ -41,33 +47,46 @@ def decode_text(
     finished = torch.zeros(batch, dtype=torch.bool, device=device)
     current = torch.full((batch, 1), tokenizer.bos_id, dtype=torch.long, device=device)
     from_intent = torch.zeros(batch, 1, dtype=torch.bool, device=device)
+    from_plan = torch.zeros(batch, 1, dtype=torch.bool, device=device)
     names = torch.tensor(tokenizer.intent_token_ids, device=device)
+    open_id = torch.tensor([tokenizer.intent_open_id], device=device)
+    close_id = torch.tensor([tokenizer.intent_close_id], device=device)
+    eos_id = torch.tensor([tokenizer.eos_id], device=device)
     text_valid = [torch.ones(batch, dtype=torch.bool, device=device)]
+    constrained = torch.zeros(batch, dtype=torch.bool, device=device)
     for position in range(limit - 1):
-        state, logits = model.append_text(state, current, position, from_intent)
+        state, logits = model.append_text(state, current, position, from_intent, from_plan)
         logits = logits[:, -1]
+        free_choice = logits.argmax(dim=-1)
         if constrain_intent:
-            after_open = current[:, 0] == tokenizer.intent_open_id
+            after_open = current[:, 0] == open_id
             after_name = torch.isin(current[:, 0], names) & from_intent[:, 0]
             after_name &= ~_closed(rows, tokenizer.intent_close_id, device)
+            after_close = current[:, 0] == close_id
+            # This token is at index position + 1; the span and <eos> need four slots.
+            out_of_room = ~from_intent[:, 0] & (position + 1 >= limit - 4)
             logits = _restrict(logits, after_open, names)
-            logits = _restrict(
-                logits, after_name, torch.tensor([tokenizer.intent_close_id], device=device)
-            )
+            logits = _restrict(logits, after_name, close_id)
+            logits = _restrict(logits, after_close, eos_id)
+            logits = _restrict(logits, out_of_room, open_id)
+            closed = _closed(rows, tokenizer.intent_close_id, device)
+            logits[~closed, tokenizer.eos_id] = float("-inf")
         next_ids = logits.argmax(dim=-1)
+        constrained |= (next_ids != free_choice) & ~finished
         next_ids = torch.where(finished, torch.full_like(next_ids, tokenizer.pad_id), next_ids)
         for row in range(batch):
             if not finished[row]:
                 rows[row].append(int(next_ids[row]))
         text_valid.append(~finished)
         from_intent = from_intent | (next_ids == tokenizer.intent_open_id)[:, None]
+        from_plan = from_plan | (next_ids == tokenizer.plan_tag_id)[:, None]
         finished = finished | (next_ids == tokenizer.eos_id)
         current = next_ids[:, None]
         if bool(finished.all()):
             break
     # The last token was decoded but never fed back; feed it so the cache and the compressor
     # see the whole text, exactly as the joint training pass does.
-    state, _ = model.append_text(state, current, len(text_valid) - 1, from_intent)
+    state, _ = model.append_text(state, current, len(text_valid) - 1, from_intent, from_plan)
     valid = torch.stack(text_valid, dim=1)
     # Rows that finished early fed padding afterwards: hide those keys from everything.
     prefix_length = state.valid.shape[1] - valid.shape[1]
@@ -83,7 +102,7 @@ def decode_text(
         ),
         state.hidden,
     )
-    return DecodedText(state, rows, valid)
+    return DecodedText(state, rows, valid, constrained)
 
 
 def _closed(rows: list[list[int]], close_id: int, device: torch.device) -> torch.Tensor:

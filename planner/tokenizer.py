@@ -371,6 +371,11 @@ class WordTokenizer:
     def step_token_ids(self) -> tuple[int, ...]:
         return tuple(self._index[tag] for tag in STEP_TAGS)
 
+    @property
+    def plan_tag_id(self) -> int:
+        """The Plan step's tag (``Plan:`` in the text)."""
+        return self._index[STEP_TAGS[-1]]
+
     def route_token_id(self, route: str) -> int:
         """The id of a routing command, by its RouteCommand name (``GO_LEFT``, any case)."""
         name = route.strip().upper()

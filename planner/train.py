@@ -33,6 +33,7 @@ from planner.batching import (
     text_inputs,
     text_to,
 )
+from planner.bridge import parse_intent
 from planner.checkpoint import (
     MANIFEST,
     CheckpointError,
@@ -46,7 +47,7 @@ from planner.dataset import ClipArrays, sequence_windows, split_by_log
 from planner.flow import interpolate, sample_time, velocity_target
 from planner.memory import MemoryBank
 from planner.model import ClipInputs, SIPlanner, TextInputs
-from planner.sampling import sample_actions
+from planner.sampling import decode_text, sample_actions
 from planner.tokenizer import WordTokenizer
 
 STD_FLOOR_M = 0.25  # keeps the near-deterministic first waypoints from dominating once z-scored
@@ -63,6 +64,9 @@ class StepReport:
     proto_loss: float
     mode: str
     clips_per_s: float
+    # Norm of each loss's own gradient over all parameters, as last measured (every
+    # TrainConfig.grad_norm_every steps): shows whether one loss starves the others.
+    grad_norms: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -175,6 +179,27 @@ def parameter_groups(model: SIPlanner, weight_decay: float) -> list[dict[str, An
         {"params": decay, "weight_decay": weight_decay},
         {"params": no_decay, "weight_decay": 0.0},
     ]
+
+
+def backward_by_loss(model: SIPlanner, losses: dict[str, torch.Tensor]) -> dict[str, float]:
+    """Accumulate the gradient of the sum of ``losses`` one loss at a time, and return each
+    loss's own gradient norm. Costs one extra backward pass per extra loss, so the training
+    loop measures only every few steps."""
+    parameters = [p for p in model.parameters() if p.requires_grad]
+    norms: dict[str, float] = {}
+    names = [name for name, loss in losses.items() if loss.requires_grad]
+    for position, name in enumerate(names):
+        grads = torch.autograd.grad(
+            losses[name], parameters, retain_graph=position < len(names) - 1, allow_unused=True
+        )
+        squared = torch.zeros(())
+        for parameter, grad in zip(parameters, grads, strict=True):
+            if grad is None:
+                continue
+            squared = squared + grad.detach().float().pow(2).sum().cpu()
+            parameter.grad = grad if parameter.grad is None else parameter.grad + grad
+        norms[name] = float(squared.sqrt())
+    return norms
 
 
 class StepBuilder:
@@ -321,16 +346,22 @@ def validate(
     device: torch.device,
     seed: int,
     batch_size: int,
+    decode_windows: int,
 ) -> dict[str, float]:
-    """Held-out losses (fixed noise) and ADE of CFG samples given the labelled CoT and intent."""
+    """Held-out figures after an epoch.
+
+    ``decoded_*``: what the planner does on its own on the first ``decode_windows`` windows
+    (greedy CoT, the intent parsed from it, CFG plan), streaming as inference does.
+    ``oracle_*``: the plan given the *labelled* CoT and intent, an upper bound that no
+    deployed planner reaches, reported apart and named so. Losses are teacher-forced.
+    """
     if not windows:
         return {}
     model.eval()
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(seed)
-    sums: dict[str, float] = {"ar": 0.0, "fm": 0.0, "ade3": 0.0, "ade5": 0.0}
+    sums: dict[str, float] = {"ar": 0.0, "fm": 0.0}
     batches = 0
-    clips = 0
     for start in range(0, len(windows), batch_size):
         batch = list(windows[start : start + batch_size])
         losses = run_windows(
@@ -339,52 +370,90 @@ def validate(
         sums["ar"] += float(losses["ar"])
         sums["fm"] += float(losses["fm"])
         batches += 1
-        for window in batch:
-            ade3, ade5 = _window_ade(model, builder, window, sampling, device, generator)
-            sums["ade3"] += ade3
-            sums["ade5"] += ade5
-            clips += len(window)
+    decoded = {"ade5": 0.0, "intent_correct": 0.0, "labelled": 0.0, "clips": 0.0}
+    oracle_ade5 = 0.0
+    for window in windows[:decode_windows]:
+        figures = _window_figures(model, builder, window, sampling, device, generator)
+        for key in decoded:
+            decoded[key] += figures[key]
+        oracle_ade5 += figures["oracle_ade5"]
     model.train()
-    return {
-        "ar_loss": sums["ar"] / batches,
-        "fm_loss": sums["fm"] / batches,
-        "ade3_given_intent": sums["ade3"] / max(clips, 1),
-        "ade5_given_intent": sums["ade5"] / max(clips, 1),
-    }
+    clips = max(decoded["clips"], 1.0)
+    report = {"ar_loss": sums["ar"] / batches, "fm_loss": sums["fm"] / batches}
+    if decode_windows:
+        report.update(
+            {
+                "decoded_ade5": decoded["ade5"] / clips,
+                "decoded_intent_accuracy": decoded["intent_correct"]
+                / max(decoded["labelled"], 1.0),
+                "oracle_ade5_given_labels": oracle_ade5 / clips,
+            }
+        )
+    return report
 
 
-def _window_ade(
+def _window_figures(
     model: SIPlanner,
     builder: StepBuilder,
     window: np.ndarray,
     sampling: SamplingConfig,
     device: torch.device,
     generator: torch.Generator,
-) -> tuple[float, float]:
-    """Summed ADE@3/@5 over one window, streaming, teacher-forced on the labelled text."""
+) -> dict[str, float]:
+    """Summed over one window, streaming on the decoded text: ADE@5s of the decoded plan,
+    decoded-intent hits; and ADE@5s given the labelled text and intent (the oracle)."""
     config = model.config
     bank = MemoryBank.empty(1, config.bank_capacity, config.d_model, device)
-    ade3 = ade5 = 0.0
+    sums = {"ade5": 0.0, "intent_correct": 0.0, "labelled": 0.0, "clips": 0.0, "oracle_ade5": 0.0}
+    prev = np.array([config.uncond_index])
     for index in window:
-        inputs, text, intent = builder.labelled(np.array([index]), device)
+        indices = np.array([index])
+        inputs = inputs_to(
+            clip_inputs(builder.clips, indices, builder.tokenizer, config, prev), device
+        )
         state = model.encode_prefix(inputs, bank)
-        state, _ = model.append_text(state, text.ids, 0, text.from_intent, text.valid)
         noise = torch.randn((1, config.horizon, config.action_dim), generator=generator).to(device)
+        truth = torch.from_numpy(builder.clips.future[index]).float()
+
+        decoded = decode_text(model, state, builder.tokenizer)
+        parse = parse_intent(builder.tokenizer.decode(decoded.ids[0]))
         x0 = sample_actions(
             model,
-            state,
+            decoded.state,
+            torch.tensor([parse.index], device=device),
+            noise,
+            guidance_scale=sampling.guidance_scale,
+            steps=sampling.denoise_steps,
+        )
+        plan = model.denormalize_trajectory(x0, inputs.past)[0].cpu()
+        sums["ade5"] += float((plan - truth).norm(dim=-1).mean())
+        label = int(builder.clips.intent[index])
+        if label >= 0 and not builder.clips.pseudo_label[index]:
+            sums["labelled"] += 1
+            sums["intent_correct"] += float(parse.ok and parse.index == label)
+        sums["clips"] += 1
+
+        _, text, intent = builder.labelled(indices, device)
+        labelled = model.encode_prefix(inputs, bank)
+        labelled, _ = model.append_text(
+            labelled, text.ids, 0, text.from_intent, text.from_plan, text.valid
+        )
+        x0 = sample_actions(
+            model,
+            labelled,
             torch.from_numpy(intent).to(device),
             noise,
             guidance_scale=sampling.guidance_scale,
             steps=sampling.denoise_steps,
         )
-        predicted = model.denormalize_trajectory(x0, inputs.past)[0].cpu()
-        truth = torch.from_numpy(builder.clips.future[index]).float()
-        error = (predicted - truth).norm(dim=-1)
-        ade3 += float(error[:12].mean())
-        ade5 += float(error.mean())
-        bank = bank.push(model.compress(state.hidden, state.valid), inputs.pose, inputs.time_s)
-    return ade3, ade5
+        oracle = model.denormalize_trajectory(x0, inputs.past)[0].cpu()
+        sums["oracle_ade5"] += float((oracle - truth).norm(dim=-1).mean())
+
+        bank = bank.push(
+            model.compress(decoded.state.hidden, decoded.state.valid), inputs.pose, inputs.time_s
+        )
+        prev = np.array([parse.index if parse.ok else config.uncond_index])
+    return sums
 
 
 def build_model(
@@ -465,6 +534,7 @@ def train(
         generator = torch.Generator().manual_seed(train_config.seed * 100_003 + epoch)
         sums = {"loss": 0.0, "ar": 0.0, "fm": 0.0, "proto": 0.0}
         batches = window_batches(windows, train_config.batch_size, rng, ddp)
+        grad_norms: dict[str, float] = {}
         for step, batch in enumerate(batches):
             step_started = time.perf_counter()
             mode = builder.mode(rng)
@@ -472,13 +542,18 @@ def train(
                 losses = run_windows(
                     model, builder, batch, mode, rng, device, dropout=True, generator=generator
                 )
-            loss = (
-                losses["ar"]
-                + train_config.fm_weight * losses["fm"]
-                + train_config.proto_weight * losses["proto"]
-            )
+            weighted = {
+                "ar": losses["ar"],
+                "fm": train_config.fm_weight * losses["fm"],
+                "proto": train_config.proto_weight * losses["proto"],
+            }
+            loss = weighted["ar"] + weighted["fm"] + weighted["proto"]
             optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            every = train_config.grad_norm_every
+            if every and (epoch * len(batches) + step) % every == 0:
+                grad_norms = backward_by_loss(model, weighted)
+            else:
+                loss.backward()
             ddp.average_gradients(model)
             torch.nn.utils.clip_grad_norm_(model.parameters(), train_config.grad_clip)
             optimizer.step()
@@ -505,6 +580,7 @@ def train(
                         *logged.tolist(),
                         mode,
                         clips_done / max(time.perf_counter() - step_started, 1e-9),
+                        grad_norms,
                     )
                 )
         train_stats = {k: v / len(batches) for k, v in sums.items()}
@@ -517,6 +593,7 @@ def train(
                 device,
                 train_config.seed,
                 train_config.batch_size,
+                train_config.val_decode_windows,
             )
             if ddp.main
             else {}

@@ -93,7 +93,12 @@ def _reference_image(jpeg: bytes, size: tuple[int, int]) -> np.ndarray:
     height, width = size
     with Image.open(io.BytesIO(jpeg)) as image:
         image.draft("RGB", (width, height))
-        image = image.convert("RGB").resize((width, height), Image.Resampling.BILINEAR)
+        image = image.convert("RGB")
+        # Centre crop to the target's aspect, then resize.
+        scale = min(image.width / width, image.height / height)
+        left, top = (image.width - width * scale) / 2, (image.height - height * scale) / 2
+        box = (round(left), round(top), round(left + width * scale), round(top + height * scale))
+        image = image.resize((width, height), Image.Resampling.BILINEAR, box=box)
     return np.asarray(image)
 
 

@@ -16,7 +16,7 @@ from planner.model import ClipInputs, SIPlanner, TextInputs, joint_mask
 from planner.sampling import sample_actions, sample_sweep
 
 VOCAB = 50
-OPEN, NAME, CLOSE, EOS = 7, 8, 9, 3
+OPEN, NAME, CLOSE, EOS, PLAN = 7, 8, 9, 3, 6
 B = 3
 
 
@@ -34,7 +34,11 @@ def make_inputs(config, batch: int = B, seed: int = 0) -> ClipInputs:
     h, w = config.image_size
     return ClipInputs(
         images=torch.randint(
-            0, 256, (batch, config.cameras, h, w, 3), generator=g, dtype=torch.uint8
+            0,
+            256,
+            (batch, config.observation_frames, config.cameras, h, w, 3),
+            generator=g,
+            dtype=torch.uint8,
         ),
         past=torch.randn(batch, config.past_steps, 6, generator=g),
         question=torch.randint(10, VOCAB, (batch, 5), generator=g),
@@ -51,14 +55,15 @@ def make_inputs(config, batch: int = B, seed: int = 0) -> ClipInputs:
 
 def make_text(batch: int = B) -> TextInputs:
     rows = [
-        [2, 11, 12, 13, OPEN, NAME, CLOSE, EOS],
-        [2, 14, 15, OPEN, NAME, CLOSE, EOS, 0],
-        [2, 16, OPEN, NAME, CLOSE, EOS, 0, 0],
+        [2, 11, 12, PLAN, 13, OPEN, NAME, CLOSE, EOS],
+        [2, 14, PLAN, 15, OPEN, NAME, CLOSE, EOS, 0],
+        [2, 16, PLAN, OPEN, NAME, CLOSE, EOS, 0, 0],
     ][:batch]
     ids = torch.tensor(rows)
     valid = torch.tensor([[t != 0 or i == 0 for i, t in enumerate(r)] for r in rows])
     span = torch.cumsum((ids == OPEN).long(), dim=1) > 0
-    return TextInputs(ids, valid, span)
+    plan = torch.cumsum((ids == PLAN).long(), dim=1) > 0
+    return TextInputs(ids, valid, span & valid, plan & valid)
 
 
 def full_bank(model: SIPlanner, batch: int = B) -> MemoryBank:
@@ -74,7 +79,9 @@ def full_bank(model: SIPlanner, batch: int = B) -> MemoryBank:
 
 def cached_state(model: SIPlanner, inputs: ClipInputs, text: TextInputs, bank=None):
     state = model.encode_prefix(inputs, bank)
-    state, logits = model.append_text(state, text.ids, 0, text.from_intent, text.valid)
+    state, logits = model.append_text(
+        state, text.ids, 0, text.from_intent, text.from_plan, text.valid
+    )
     return state, logits
 
 
@@ -89,7 +96,7 @@ def test_joint_pass_shapes(model: SIPlanner) -> None:
         torch.tensor([0, 5, 20]),
         full_bank(model),
     )
-    assert out.logits.shape == (B, 8, VOCAB)
+    assert out.logits.shape == (B, 9, VOCAB)
     assert out.velocity.shape == (B, config.horizon, config.action_dim)
     assert out.memory.shape == (B, config.memory_tokens, config.d_model)
 
@@ -122,6 +129,7 @@ def test_token_by_token_decoding_equals_teacher_forcing(model: SIPlanner) -> Non
             text.ids[:, position : position + 1],
             position,
             text.from_intent[:, position : position + 1],
+            text.from_plan[:, position : position + 1],
         )
         torch.testing.assert_close(logits[:, 0], forced[:, position], atol=1e-4, rtol=1e-4)
 
@@ -138,23 +146,42 @@ def test_action_inputs_never_change_text_or_memory(model: SIPlanner) -> None:
 
 
 @torch.no_grad()
-def test_hidden_intent_span_does_not_reach_the_action_head(model: SIPlanner) -> None:
-    config = model.config
-    assert config.fm_cot_visibility == "no_intent_span"
-    inputs, text = make_inputs(config), make_text()
-    other = TextInputs(
-        torch.where(text.ids == NAME, NAME + 10, text.ids), text.valid, text.from_intent
-    )
+@pytest.mark.parametrize(
+    ("visibility", "hidden_tokens", "seen_tokens"),
+    [
+        ("no_plan", (NAME, 13, 15), (11, 14, 16)),
+        ("no_intent_span", (NAME,), (13, 15)),
+        ("none", (NAME, 11, 13, 14, 15, 16), ()),
+        ("full", (), (NAME, 13)),
+    ],
+)
+def test_cot_visibility_hides_exactly_its_part_from_the_action_head(
+    model: SIPlanner, visibility: str, hidden_tokens: tuple[int, ...], seen_tokens: tuple[int, ...]
+) -> None:
+    """Tokens the setting hides never move the velocity; tokens it shows do (the text logits
+    always read everything)."""
+    net = SIPlanner(replace(model.config, fm_cot_visibility=visibility))
+    net.load_state_dict(model.state_dict())
+    net.eval()
+    inputs, text = make_inputs(net.config), make_text()
     x_t, t, intent = torch.randn(B, 20, 2), torch.rand(B), torch.tensor([0, 1, 2])
-    a = model.forward_joint(inputs, text, x_t, t, intent)
-    b = model.forward_joint(inputs, other, x_t, t, intent)
-    torch.testing.assert_close(a.velocity, b.velocity)
-    assert not torch.allclose(a.logits, b.logits)
-    full = SIPlanner(replace(config, fm_cot_visibility="full"))
-    full.load_state_dict(model.state_dict())
-    c = full.eval().forward_joint(inputs, text, x_t, t, intent)
-    d = full.forward_joint(inputs, other, x_t, t, intent)
-    assert not torch.allclose(c.velocity, d.velocity)
+    base = net.forward_joint(inputs, text, x_t, t, intent)
+
+    def changed(token: int) -> TextInputs:
+        return TextInputs(
+            torch.where(text.ids == token, 40, text.ids),
+            text.valid,
+            text.from_intent,
+            text.from_plan,
+        )
+
+    for token in hidden_tokens:
+        other = net.forward_joint(inputs, changed(token), x_t, t, intent)
+        torch.testing.assert_close(other.velocity, base.velocity)
+        assert not torch.allclose(other.logits, base.logits)
+    for token in seen_tokens:
+        other = net.forward_joint(inputs, changed(token), x_t, t, intent)
+        assert not torch.allclose(other.velocity, base.velocity)
 
 
 def test_mask_blocks() -> None:

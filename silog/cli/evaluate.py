@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -20,6 +20,10 @@ from silog.cli.common import (
     progress_bar,
     window_spans,
 )
+
+if TYPE_CHECKING:
+    from silog.eval.collect import EvalClip
+    from silog.eval.no_camera import NoCameraBaseline
 
 SHOWN = (
     ("ade3", "ADE@3s"),
@@ -54,6 +58,14 @@ SHOWN = (
     show_default=True,
     help="Store per-clip results in the index's predictions table when the index exists.",
 )
+@click.option(
+    "--no-camera-baseline",
+    "no_camera_logs",
+    multiple=True,
+    type=click.Path(exists=True, path_type=Path),
+    help="Training logs (files or directories, repeatable) to fit a learned baseline on that "
+    "sees the ego past and route but no camera; shown as the no_camera baseline.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def evaluate(
     logs: tuple[Path, ...],
@@ -63,6 +75,7 @@ def evaluate(
     by: tuple[str, ...],
     index_dir: Path,
     store: bool,
+    no_camera_logs: tuple[Path, ...],
     as_json: bool,
 ) -> None:
     """Score plan runs (silog plan) against the logged future, the raters and the labels,
@@ -71,13 +84,18 @@ def evaluate(
     Per run: ADE/FDE at 3 s and 5 s, the Rater Feedback Score and trust-region rate on rated
     frames, the leaderboard's cluster-averaged RFS with its ADE tie-breaker, decoded-intent
     accuracy, and with intent sweeps their faithfulness (against the labeler's ceiling) and
-    diversity. Results go to the index (silog query "ade5 > 2" --run NAME)."""
+    diversity. Results go to the index (silog query "ade5 > 2" --run NAME).
+
+    --no-camera-baseline fits a ridge/softmax baseline on the past and route of other logs'
+    clips: what a planner does better than it must come from the cameras. Where the clips hold
+    counterfactual decision clips, every row also gets the pair accuracy."""
     from silog.eval.collect import EvalInputError, collect
     from silog.eval.evaluate import evaluate_run
 
     if query is not None and windows is not None:
         fail("use --query or --windows, not both", EXIT_USAGE)
     paths = log_paths(logs)
+    training = log_paths(no_camera_logs) if no_camera_logs else []
     runs = tuple(dict.fromkeys(runs))
     with progress_bar() as bar:
         task = bar.add_task("read logs", total=len(paths), rate="")
@@ -93,10 +111,14 @@ def evaluate(
         except EvalInputError as exc:
             fail(str(exc))
     clips = _select(clips, query, windows, index_dir)
+    no_camera, fitted = _fit_no_camera(training, clips) if training else (None, None)
     reports = {}
     rows_by_run = {}
     for run in runs:
-        rows, report = evaluate_run(clips, run, by)
+        try:
+            rows, report = evaluate_run(clips, run, by, no_camera)
+        except EvalInputError as exc:
+            fail(str(exc))
         reports[run] = report
         rows_by_run[run] = rows
     stored = {}
@@ -106,7 +128,9 @@ def evaluate(
         if (index_dir / DATABASE).is_file():
             for run, rows in rows_by_run.items():
                 stored[run] = store_predictions(index_dir, run, _prediction_table(run, rows))
-    result = {"clips": len(clips), "runs": reports, "stored_in_index": stored}
+    result: dict[str, Any] = {"clips": len(clips), "runs": reports, "stored_in_index": stored}
+    if fitted is not None:
+        result["no_camera_baseline"] = fitted
     if as_json:
         click.echo(json.dumps(result, indent=1))
         return
@@ -116,6 +140,56 @@ def evaluate(
             f"{count} clips of run {run!r} stored in {index_dir} "
             f'(silog query "ade5 > 2" --run {run} --index {index_dir})'
         )
+
+
+def _fit_no_camera(
+    training: list[Path], clips: list[EvalClip]
+) -> tuple[NoCameraBaseline, dict[str, Any]]:
+    """The no-camera baseline fitted on the training logs' usable clips, and what to report
+    about the fit; a warning when evaluated sequences were trained on (an in-sample row)."""
+    from silog.annotate.taxonomy import INTENTS
+    from silog.eval.collect import EvalInputError, training_clips
+    from silog.eval.evaluate import fit_no_camera
+
+    with progress_bar() as bar:
+        task = bar.add_task("read training logs", total=len(training), rate="")
+        usable = 0
+
+        def on_log(_path: Path, count: int) -> None:
+            nonlocal usable
+            usable += count
+            bar.update(task, advance=1, rate=f"{usable} usable clips")
+
+        try:
+            train = training_clips(training, on_log)
+        except EvalInputError as exc:
+            problem = exc
+        else:
+            problem = None
+    if problem is not None:  # after the bar, so the error is the last line
+        fail(f"--no-camera-baseline: {problem}")
+    try:
+        model = fit_no_camera(train)
+    except EvalInputError as exc:
+        fail(f"--no-camera-baseline: {exc}")
+    seen = {c.sequence_id for c in train}
+    overlap = {c.sequence_id for c in clips} & seen
+    if overlap:
+        err.print(
+            f"[yellow]warning:[/] {len(overlap)} evaluated sequences are also in the "
+            "--no-camera-baseline training logs: the no_camera row is partly in-sample",
+            highlight=False,
+        )
+    return model, {
+        "training_logs": len(training),
+        "samples": model.samples,
+        "intent_samples": model.intent_samples,
+        "intents": [INTENTS[k] for k in model.intent_classes],
+        "ridge_penalty": model.ridge_penalty,
+        "intent_penalty": model.intent_penalty,
+        "holdout": model.holdout,
+        "evaluated_sequences_in_training": len(overlap),
+    }
 
 
 def _select(clips: list[Any], query: str | None, windows: Path | None, index_dir: Path) -> list:
@@ -208,6 +282,8 @@ def _print_reports(reports: dict[str, dict[str, Any]], by: tuple[str, ...]) -> N
             f"[bold]{run}[/]", str(summary["clips"]), *(_cell(summary.get(k), k) for k, _ in SHOWN)
         )
     out.print(table)
+    if any("pair_accuracy" in report for report in reports.values()):
+        _print_pairs(first["baselines"], reports)
     for run, report in reports.items():
         board = report["leaderboard"]
         if board is not None:
@@ -247,3 +323,40 @@ def _print_reports(reports: dict[str, dict[str, Any]], by: tuple[str, ...]) -> N
                     name, str(summary["clips"]), *(_cell(summary.get(k), k) for k, _ in SHOWN)
                 )
             out.print(group_table)
+
+
+def _print_pairs(baselines: dict[str, dict[str, Any]], reports: dict[str, dict[str, Any]]) -> None:
+    """Counterfactual pair accuracy and its two parts per baseline and run, with one column
+    per group family."""
+    from rich.table import Table
+
+    rows = {name: summary["pair_accuracy"] for name, summary in baselines.items()}
+    rows.update({f"[bold]{run}[/]": report["pair_accuracy"] for run, report in reports.items()})
+    families = sorted({f for pairs in rows.values() for f in pairs["per_family"]})
+    table = Table(title="counterfactual pairs", title_justify="left")
+    table.add_column("")
+    for label in ("pairs", "pair acc", "intents right", "plans closer", *families):
+        table.add_column(label, justify="right")
+
+    def share(value: float | None) -> str:
+        return "-" if value is None else f"{value:.1%}"
+
+    for name, pairs in rows.items():
+        per_family = pairs["per_family"]
+        table.add_row(
+            name,
+            str(pairs["pairs"]),
+            share(pairs["accuracy"]),
+            share(pairs["intent_accuracy"]),
+            share(pairs["plan_accuracy"]),
+            *(share(per_family[f]["accuracy"]) if f in per_family else "-" for f in families),
+        )
+    out.print(table)
+    first = next(iter(rows.values()))
+    if first["unpaired_decision_clips"] or first["ambiguous_decision_clips"]:
+        out.print(
+            f"decision clips left out of pairs: {first['unpaired_decision_clips']} without a "
+            f"partner variant, {first['ambiguous_decision_clips']} at a moment with a repeated "
+            "variant",
+            highlight=False,
+        )

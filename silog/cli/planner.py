@@ -106,6 +106,13 @@ def select_clips(clips: Any, query: str | None, index_dir: Path, windows: Path |
 @click.option("--lr", type=click.FloatRange(min=0, min_open=True), help="Peak learning rate.")
 @click.option("--vqa-fraction", type=click.FloatRange(0, 1), help="Share of VQA-supervised steps.")
 @click.option(
+    "--cot-visibility",
+    type=click.Choice(["full", "no_intent_span", "no_plan", "none"]),
+    help="What the action tokens may read of the chain of thought (default: the preset's, "
+    "no_plan: all but the Plan step and the intent span, so the intent embedding is the only "
+    "intent channel).",
+)
+@click.option(
     "--condition-on-rule-labels",
     is_flag=True,
     help="Also condition on intents the rules could not decide (pseudo labels); by default "
@@ -128,6 +135,7 @@ def train(
     window_clips: int | None,
     lr: float | None,
     vqa_fraction: float | None,
+    cot_visibility: str | None,
     condition_on_rule_labels: bool,
     seed: int,
     cache_dir: Path,
@@ -163,13 +171,18 @@ def train(
         "condition_on_pseudo_labels": condition_on_rule_labels or None,
     }
     train_config = replace(chosen.train, **{k: v for k, v in overrides.items() if v is not None})
+    model_config = (
+        chosen.model
+        if cot_visibility is None
+        else replace(chosen.model, fm_cot_visibility=cot_visibility)
+    )
     if query is not None and windows is not None:
         fail("use --query or --windows, not both", EXIT_USAGE)
     ddp = Distributed.from_environment()
     if not positional and not sources:
         fail("give the logs to train on (as arguments or with --logs)", EXIT_USAGE)
     check_output_dir(out)
-    clips = load_clip_arrays(log_paths(positional + sources), cache_dir, chosen.model.image_size)
+    clips = load_clip_arrays(log_paths(positional + sources), cache_dir, model_config.image_size)
     clips = select_clips(clips, query, index_dir, windows)
     pseudo = float(clips.pseudo_label.mean()) if len(clips) else 0.0
     if pseudo > 0.5 and not condition_on_rule_labels and ddp.main:
@@ -187,6 +200,7 @@ def train(
         task = bar.add_task("train", total=None, rate="")
 
         def on_step(report: Any) -> None:
+            norms = " ".join(f"{k} {v:.2f}" for k, v in report.grad_norms.items())
             bar.update(
                 task,
                 description=f"epoch {report.epoch}/{train_config.epochs}",
@@ -194,19 +208,23 @@ def train(
                 total=report.steps,
                 rate=(
                     f"loss {report.loss:.3f} (ar {report.ar_loss:.3f} fm {report.fm_loss:.3f}) "
-                    f"{report.mode} {report.clips_per_s:.1f} clips/s"
+                    + (f"|grad| {norms} " if norms else "")
+                    + f"{report.mode} {report.clips_per_s:.1f} clips/s"
                 ),
             )
 
         def on_epoch(report: Any) -> None:
             val = report.val
+            decoded = (
+                f"; decoded: intent {val['decoded_intent_accuracy']:.0%}, "
+                f"ADE@5s {val['decoded_ade5']:.2f} m"
+                if "decoded_ade5" in val
+                else ""
+            )
             text = (
                 f"epoch {report.epoch}: train loss {report.train['loss']:.3f}"
                 + (
-                    f", val ar {val['ar_loss']:.3f} fm {val['fm_loss']:.3f} "
-                    f"ADE@3s {val['ade3_given_intent']:.2f} m "
-                    f"ADE@5s {val['ade5_given_intent']:.2f} m"
-                    " (labelled CoT and intent)"
+                    f", val ar {val['ar_loss']:.3f} fm {val['fm_loss']:.3f}{decoded}"
                     if val
                     else ""
                 )
@@ -218,7 +236,7 @@ def train(
             result = train_planner(
                 clips,
                 out,
-                chosen.model,
+                model_config,
                 train_config,
                 preset=preset,
                 device=device,
@@ -263,6 +281,14 @@ def train(
     type=click.Path(exists=True, path_type=Path),
     help="Logs to distil on (default: the teacher's own training logs).",
 )
+@click.option(
+    "--held-out",
+    "held_out",
+    multiple=True,
+    type=click.Path(exists=True, path_type=Path),
+    help="Logs to compare student and teacher on (default: the teacher's validation logs); "
+    "never one the teacher or the student trained on.",
+)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--epochs", type=click.IntRange(min=1), default=3, show_default=True)
 @click.option("--batch-size", type=click.IntRange(min=1), default=16, show_default=True)
@@ -274,6 +300,7 @@ def train(
 def distill(
     teacher: Path,
     sources: tuple[Path, ...],
+    held_out: tuple[Path, ...],
     out: Path,
     epochs: int,
     batch_size: int,
@@ -286,7 +313,6 @@ def distill(
     """Distil the teacher's two-pass CFG into a one-pass intent embedder (all else frozen)."""
     from planner.checkpoint import CheckpointError, load_checkpoint
     from planner.config import default_device
-    from planner.dataset import split_by_log
     from planner.distill import DistillConfig
     from planner.distill import distill as run_distill
 
@@ -301,10 +327,16 @@ def distill(
         fail("--out must differ from the teacher's directory", EXIT_USAGE)
     check_output_dir(out)
     paths = log_paths(sources) if sources else _training_logs(checkpoint)
-    clips = load_clip_arrays(paths, cache_dir, checkpoint.model.config.image_size)
-    train_config = checkpoint.train_config
-    train_idx, val_idx = split_by_log(
-        clips, train_config.get("val_fraction", 0.1), train_config.get("seed", 0)
+    held_out_paths = log_paths(held_out) if held_out else _validation_logs(checkpoint)
+    trained_on = {Path(p).resolve() for p in checkpoint.stats.get("train_logs") or []}
+    trained_on |= {p.resolve() for p in paths}
+    overlap = sorted(str(p) for p in held_out_paths if p.resolve() in trained_on)
+    if overlap:
+        fail(f"held-out logs the teacher or the student trains on: {', '.join(overlap[:3])}")
+    size = checkpoint.model.config.image_size
+    clips = load_clip_arrays(paths, cache_dir, size)
+    held_out_clips = (
+        load_clip_arrays(held_out_paths, cache_dir, size) if held_out_paths else clips.subset([])
     )
     config = DistillConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)
     with progress_bar() as bar:
@@ -321,8 +353,8 @@ def distill(
 
         result = run_distill(
             checkpoint,
-            clips.subset(train_idx),
-            clips.subset(val_idx),
+            clips,
+            held_out_clips,
             out,
             config,
             device=device,
@@ -347,8 +379,8 @@ def distill(
         compared = (
             f"student vs teacher plans {gap:.3f} m apart on held-out clips"
             if math.isfinite(gap)
-            else "no held-out clips to compare student and teacher on (the teacher was "
-            "trained on every clip given)"
+            else "no held-out logs to compare student and teacher on (the teacher names no "
+            "validation logs that exist here; pass --held-out)"
         )
         err.print(
             f"distilled checkpoint {result.checkpoint} ({result.sha256[:12]}): velocity MSE "
@@ -393,6 +425,11 @@ def open_plan_run(
     except (CheckpointError, InvalidRunName, PlanLogError, ValueError) as exc:
         fail(str(exc), EXIT_USAGE if isinstance(exc, InvalidRunName | PlanLogError) else 1)
     return loaded, settings, info, device
+
+
+def _validation_logs(checkpoint: Any) -> list[Path]:
+    """The teacher's held-out logs that still exist here."""
+    return [Path(p) for p in checkpoint.stats.get("val_logs") or [] if Path(p).is_file()]
 
 
 def _training_logs(checkpoint: Any) -> list[Path]:

@@ -62,6 +62,16 @@ class EvalClip:
     rated: tuple[np.ndarray, ...] = ()  # rater trajectories (T, 2) of a rated frame
     rated_scores: np.ndarray | None = None
     plans: dict[str, RunPlan] = field(default_factory=dict)
+    # Counterfactual groups (counterfactual.py); logs written before these label fields
+    # existed read as no group.
+    counterfactual_group: str = ""  # "" when the clip is in none
+    counterfactual_variant: str = ""
+    counterfactual_decision: bool = False  # a decision clip of its group
+
+    @property
+    def trusted_intent_index(self) -> int:
+        """The label's taxonomy index when it is trusted, else -1."""
+        return INTENT_INDEX.get(self.intent, -1) if self.intent_trusted else -1
 
 
 def runs_in_log(path: Path) -> list[str]:
@@ -86,12 +96,7 @@ def collect(
             topics.validate_run_name(run)
         except topics.InvalidRunName as exc:
             raise EvalInputError(str(exc)) from exc
-    summaries = []
-    for path in paths:
-        try:
-            summaries.append((path, read_summary(path)))
-        except LogError as exc:
-            raise EvalInputError(str(exc)) from exc
+    summaries = _summaries(paths)
     labelled = [(path, summary) for path, summary in summaries if _clip_count(summary)]
     if not labelled:
         raise EvalInputError("no /label/clip messages in these logs: nothing to evaluate")
@@ -115,6 +120,45 @@ def collect(
         if on_log is not None:
             on_log(path, len(found))
     return clips
+
+
+def training_clips(
+    logs: Sequence[Path], on_log: Callable[[Path, int], None] | None = None
+) -> list[EvalClip]:
+    """The clips of ``logs`` a learned baseline can be fitted on: those with a logged future
+    and a trusted intent label (a rules pseudo-label would teach the rules back).
+
+    Read exactly as evaluation reads clips, so training and evaluation see the same values;
+    no plan run is needed. ``on_log(path, usable clips)`` is called after each log. None
+    usable is an error naming the logs' clip counts.
+    """
+    paths = [Path(p) for p in logs]
+    decoder = SchemaDecoder()
+    usable: list[EvalClip] = []
+    total = 0
+    for path, summary in _summaries(paths):
+        found = _log_clips(path, summary, [], decoder) if _clip_count(summary) else []
+        total += len(found)
+        kept = [c for c in found if c.future is not None and c.trusted_intent_index >= 0]
+        usable.extend(kept)
+        if on_log is not None:
+            on_log(path, len(kept))
+    if not usable:
+        raise EvalInputError(
+            f"no usable clip in {len(paths)} training logs ({total} clips; a clip needs a "
+            "logged future and a trusted intent label)"
+        )
+    return usable
+
+
+def _summaries(paths: Sequence[Path]) -> list[tuple[Path, LogSummary]]:
+    summaries = []
+    for path in paths:
+        try:
+            summaries.append((path, read_summary(path)))
+        except LogError as exc:
+            raise EvalInputError(str(exc)) from exc
+    return summaries
 
 
 def _clip_count(summary: LogSummary) -> int:
@@ -193,6 +237,9 @@ def _log_clips(
                 if raters is not None and trajectories
                 else None,
                 plans={run: _run_plan(path, run, label.frame_name, plans[run]) for run in runs},
+                counterfactual_group=str(getattr(label, "counterfactual_group", "")),
+                counterfactual_variant=str(getattr(label, "counterfactual_variant", "")),
+                counterfactual_decision=bool(getattr(label, "counterfactual_decision", False)),
             )
         )
     return clips

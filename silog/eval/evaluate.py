@@ -1,10 +1,14 @@
 """Metrics of a plan run over clips: per clip, overall, per group, and the leaderboard's
-aggregation, next to constant-velocity and constant-turn-rate baselines on the same clips.
+aggregation, next to constant-velocity and constant-turn-rate baselines on the same clips and,
+when given, a learned no-camera baseline (no_camera.py) fitted on other logs.
 
 Per clip: ADE/FDE at 3 s and 5 s against the logged future; on rated frames the Rater Feedback
 Score, the trust-region flag and the ADE against the top-rated rater trajectory; the intent the
 CoT decoded against the (trusted) label; with an intent sweep, the multi-plan RFS (the best
 over intents, and the decoded intent's) and whether each swept plan moves as its intent admits.
+Where the clips hold counterfactual decision clips, the run and every baseline also get the
+pair accuracy (counterfactual.py): the kinematic baselines have no intent and give both members
+of a pair the same plan, so they never solve one.
 """
 
 from __future__ import annotations
@@ -15,12 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from silog.annotate.taxonomy import INTENTS
+from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.eval.baselines import BASELINES
-from silog.eval.collect import EvalClip
+from silog.eval.collect import EvalClip, EvalInputError, RunPlan
+from silog.eval.counterfactual import NO_INTENT, CounterfactualClip, pair_accuracy
 from silog.eval.displacement import ade, fde
 from silog.eval.diversity import pairwise_endpoint_distance
 from silog.eval.faithfulness import faithfulness, labeler_ceiling
+from silog.eval.no_camera import NoCameraBaseline, route_index
 from silog.eval.rfs import frame_rfs, leaderboard_aggregate, top_rated_ade
 
 GROUPINGS: dict[str, Callable[[EvalClip], str]] = {
@@ -32,6 +38,7 @@ GROUPINGS: dict[str, Callable[[EvalClip], str]] = {
     "cluster": lambda c: c.scenario_cluster or "(none)",
 }
 METRICS = ("ade3", "ade5", "fde3", "fde5", "rfs", "inside_trust_region", "top_rated_ade5")
+NO_CAMERA = "no_camera"  # the learned baseline's row among the baselines
 
 
 @dataclass
@@ -98,8 +105,76 @@ def grouped(rows: Sequence[ClipMetrics], by: str) -> dict[str, dict[str, Any]]:
     return {name: summarize(members) for name, members in sorted(groups.items())}
 
 
-def baseline_metrics(clips: Sequence[EvalClip]) -> dict[str, dict[str, Any]]:
+def has_decision_clips(clips: Sequence[EvalClip]) -> bool:
+    return any(c.counterfactual_decision for c in clips)
+
+
+def pair_report(
+    clips: Sequence[EvalClip], plans: Sequence[np.ndarray], decoded: Sequence[int]
+) -> dict[str, Any]:
+    """Pair accuracy of one planner's ``plans`` and ``decoded`` intent indices (NO_INTENT for
+    a parse failure or a model without intents) over the clips' counterfactual groups,
+    matched by clip index: members of one group sit at the same clip of their sequences."""
+    members = [
+        CounterfactualClip(
+            group=c.counterfactual_group,
+            variant=c.counterfactual_variant,
+            decision=c.counterfactual_decision,
+            moment=c.clip_index,
+            decoded_intent=int(d),
+            label_intent=c.trusted_intent_index,
+            plan=p,
+            future=c.future,
+        )
+        for c, p, d in zip(clips, plans, decoded, strict=True)
+        if c.future is not None  # without a logged future no plan can be closer to it
+    ]
+    return pair_accuracy(members).to_dict()
+
+
+def _decoded_index(plan: RunPlan) -> int:
+    return INTENT_INDEX.get(plan.decoded_intent, NO_INTENT) if plan.parse_ok else NO_INTENT
+
+
+def no_camera_inputs(clips: Sequence[EvalClip]) -> tuple[np.ndarray, np.ndarray]:
+    """The past (N, 16, 6) and route codes (N,) of ``clips``, as the no-camera baseline takes
+    them; EvalInputError naming the clip for a past of another length or an unknown route."""
+    for c in clips:
+        if c.past.shape != (16, 6):
+            raise EvalInputError(
+                f"{c.log}: clip {c.frame_name}: past has {len(c.past)} steps; the no-camera "
+                "baseline needs 16"
+            )
+    try:
+        routes = np.array([route_index(c.route) for c in clips], dtype=np.int64)
+    except ValueError as exc:
+        raise EvalInputError(f"no-camera baseline: {exc}") from exc
+    return np.stack([c.past for c in clips]), routes
+
+
+def fit_no_camera(clips: Sequence[EvalClip]) -> NoCameraBaseline:
+    """The no-camera baseline fitted on ``clips`` (collect.training_clips), the penalties
+    chosen on held-out sequences."""
+    past, route = no_camera_inputs(clips)
+    future = np.stack([c.future for c in clips if c.future is not None])
+    if len(future) != len(clips):
+        raise EvalInputError("the no-camera baseline trains on clips with a logged future only")
+    intent = np.array([c.trusted_intent_index for c in clips], dtype=np.int64)
+    try:
+        return NoCameraBaseline.fit(
+            past, route, future, intent, groups=[f"{c.log_key}/{c.sequence_id}" for c in clips]
+        )
+    except ValueError as exc:
+        raise EvalInputError(f"cannot fit the no-camera baseline: {exc}") from exc
+
+
+def baseline_metrics(
+    clips: Sequence[EvalClip], no_camera: NoCameraBaseline | None = None
+) -> dict[str, dict[str, Any]]:
+    """Each baseline's summary on ``clips``; the no-camera row (when given) also has intent
+    accuracy, and every row the pair accuracy when the clips hold decision clips."""
     pasts = np.stack([c.past for c in clips])
+    pairs = has_decision_clips(clips)
     out = {}
     for name, baseline in BASELINES.items():
         predictions = baseline(pasts)
@@ -108,6 +183,20 @@ def baseline_metrics(clips: Sequence[EvalClip]) -> dict[str, dict[str, Any]]:
             for c, p in zip(clips, predictions, strict=True)
         ]
         out[name] = summarize(rows)
+        if pairs:
+            out[name]["pair_accuracy"] = pair_report(clips, predictions, [NO_INTENT] * len(clips))
+    if no_camera is not None:
+        past, route = no_camera_inputs(clips)
+        predictions = no_camera.predict_trajectory(past, route)
+        intents = no_camera.predict_intent(past, route)
+        rows = []
+        for c, p, k in zip(clips, predictions, intents, strict=True):
+            values = trajectory_metrics(c, p)
+            values["intent_correct"] = float(INTENTS[k] == c.intent) if c.intent_trusted else None
+            rows.append(ClipMetrics(c, values))
+        out[NO_CAMERA] = summarize(rows)
+        if pairs:
+            out[NO_CAMERA]["pair_accuracy"] = pair_report(clips, predictions, intents.tolist())
     return out
 
 
@@ -143,16 +232,24 @@ def sweep_faithfulness(clips: Sequence[EvalClip], run: str) -> dict[str, Any] | 
 
 
 def evaluate_run(
-    clips: Sequence[EvalClip], run: str, by: Sequence[str] = ()
+    clips: Sequence[EvalClip],
+    run: str,
+    by: Sequence[str] = (),
+    no_camera: NoCameraBaseline | None = None,
 ) -> tuple[list[ClipMetrics], dict[str, Any]]:
     rows = clip_metrics(clips, run)
     report: dict[str, Any] = {
         "run": run,
         "checkpoint": sorted({c.plans[run].checkpoint_hash for c in clips}),
         "overall": summarize(rows),
-        "baselines": baseline_metrics(clips),
+        "baselines": baseline_metrics(clips, no_camera),
         "leaderboard": leaderboard(rows),
         "sweep": sweep_faithfulness(clips, run),
         "groups": {name: grouped(rows, name) for name in by},
     }
+    if has_decision_clips(clips):
+        plans = [c.plans[run] for c in clips]
+        report["pair_accuracy"] = pair_report(
+            clips, [p.trajectory for p in plans], [_decoded_index(p) for p in plans]
+        )
     return rows, report
