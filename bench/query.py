@@ -267,6 +267,9 @@ def clip_fragment(rng: np.random.Generator, number: int, rows: int) -> tuple[pa.
         "has_rated_trajectories": rated,
         "cot_text": cot,
         "vqa_count": np.where(annotator == "vlm", rng.integers(0, 7, rows), 0).astype(np.int32),
+        "counterfactual_group": [""] * rows,
+        "counterfactual_variant": [""] * rows,
+        "counterfactual_decision": np.zeros(rows, dtype=bool),
     }
     clips = pa.table(
         {name: pa.array(columns[name], CLIPS.field(name).type) for name in CLIPS.names}

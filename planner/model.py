@@ -115,6 +115,12 @@ class VisionEncoder(nn.Module):
             ]
             channels = width
         self.convs = nn.Sequential(*layers)
+        for layer in self.convs:
+            if isinstance(layer, nn.Conv2d):
+                # He init keeps the signal's scale through the stages; PyTorch's default
+                # shrinks it stage by stage until the biases drown the image.
+                nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
+                nn.init.zeros_(layer.bias)
         self.norm = nn.LayerNorm(channels)
         self.project = nn.Linear(channels, config.d_model)
         rows, columns = config.vision_grid
@@ -127,7 +133,8 @@ class VisionEncoder(nn.Module):
         pixels = images.permute(0, 2, 1, 5, 3, 4).reshape(
             batch * cameras, frames * 3, height, width
         )
-        features = self.convs(pixels.float() / 255.0 - 0.5).flatten(2).transpose(1, 2)
+        # Roughly unit scale: 8-bit pixels have a spread of about 64 levels.
+        features = self.convs((pixels.float() - 128.0) / 64.0).flatten(2).transpose(1, 2)
         tokens = self.project(self.norm(features)).view(
             batch, cameras, -1, self.project.out_features
         )

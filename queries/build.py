@@ -8,9 +8,10 @@ Layout of an index directory::
     predictions/             empty until evaluation writes fragments
     index.duckdb             the fragments materialised as tables, rebuilt by every build
 
-Incremental: a log whose size and modification time match the manifest is not read again;
-logs that are gone from the sources are dropped with their fragments. Every file is written
-under a temporary name and renamed, so a killed build leaves the previous index usable.
+Incremental: a log whose size and modification time match the manifest is not read again
+(unless its fragments predate a column this version adds); logs that are gone from the sources
+are dropped with their fragments. Every file is written under a temporary name and renamed, so
+a killed build leaves the previous index usable.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import duckdb
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from queries.extract import extract_log, log_key
@@ -91,7 +93,7 @@ def build_index(
             entry is not None
             and entry.get("size") == stat.st_size
             and entry.get("mtime_ns") == stat.st_mtime_ns
-            and all((index_dir / t / f"{key}.parquet").exists() for t in ("clips", "logs"))
+            and _fragments_current(index_dir, key)
         ):
             current[str(path)] = entry
             report.unchanged += 1
@@ -217,6 +219,19 @@ def store_predictions(index_dir: Path, run: str, table: object) -> int:
         con.execute("CHECKPOINT")
     os.replace(tmp, target)
     return int(row[0]) if row else 0
+
+
+def _fragments_current(index_dir: Path, key: str) -> bool:
+    """Whether a log's clips and logs fragments exist with this version's columns: a fragment
+    written before a column was added is rebuilt from its log (its footer is all that is read)."""
+    for table in ("clips", "logs"):
+        path = index_dir / table / f"{key}.parquet"
+        try:
+            if pq.read_schema(path).names != TABLES[table].names:
+                return False
+        except (OSError, pa.ArrowInvalid):
+            return False
+    return True
 
 
 def _parquet_scan(fragments: list[Path]) -> str:

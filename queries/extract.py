@@ -134,4 +134,8 @@ def _clip_row(
         "has_rated_trajectories": any(t <= r < t + _CLIP_SLOT_NS for r in rated_times),
         "cot_text": label.cot_text,
         "vqa_count": len(label.vqa),
+        # Logs labelled before counterfactual pairs existed have a ClipLabel without them.
+        "counterfactual_group": getattr(label, "counterfactual_group", ""),
+        "counterfactual_variant": getattr(label, "counterfactual_variant", ""),
+        "counterfactual_decision": getattr(label, "counterfactual_decision", False),
     }

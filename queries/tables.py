@@ -42,6 +42,9 @@ CLIPS = pa.schema(
         ("has_rated_trajectories", pa.bool_()),
         ("cot_text", pa.string()),
         ("vqa_count", pa.int32()),
+        ("counterfactual_group", pa.string()),
+        ("counterfactual_variant", pa.string()),
+        ("counterfactual_decision", pa.bool_()),
     ]
 )
 

@@ -115,6 +115,9 @@ def held_out(tmp_path_factory: pytest.TempPathFactory) -> Split:
         ({"image_size": (16, 18)}, "image_size"),
         ({"image_size": (160,)}, "image_size"),
         ({"image_size": (160.0, 178.0)}, "image_size"),
+        ({"counterfactual_share": 1.5}, "counterfactual_share"),
+        ({"counterfactual_share": -0.1}, "counterfactual_share"),
+        ({"counterfactual_share": True}, "counterfactual_share"),
     ],
 )
 def test_bad_config_is_rejected(tmp_path: Path, options: dict, message: str) -> None:
@@ -406,6 +409,7 @@ def test_ground_truth_file(val: Split) -> None:
             q["category"] in VQA_CATEGORIES and q["question"] and q["answer"] for q in row["vqa"]
         )
         assert row["scenario"] in {s.name for s in SCENARIOS}
+        assert row["counterfactual"] is None  # 4 sequences: too few for a pair (the 4th and 5th)
         scene = row["scene"]
         for key in ("traffic_light", "n_pedestrians", "lead_vehicle", "obstacle"):
             assert key in scene
@@ -443,6 +447,7 @@ def test_all_intents_covered_and_long_tail_rarer(tmp_path: Path) -> None:
             shards=1,
             image_size=(32, 36),
             frames_per_sequence=20,
+            counterfactual_share=0.0,  # the ordinary deck (tests/test_counterfactual.py: pairs)
         )
     )
     counts = summary.intent_counts

@@ -2,13 +2,16 @@
 
 One JSON object per line: ``frame_name`` (required), ``intent`` (a taxonomy name or null),
 ``confidence`` (0..1, default 1), ``cot`` ({"perceive", "predict", "judge", "plan"}), ``vqa``
-([{"category", "question", "answer"}]). The synthetic generator's ground truth is such a file;
-offline VLM output comes in the same way. Other keys are ignored.
+([{"category", "question", "answer"}]), ``counterfactual`` (null, or {"group", "variant",
+"decision"}: string, string, boolean; the synthetic generator's counterfactual pairs). The
+synthetic generator's ground truth is such a file; offline VLM output comes in the same way.
+Other keys are ignored.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -18,7 +21,7 @@ from silog.annotate.clips import ClipInput
 from silog.annotate.cot import EMPTY_COT, ChainOfThought
 from silog.annotate.intents import RuleIntent
 from silog.annotate.meta_actions import MetaActions
-from silog.annotate.proposal import VQA_CATEGORIES, Proposal, VqaPair
+from silog.annotate.proposal import VQA_CATEGORIES, Counterfactual, Proposal, VqaPair
 from silog.annotate.taxonomy import INTENT_INDEX
 
 if TYPE_CHECKING:
@@ -99,7 +102,26 @@ def _parse_record(path: Path, line: int, record: Any) -> tuple[str, Proposal]:
         if item["category"] not in VQA_CATEGORIES:
             raise bad(f"unknown VQA category {item['category']!r}")
         vqa.append(VqaPair(item["category"], item["question"], item["answer"]))
-    return name, Proposal(intent, float(confidence), cot, tuple(vqa))
+    counterfactual = _counterfactual(record.get("counterfactual"), bad)
+    return name, Proposal(intent, float(confidence), cot, tuple(vqa), counterfactual=counterfactual)
+
+
+def _counterfactual(value: Any, bad: Callable[[str], LabelFileError]) -> Counterfactual | None:
+    if value is None:
+        return None
+    if (
+        not isinstance(value, dict)
+        or not isinstance(value.get("group"), str)
+        or not isinstance(value.get("variant"), str)
+        or not isinstance(value.get("decision"), bool)
+    ):
+        raise bad(
+            "'counterfactual' must be null or an object with string group, string variant "
+            "and boolean decision"
+        )
+    if not value["group"] or not value["variant"]:
+        raise bad("'counterfactual' needs a non-empty group and variant")
+    return Counterfactual(value["group"], value["variant"], value["decision"])
 
 
 def group_labels_by_sequence(

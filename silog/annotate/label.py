@@ -10,7 +10,7 @@ from silog.annotate.clips import ClipInput
 from silog.annotate.cot import EMPTY_COT, ChainOfThought
 from silog.annotate.intents import RuleIntent, rule_intent, validate_intent
 from silog.annotate.meta_actions import MetaActions, label_meta_actions
-from silog.annotate.proposal import Proposal, VqaPair
+from silog.annotate.proposal import Counterfactual, Proposal, VqaPair
 from silog.annotate.taxonomy import INTENT_INDEX
 
 
@@ -37,6 +37,7 @@ class ClipLabel:
     annotator_version: str
     cot: ChainOfThought
     vqa: tuple[VqaPair, ...]
+    counterfactual: Counterfactual | None = None  # from a label file; never from a rule
 
     @property
     def cot_text(self) -> str:
@@ -95,4 +96,5 @@ def _validated(
         annotator_version=annotator.version,
         cot=proposal.cot,
         vqa=proposal.vqa,
+        counterfactual=proposal.counterfactual,
     )

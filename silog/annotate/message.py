@@ -23,6 +23,7 @@ def clip_label_message(label: ClipLabel, t: int) -> object:
     fields["sustained_yaw"] = fields["sustained_yaw"] or ""
     facts = message_class("silog_msgs/msg/KinematicFacts")(**fields)
     vqa_type = message_class("silog_msgs/msg/VqaPair")
+    counterfactual = label.counterfactual
     return message_class(CLIP_LABEL_TYPE)(
         header=ros.header(t, topics.BASE_FRAME),
         sequence_id=clip.sequence_id,
@@ -60,4 +61,7 @@ def clip_label_message(label: ClipLabel, t: int) -> object:
         vqa=[
             vqa_type(category=v.category, question=v.question, answer=v.answer) for v in label.vqa
         ],
+        counterfactual_group=counterfactual.group if counterfactual else "",
+        counterfactual_variant=counterfactual.variant if counterfactual else "",
+        counterfactual_decision=counterfactual.decision if counterfactual else False,
     )

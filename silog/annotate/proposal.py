@@ -17,9 +17,20 @@ class VqaPair:
 
 
 @dataclass(frozen=True)
+class Counterfactual:
+    """Membership of a counterfactual pair (two sequences that share the ego's past up to a
+    decision and whose correct futures differ only by what the cameras show)."""
+
+    group: str  # "<family>-<8 hex>", shared by the pair
+    variant: str  # e.g. "red" / "green"
+    decision: bool  # a decision clip: identical pasts, different futures
+
+
+@dataclass(frozen=True)
 class Proposal:
     intent: str | None
     confidence: float
     cot: ChainOfThought = EMPTY_COT
     vqa: tuple[VqaPair, ...] = field(default_factory=tuple)
     source: str | None = None  # the annotator that really produced it, when not the one asked
+    counterfactual: Counterfactual | None = None  # only label files carry it

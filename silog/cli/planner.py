@@ -223,11 +223,7 @@ def train(
             )
             text = (
                 f"epoch {report.epoch}: train loss {report.train['loss']:.3f}"
-                + (
-                    f", val ar {val['ar_loss']:.3f} fm {val['fm_loss']:.3f}{decoded}"
-                    if val
-                    else ""
-                )
+                + (f", val ar {val['ar_loss']:.3f} fm {val['fm_loss']:.3f}{decoded}" if val else "")
                 + f", {report.seconds:.0f} s"
             )
             bar.console.print(text, highlight=False)

@@ -16,6 +16,8 @@ from silog.cli.common import (
     progress_bar,
 )
 
+DEFAULT_COUNTERFACTUAL_SHARE = 0.4  # silog.synth.deck's; not imported so that --help stays quick
+
 
 @main.group()
 def synth() -> None:
@@ -66,6 +68,14 @@ def _parse_size(_ctx: click.Context, _param: click.Parameter, value: str | None)
     show_default=True,
     help="Camera noise sigma in 8-bit levels; about 12 gives JPEGs as large as real ones.",
 )
+@click.option(
+    "--counterfactual-share",
+    type=click.FloatRange(0, 1),
+    default=DEFAULT_COUNTERFACTUAL_SHARE,
+    show_default=True,
+    help="Fraction of the sequences in counterfactual pairs (same past, the cameras decide the "
+    "future); 0 for none.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 def synth_wod(
     out_dir: Path,
@@ -76,6 +86,7 @@ def synth_wod(
     frames_per_sequence: int | None,
     image_size: tuple[int, int] | None,
     sensor_noise: float,
+    counterfactual_share: float,
     as_json: bool,
 ) -> None:
     """Write WOD-E2E shards of procedural driving scenes, in the exact released format."""
@@ -94,6 +105,7 @@ def synth_wod(
             seed=seed,
             shards=shards,
             sensor_noise=sensor_noise,
+            counterfactual_share=counterfactual_share,
             **overrides,
         )
     except ValueError as exc:
@@ -115,11 +127,13 @@ def synth_wod(
         "sequences": len(summary.sequence_ids),
         "frames": summary.frame_count,
         "intent_counts": summary.intent_counts,
+        "counterfactual_groups": summary.counterfactual_groups,
     }
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
+        pairs = summary.counterfactual_groups
         err.print(
             f"wrote {len(summary.shard_paths)} shards, {summary.frame_count} frames of "
-            f"{len(summary.sequence_ids)} sequences to {out_dir}"
+            f"{len(summary.sequence_ids)} sequences ({pairs} counterfactual pairs) to {out_dir}"
         )

@@ -31,3 +31,6 @@ string cot_judge
 string cot_plan
 string cot_text                # "Perceive: ... Predict: ... Judge: ... Plan: ... <INTENT>name</INTENT>"
 VqaPair[] vqa
+string counterfactual_group    # "<family>-<8 hex>" when the clip belongs to a counterfactual pair, else ""
+string counterfactual_variant  # which variant of the pair (e.g. red / green), "" when none
+bool counterfactual_decision   # a decision clip: the pair's pasts are identical, futures differ

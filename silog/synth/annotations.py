@@ -24,6 +24,7 @@ NAMES = {
     "debris": "debris",
     "cone": "traffic cones",
     "barrier": "barrier",
+    "stalled_vehicle": "stalled vehicle",
 }
 NUMBERS = ("no", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine")
 
@@ -75,21 +76,39 @@ def _perceive(f: SceneFacts, setting: str) -> str:
             f"a {_name(f.lead)} is {f.lead.ahead_m:.0f} m ahead in the ego lane "
             f"at {f.lead.speed:.1f} m/s"
         )
-    else:
+    elif not _stalled(f):
         parts.append("the ego lane ahead is free of vehicles")
     if f.obstacle is not None:
         distance = max(f.obstacle.ahead_m, 0.0)
         if f.cones:
             parts.append(f"{_count(f.cones, 'cone')} narrow the lane from {distance:.0f} m ahead")
+        elif f.obstacle.kind == "stalled_vehicle":
+            parts.append(
+                f"a stalled vehicle with its hazard lights on stands in the lane about "
+                f"{distance:.0f} m ahead"
+            )
         else:
             parts.append(f"{_name(f.obstacle)} sits in the lane about {distance:.0f} m ahead")
-    if f.crossing:
+    if f.crossing and _stepping_out(f):
+        parts.append(f"{_count(len(f.crossing), 'pedestrian')} stepping off the kerb into the road")
+    elif _stepping_out(f):
+        walking = [p for p in f.pedestrians if p.role == "stepping_out"]
+        parts.append(
+            f"{_count(len(walking), 'pedestrian')} at the kerb, one with a pushchair, "
+            "heading into the road"
+        )
+    elif f.crossing:
         parts.append(f"{_count(len(f.crossing), 'pedestrian')} on or at the crosswalk")
     elif f.pedestrians:
         parts.append(f"{_count(len(f.pedestrians), 'pedestrian')} on the sidewalk")
     if f.special is not None:
         parts.append(f"an ambulance with flashing lights is {_where(f.special)}")
-    others = [v for v in f.vehicles if v is not f.lead and v is not f.special]
+    blocking = [v for v in f.vehicles if v.role == "merge_block"]
+    if blocking:
+        parts.append(
+            f"a {_name(blocking[0])} drives in the lane to merge into, {_where(blocking[0])}"
+        )
+    others = [v for v in f.vehicles if v is not f.lead and v is not f.special and v not in blocking]
     if others:
         oncoming = sum(1 for v in others if v.oncoming)
         parts.append(f"{_count(len(others), 'other road user')} nearby ({oncoming} oncoming)")
@@ -112,6 +131,8 @@ def _predict(f: SceneFacts) -> str:
         parts.append(f"the {_name(f.lead)} ahead keeps roughly {f.lead.speed:.0f} m/s")
     if f.crossing:
         parts.append("the pedestrian keeps crossing and clears the ego lane in a few seconds")
+    elif _stepping_out(f):
+        parts.append("the pedestrians step off the kerb into the ego lane within a second or two")
     if f.obstacle is not None:
         parts.append(f"the {'work zone' if f.cones else _name(f.obstacle)} stays where it is")
     if f.special is not None:
@@ -158,11 +179,20 @@ def _judge(f: SceneFacts, intent: str) -> str:
         return "The light is still red; the ego must stay behind the stop line."
     if intent == "waiting":
         return "The lane ahead is blocked for now; staying stopped is the only safe option."
+    if intent == "braking" and f.lead is not None and f.lead.role == "braking_lead":
+        return (
+            f"The {_name(f.lead)} ahead brakes hard, its brake lights on; brake firmly to keep "
+            "a safe gap."
+        )
     if intent == "braking":
         what = f"the {_name(f.lead)} ahead" if f.lead is not None else "a vehicle ahead"
         return f"Too little room to {what}, which cut in and slows; brake firmly for a safe gap."
     if intent == "yielding" and f.special is not None:
         return "An emergency vehicle approaches with lights on; ease right and let it pass."
+    if intent == "yielding" and any(v.role == "merge_block" for v in f.vehicles):
+        return "A vehicle fills the gap in the left lane; slow down and merge in behind it."
+    if intent == "yielding" and _stepping_out(f):
+        return "A pedestrian steps off the kerb into the ego lane; the ego must stop and yield."
     if intent == "yielding":
         return "A pedestrian is on or about to enter the crosswalk; the ego must stop and yield."
     if intent == "overtaking":
@@ -175,6 +205,15 @@ def _judge(f: SceneFacts, intent: str) -> str:
         return f"The {side} lane is free beside and behind the ego; changing lanes now is safe."
     state = f"the light is {f.light['state']}" if f.light is not None else "the junction is clear"
     return f"The route turns {side} here and {state}; a slow turn keeps clear of crossing traffic."
+
+
+def _stepping_out(f: SceneFacts) -> bool:
+    """Pedestrians about to enter, or entering, the road away from any crossing."""
+    return any(p.role == "stepping_out" for p in f.pedestrians)
+
+
+def _stalled(f: SceneFacts) -> bool:
+    return f.obstacle is not None and f.obstacle.kind == "stalled_vehicle"
 
 
 PLAN = {
@@ -229,6 +268,9 @@ def _existence(f: SceneFacts, rng: np.random.Generator) -> tuple[str, str]:
         options.append(("Is there a traffic light for the ego lane?", answer))
     if f.lead is not None:
         answer = f"Yes - a {_name(f.lead)} {_where(f.lead)}."
+    elif _stalled(f):
+        assert f.obstacle is not None
+        answer = f"Yes - a stalled vehicle with its hazard lights on, {_where(f.obstacle)}."
     else:
         answer = "No - the ego lane ahead is clear."
     options.append(("Is there a vehicle in the ego lane ahead?", answer))
@@ -307,9 +349,17 @@ def _motion(f: SceneFacts) -> tuple[str, str]:
 def _common_sense(f: SceneFacts, intent: str) -> tuple[str, str]:
     if f.light is not None and f.light["state"] == "red":
         return "What should the ego do at this light?", "Stop before the line and wait for green."
+    if f.crossing and _stepping_out(f):
+        return "What should a driver do when pedestrians step into the road ahead?", (
+            "Yield: slow down and stop short of them until they have crossed the ego lane."
+        )
     if f.crossing:
         return "What should a driver do when someone is on the crosswalk?", (
             "Yield: slow down and stop before the crossing until the pedestrian is clear."
+        )
+    if _stepping_out(f):
+        return "What should a driver do when pedestrians are about to step into the road?", (
+            "Slow down and be ready to stop: they have right of way once they are on the road."
         )
     if f.special is not None:
         return "How should the ego react to the ambulance?", (

@@ -7,6 +7,7 @@ y left); distances ahead are from the ego's front bumper.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +17,8 @@ from silog.synth.kinematics import Track
 from silog.synth.world import EGO_FRONT_M, Agent, Prop, World, point_in_polygon
 
 VEHICLE_KINDS = frozenset({"car", "suv", "van", "truck", "bus", "ambulance"})
-OBSTACLE_KINDS = frozenset({"debris", "cone", "barrier", "parked_truck"})
+STALLED = "stalled_vehicle"  # a vehicle standing in the lane with its hazard lights on
+OBSTACLE_KINDS = frozenset({"debris", "cone", "barrier", "parked_truck", STALLED})
 SEE_VEHICLES_M = 60.0
 SEE_PEOPLE_M = 40.0
 LEAD_RANGE_M = 60.0
@@ -140,6 +142,9 @@ class FactFinder:
             _prop_thing(p, ego, step) for p, keep in zip(self._props, near, strict=True) if keep
         ]
         agents = [_agent_thing(a, ego, step) for a in world.agents]
+        # A stalled vehicle is an obstacle in the lane, not traffic to follow.
+        stalled = [dataclasses.replace(a, kind=STALLED) for a in agents if a.role == "stalled"]
+        agents = [a for a in agents if a.role != "stalled"]
         vehicles = tuple(
             a
             for a in agents
@@ -165,7 +170,7 @@ class FactFinder:
         )
         obstacles = [
             p
-            for p in statics
+            for p in (*statics, *stalled)
             if p.kind in OBSTACLE_KINDS and -2.0 < p.ahead_m < LEAD_RANGE_M and abs(p.y) < 2.6
         ]
         obstacle = min(obstacles, key=lambda p: p.ahead_m, default=None)
@@ -175,7 +180,7 @@ class FactFinder:
         light, housing = _light(world, ego, step, t)
         blockers = [
             b
-            for b in (*agents, *statics)
+            for b in (*agents, *statics, *stalled)
             if b.kind != "tree" and 0.5 < b.x < 90.0 and abs(b.y) < b.x + 5.0
         ]
         targets = {

@@ -3,13 +3,16 @@
 Sequences are produced one at a time (simulate the whole timeline, then render and encode frame
 by frame straight into the shard spools), so memory does not grow with the split. Every random
 choice comes from generators seeded by (seed, split, purpose, sequence), so a configuration
-always yields the same bytes.
+always yields the same bytes. The two sequences of a counterfactual group draw their scene,
+rig, noise and texts from one generator seeded by (seed, split, purpose, group), so they are the
+same scene; only their sequence ids come from their own sequence seeds.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +20,12 @@ import numpy as np
 from converters.wod.codec import encode_frame
 from converters.wod.frame import CameraImage, TrajectoryStates, WodFrame, frame_name
 from converters.wod.splits import SPLITS, shard_name
+from silog.annotate.clips import CLIP_PERIOD_FRAMES
 from silog.annotate.meta_actions import WINDOW_STEPS, label_meta_actions
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.synth.annotations import chain_of_thought, cot_text, vqa
 from silog.synth.cameras import MIN_IMAGE_SIDE, camera_rig
-from silog.synth.deck import scenario_deck
+from silog.synth.deck import DEFAULT_COUNTERFACTUAL_SHARE, Card, scenario_deck, split_cards
 from silog.synth.facts import FactFinder
 from silog.synth.ground_truth import GroundTruthWriter, write_side_files
 from silog.synth.intents import frame_intent
@@ -30,7 +34,8 @@ from silog.synth.meshes import frame_faces, static_faces
 from silog.synth.noise import SensorNoise
 from silog.synth.preferences import placeholders, rated
 from silog.synth.render import FrameView, encode_jpeg, render, sky_background
-from silog.synth.scenarios import ScenarioSpec
+from silog.synth.scenarios import Scenario
+from silog.synth.scenarios.counterfactual import build_variant
 from silog.synth.shards import ShardSpool
 
 DEFAULT_IMAGE_SIZE = (160, 178)  # portrait, like the real 972 x 1079 front camera
@@ -40,7 +45,9 @@ RENDER_RADIUS_M = 160.0
 RATED_POSITION = 0.67  # the real rated frame sits at index ~148 of ~220
 
 _SPLIT_CODE = {split: code for code, split in enumerate(SPLITS)}
-_DECK, _SEQUENCE, _SHARDS = 0, 1, 2
+_DECK, _SEQUENCE, _SHARDS, _FAMILIES, _GROUP = 0, 1, 2, 3, 4
+# A sequence this short has no decision clips: its group still plays, labelled "decision": false.
+MIN_DECISION_FRAMES = 40
 
 
 @dataclass(frozen=True)
@@ -53,6 +60,8 @@ class SynthConfig:
     image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE  # of the FRONT camera, (width, height)
     frames_per_sequence: int = 60  # 6 s at 10 Hz
     sensor_noise: float = 0.0  # sigma in 8-bit levels; ~12 gives real WOD-E2E JPEG sizes
+    # Fraction of the sequences in counterfactual groups (0: none, the ordinary deck alone).
+    counterfactual_share: float = DEFAULT_COUNTERFACTUAL_SHARE
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out_dir", Path(self.out_dir))
@@ -64,6 +73,9 @@ class SynthConfig:
                 raise ValueError(f"{name} must be an integer, got {value!r}")
         if not 0.0 <= self.sensor_noise <= 64.0:
             raise ValueError(f"sensor_noise must be between 0 and 64, got {self.sensor_noise}")
+        share = self.counterfactual_share
+        if isinstance(share, bool) or not isinstance(share, int | float) or not 0 <= share <= 1:
+            raise ValueError(f"counterfactual_share must be between 0 and 1, got {share!r}")
         if self.sequences < 1:
             raise ValueError(f"sequences must be at least 1, got {self.sequences}")
         if not 1 <= self.shards <= 99999:
@@ -94,6 +106,7 @@ class SynthSummary:
     sequence_ids: list[str]
     frame_count: int
     intent_counts: dict[str, int] = field(default_factory=dict)  # frames per ground-truth intent
+    counterfactual_groups: int = 0  # pairs of sequences (2 sequences each)
 
 
 def generate_wod_split(
@@ -103,6 +116,12 @@ def generate_wod_split(
     seed = config.seed & 0xFFFF_FFFF_FFFF_FFFF
     code = _SPLIT_CODE[config.split]
     deck = scenario_deck(np.random.default_rng([seed, code, _DECK]))
+    cards = split_cards(
+        config.sequences,
+        float(config.counterfactual_share),
+        deck,
+        np.random.default_rng([seed, code, _FAMILIES]),
+    )
     shard_paths = [
         config.out_dir / shard_name(config.split, i, config.shards) for i in range(config.shards)
     ]
@@ -112,16 +131,19 @@ def generate_wod_split(
     counts = dict.fromkeys(INTENTS, 0)
     sequence_ids: list[str] = []
     clusters: dict[str, str] = {}
+    group_ids: dict[int, str] = {}
     done = 0
     try:
-        for index in range(config.sequences):
-            spec = deck[index % len(deck)]
+        for index, card in enumerate(cards):
             rng = np.random.default_rng([seed, code, _SEQUENCE, index])
             sequence_id = rng.bytes(16).hex()
             while sequence_id in clusters:
                 sequence_id = rng.bytes(16).hex()
+            build, group = _card_scene(card, seed, code, group_ids)
+            if group is not None:
+                rng = np.random.default_rng([seed, code, _GROUP, card.group, 1])
             records = []
-            for record, payload in _sequence_frames(config, spec, sequence_id, rng):
+            for record, payload in _sequence_frames(config, build, sequence_id, rng, group):
                 spool.append(payload)
                 records.append(record)
                 counts[str(record["intent"])] += 1
@@ -130,7 +152,7 @@ def generate_wod_split(
                     progress(done, total)
             truth.add_sequence(sequence_id, records)
             sequence_ids.append(sequence_id)
-            clusters[sequence_id] = spec.cluster
+            clusters[sequence_id] = card.cluster
         shards = spool.finish()
         ground_truth = truth.finish()
     except BaseException:
@@ -139,17 +161,59 @@ def generate_wod_split(
         raise
     frames = dict.fromkeys(sequence_ids, config.frames_per_sequence)
     side_files = write_side_files(config.out_dir, config.split, frames, clusters)
-    return SynthSummary(shards, ground_truth, side_files, sequence_ids, done, counts)
+    return SynthSummary(
+        shards, ground_truth, side_files, sequence_ids, done, counts, len(group_ids)
+    )
+
+
+SceneBuild = Callable[[np.random.Generator, Timeline], Scenario]
+
+
+def _card_scene(
+    card: Card, seed: int, code: int, group_ids: dict[int, str]
+) -> tuple[SceneBuild, dict[str, object] | None]:
+    """How a card's scene is built, and (for a group variant) its counterfactual record."""
+    if card.family is None:
+        assert card.spec is not None
+        return card.spec.build, None
+    family = card.family
+    if card.group not in group_ids:
+        id_rng = np.random.default_rng([seed, code, _GROUP, card.group, 0])
+        group_id = f"{family.name}-{id_rng.bytes(4).hex()}"
+        while group_id in group_ids.values():
+            group_id = f"{family.name}-{id_rng.bytes(4).hex()}"
+        group_ids[card.group] = group_id
+    group = {
+        "group": group_ids[card.group],
+        "family": family.name,
+        "variant": family.variant(card.cue),
+    }
+    return partial(build_variant, family, card.cue), group
+
+
+def decision_frames(decision_time: float | None, frames: int) -> frozenset[int]:
+    """The clip anchors (frame indices on the 2 Hz grid) in [t_d - 0.5 s, t_d]; none for a
+    sequence shorter than MIN_DECISION_FRAMES or a scene without a decision time."""
+    if decision_time is None or frames < MIN_DECISION_FRAMES:
+        return frozenset()
+    last = round(decision_time * 10)
+    anchors = range(last - CLIP_PERIOD_FRAMES, last + 1)
+    return frozenset(k for k in anchors if 0 <= k < frames and k % CLIP_PERIOD_FRAMES == 0)
 
 
 def _sequence_frames(
-    config: SynthConfig, spec: ScenarioSpec, sequence_id: str, rng: np.random.Generator
+    config: SynthConfig,
+    build: SceneBuild,
+    sequence_id: str,
+    rng: np.random.Generator,
+    group: dict[str, object] | None = None,
 ) -> Iterator[tuple[dict[str, object], bytes]]:
     """Simulate one sequence, then yield (ground-truth record, encoded frame) frame by frame."""
     scene_rng, rig_rng, text_rng, rater_rng, noise_rng = rng.spawn(5)
     noise = SensorNoise(config.sensor_noise, noise_rng)
     timeline = Timeline(config.frames_per_sequence)
-    scenario = spec.build(scene_rng, timeline)
+    scenario = build(scene_rng, timeline)
+    decisions = decision_frames(scenario.decision_time, config.frames_per_sequence)
     world, ego = scenario.world, scenario.ego
     rig = camera_rig(config.image_size, rig_rng)
     calibrations = [camera.calibration for camera in rig]
@@ -201,6 +265,7 @@ def _sequence_frames(
             "scenario": scenario.name,
             "scene": facts.to_json(),
             "meta_action": {"longitudinal": motion.longitudinal, "lateral": motion.lateral},
+            "counterfactual": None if group is None else {**group, "decision": k in decisions},
         }
         yield record, encode_frame(frame)
 

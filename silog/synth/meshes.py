@@ -377,7 +377,8 @@ def light_fixture(light: TrafficLight) -> list[Box | Panel]:
     """Pole, mast arm and the dark housing; the lamps are per frame (:func:`light_lamps`)."""
     arm_dx, arm_dy = light.x - light.pole_x, light.y - light.pole_y
     arm_len = float(np.hypot(arm_dx, arm_dy))
-    top = light.z + 0.9
+    k = light.scale
+    top = light.z + 0.9 * k
     return [
         Box(light.pole_x, light.pole_y, 0.0, 0.0, 0.28, 0.28, top + 0.2, POLE),
         Box(
@@ -390,23 +391,26 @@ def light_fixture(light: TrafficLight) -> list[Box | Panel]:
             0.16,
             POLE,
         ),
-        Box(light.x, light.y, light.z - 0.75, light.facing, 0.4, 0.55, 1.5, HOUSING),
+        Box(
+            light.x, light.y, light.z - 0.75 * k, light.facing, 0.4 * k, 0.55 * k, 1.5 * k, HOUSING
+        ),
     ]
 
 
 def light_lamps(light: TrafficLight, state: str) -> list[Panel]:
     c, s = np.cos(light.facing), np.sin(light.facing)
+    k = light.scale
     panels = []
     for row, name in enumerate(LAMP_ROWS):
-        z = light.z + 0.45 - 0.45 * row
+        z = light.z + 0.45 * k - 0.45 * k * row
         if name == state:
-            x, y = light.x + 0.21 * c, light.y + 0.21 * s
-            panels.append(Panel(x, y, z, light.facing, 0.5, 0.44, LAMP_GLOW[name]))
-            x, y = light.x + 0.23 * c, light.y + 0.23 * s
-            panels.append(Panel(x, y, z, light.facing, 0.36, 0.36, LAMP_ON[name]))
+            x, y = light.x + 0.21 * k * c, light.y + 0.21 * k * s
+            panels.append(Panel(x, y, z, light.facing, 0.5 * k, 0.44 * k, LAMP_GLOW[name]))
+            x, y = light.x + 0.23 * k * c, light.y + 0.23 * k * s
+            panels.append(Panel(x, y, z, light.facing, 0.36 * k, 0.36 * k, LAMP_ON[name]))
         else:
-            x, y = light.x + 0.21 * c, light.y + 0.21 * s
-            panels.append(Panel(x, y, z, light.facing, 0.34, 0.34, LAMP_OFF))
+            x, y = light.x + 0.21 * k * c, light.y + 0.21 * k * s
+            panels.append(Panel(x, y, z, light.facing, 0.34 * k, 0.34 * k, LAMP_OFF))
     return panels
 
 
@@ -444,6 +448,9 @@ GLASS: Color = (46, 58, 70)
 TAIL: Color = (150, 20, 18)
 BRAKE: Color = (255, 30, 24)
 HEAD: Color = (236, 232, 210)
+HAZARD_ON: Color = (255, 168, 16)
+HAZARD_OFF: Color = (118, 88, 40)
+HAZARD_STEPS = 14  # 40 Hz steps per half period: hazard lights blink at about 1.4 Hz
 
 
 def agent_parts(
@@ -453,6 +460,8 @@ def agent_parts(
         return pedestrian_parts(x, y, heading, agent.color, agent.height)
     if agent.kind == "cyclist":
         return cyclist_parts(x, y, heading, agent.color)
+    if agent.kind == "stroller":
+        return stroller_parts(x, y, heading, agent.color)
     return vehicle_parts(
         agent.kind,
         x,
@@ -464,6 +473,8 @@ def agent_parts(
         agent.color,
         braking=accel < -1.0,
         flash=step // 10 % 2,
+        hazard=step // HAZARD_STEPS % 2 == 0 if agent.hazard else None,
+        lamp_scale=agent.lamp_scale,
     )
 
 
@@ -478,7 +489,11 @@ def vehicle_parts(
     color: Color,
     braking: bool = False,
     flash: int = 0,
+    hazard: bool | None = None,
+    lamp_scale: float = 1.0,
 ) -> list[Box | Panel]:
+    """The body's boxes and lamp panels. ``hazard``: None without hazard lights, else whether
+    they are lit at this instant; ``lamp_scale`` enlarges the tail and brake lamps."""
     c, s = np.cos(heading), np.sin(heading)
 
     def at(dx: float, dy: float) -> tuple[float, float]:
@@ -559,9 +574,20 @@ def vehicle_parts(
         for side in (1, -1):
             hx, hy = at(length / 2 + 0.01, side * width * 0.34)
             parts.append(Panel(hx, hy, 0.62, heading, 0.3, 0.14, HEAD))
+    lamp_w, lamp_h = 0.3 * lamp_scale, 0.16 * lamp_scale
+    lamp_y = min(width * 0.36, width / 2 - lamp_w / 2 - 0.02)
     for side in (1, -1):
-        tx, ty = at(-length / 2 - 0.01, side * width * 0.36)
-        parts.append(Panel(tx, ty, 0.78, heading + np.pi, 0.3, 0.16, BRAKE if braking else TAIL))
+        tx, ty = at(-length / 2 - 0.01, side * lamp_y)
+        parts.append(
+            Panel(tx, ty, 0.78, heading + np.pi, lamp_w, lamp_h, BRAKE if braking else TAIL)
+        )
+    if hazard is not None:
+        amber = HAZARD_ON if hazard else HAZARD_OFF
+        for side in (1, -1):
+            rx, ry = at(-length / 2 - 0.02, side * (width / 2 - 0.14))
+            parts.append(Panel(rx, ry, 0.56, heading + np.pi, 0.24, 0.16, amber))
+            fx, fy = at(length / 2 + 0.02, side * (width / 2 - 0.12))
+            parts.append(Panel(fx, fy, 0.5, heading, 0.2, 0.12, amber))
     return parts
 
 
@@ -583,4 +609,15 @@ def cyclist_parts(x: float, y: float, heading: float, shirt: Color) -> list[Box 
         Box(x, y, 0.05, heading, 1.75, 0.12, 0.9, (30, 30, 34)),
         Box(x - 0.15 * c, y - 0.15 * s, 0.95, heading, 0.4, 0.42, 0.62, shirt),
         Box(x - 0.05 * c, y - 0.05 * s, 1.57, heading, 0.22, 0.22, 0.24, (196, 150, 120)),
+    ]
+
+
+def stroller_parts(x: float, y: float, heading: float, color: Color) -> list[Box | Panel]:
+    """A pushchair: dark wheels and frame, a coloured seat and hood, the handle at the back."""
+    c, s = np.cos(heading), np.sin(heading)
+    return [
+        Box(x, y, 0.0, heading, 0.8, 0.5, 0.3, (34, 34, 38)),
+        Box(x + 0.05 * c, y + 0.05 * s, 0.3, heading, 0.7, 0.5, 0.45, color),
+        Box(x - 0.12 * c, y - 0.12 * s, 0.75, heading, 0.5, 0.52, 0.3, blend(color, GLASS, 0.3)),
+        Box(x - 0.4 * c, y - 0.4 * s, 0.3, heading, 0.06, 0.45, 0.75, (34, 34, 38)),
     ]

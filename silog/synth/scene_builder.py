@@ -139,23 +139,60 @@ class SceneBuilder:
         return x, y
 
     def signal(
-        self, road: Road, junction: Intersection, schedule: tuple[tuple[float, str], ...]
+        self,
+        road: Road,
+        junction: Intersection,
+        schedule: tuple[tuple[float, str], ...],
+        scale: float = 1.0,
     ) -> TrafficLight:
-        """The mast-arm light over the approach lanes at the far side, and its stop line."""
+        """The mast-arm light over the approach lanes at the far side, and its stop line.
+
+        ``scale`` enlarges the heads (hung higher, so they keep their clearance)."""
         s_center, _ = road.center.project(junction.x, junction.y)
         reach = junction.half_cross + junction.chamfer
         _, _, heading = road.center.pose(s_center)
+        z = LIGHT_Z + 0.75 * (scale - 1.0)
         approach_mid = -(road.median / 2 + road.lanes * LANE_WIDTH_M / 2)
         lx, ly = road.center.point(s_center + reach + 1.0, approach_mid)
         px, py = road.center.point(s_center + reach + 1.0, road.outer_right - 0.8)
         sx, sy = self.stop_line(road, s_center - reach - 0.6)
-        light = TrafficLight(lx, ly, LIGHT_Z, float(heading) + np.pi, px, py, sx, sy, schedule)
+        light = TrafficLight(lx, ly, z, float(heading) + np.pi, px, py, sx, sy, schedule, scale)
         self.lights.append(light)
         # The opposing approach's light: seen from behind, it tells the junction is signalised.
         ox, oy = road.center.point(s_center - reach - 1.0, -approach_mid)
         qx, qy = road.center.point(s_center - reach - 1.0, road.left_edge + 0.8)
         tx, ty = road.center.point(s_center + reach + 0.6, -approach_mid)
-        self.lights.append(TrafficLight(ox, oy, LIGHT_Z, float(heading), qx, qy, tx, ty, schedule))
+        self.lights.append(TrafficLight(ox, oy, z, float(heading), qx, qy, tx, ty, schedule, scale))
+        return light
+
+    def near_signal(
+        self,
+        road: Road,
+        s: float,
+        governs: TrafficLight,
+        scale: float,
+    ) -> TrafficLight:
+        """A second head for the approach ``governs`` controls, on a mast arm from the right kerb
+        over the approach lanes at arc length ``s`` (just past the stop line), with its
+        schedule and stop line: close enough to read from where the ego has to decide."""
+        _, _, heading = road.center.pose(s)
+        approach_mid = -(road.median / 2 + road.lanes * LANE_WIDTH_M / 2)
+        lx, ly = road.center.point(s, approach_mid)
+        px, py = road.center.point(s, road.outer_right - 0.8)
+        z = LIGHT_Z + 0.75 * (scale - 1.0)
+        light = TrafficLight(
+            lx,
+            ly,
+            z,
+            float(heading) + np.pi,
+            px,
+            py,
+            governs.stop_x,
+            governs.stop_y,
+            governs.schedule,
+            scale,
+        )
+        self.lights.append(light)
         return light
 
     # ----------------------------------------------------------------------------- props
@@ -227,7 +264,14 @@ class SceneBuilder:
 
     # ----------------------------------------------------------------------------- traffic
     def agent(
-        self, kind: str, track: Track, role: str = "", color: tuple[int, int, int] | None = None
+        self,
+        kind: str,
+        track: Track,
+        role: str = "",
+        color: tuple[int, int, int] | None = None,
+        *,
+        hazard: bool = False,
+        lamp_scale: float = 1.0,
     ) -> Agent:
         rng = self.rng
         if kind == "pedestrian":
@@ -236,10 +280,13 @@ class SceneBuilder:
         elif kind == "cyclist":
             size = (1.8, 0.6, 1.75)
             color = color or props.pick(rng, props.SHIRTS)
+        elif kind == "stroller":  # pushed by a pedestrian just behind it
+            size = (0.85, 0.55, 1.05)
+            color = color or props.pick(rng, props.SHIRTS)
         else:
             size = props.VEHICLE_SIZES[kind]
             color = color or props.pick(rng, props.CAR_COLORS)
-        agent = Agent(kind, *size, color, track, role)
+        agent = Agent(kind, *size, color, track, role, hazard, lamp_scale)
         self.agents.append(agent)
         return agent
 

@@ -117,6 +117,7 @@ class TrafficLight:
     stop_x: float  # middle of the stop line of the governed approach
     stop_y: float
     schedule: tuple[tuple[float, str], ...]  # (from time, "red" | "yellow" | "green"), sorted
+    scale: float = 1.0  # of the head and its lamps (counterfactual scenes enlarge them)
 
     def state(self, t: float) -> str:
         current = self.schedule[0][1]
@@ -183,6 +184,8 @@ class Agent:
     color: Color
     track: Track
     role: str = ""  # lead, cut_in, oncoming, crossing, emergency ...
+    hazard: bool = False  # hazard lights flashing (a stalled vehicle)
+    lamp_scale: float = 1.0  # size of the tail and brake lamps
 
 
 @dataclass(frozen=True)

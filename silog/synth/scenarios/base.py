@@ -66,6 +66,7 @@ class Scenario:
     tags: tuple[Tag, ...]
     setting: str  # where the ego is, for the chain of thought
     turn: tuple[RouteIntent, float] | None = None  # routing command and when the turn is done
+    decision_time: float | None = None  # counterfactual scenes: when the ego reacts to the cue
 
     def tags_between(self, t0: float, t1: float) -> set[str]:
         return {tag.label for tag in self.tags if tag.start <= t1 and tag.end >= t0}
