@@ -110,13 +110,16 @@ class TrainConfig:
     warmup_fraction: float = 0.05
     grad_clip: float = 1.0
     cfg_dropout: float = 0.15
+    # Word dropout on the teacher-forced text: without it a small model learns the chain of
+    # thought as a language model of itself and ignores the cameras and the past states.
+    text_token_dropout: float = 0.3
     prev_intent_dropout: float = 0.15
     vqa_fraction: float = 2 / 3  # share of steps supervised with VQA (when the data has VQA)
     fm_weight: float = 1.0
     grad_norm_every: int = 10  # steps between per-loss gradient-norm measurements (0: never)
     proto_weight: float = 0.1
     val_fraction: float = 0.1
-    val_decode_windows: int = 6  # held-out windows decoded after each epoch (CoT, intent, plan)
+    val_decode_windows: int = 4  # held-out windows decoded after each epoch (CoT, intent, plan)
     seed: int = 0
     # The seed trains pseudo-labelled clips (here: rule labels the rules could not decide)
     # unconditionally; a data set labelled only by rules then has no intent to learn from.
@@ -149,7 +152,7 @@ PRESETS: dict[str, Preset] = {
     # Sized to train on `silog synth wod --split training --sequences 160` in under 20 minutes
     # on 2 CPU cores; the CoT steps are three quarters so the decoded intent is learned first.
     "small": Preset(
-        ModelConfig(), TrainConfig(epochs=10, batch_size=8, lr=2e-3, vqa_fraction=0.25)
+        ModelConfig(), TrainConfig(epochs=12, batch_size=8, lr=2e-3, vqa_fraction=0.25)
     ),
     "medium": Preset(
         ModelConfig(

@@ -90,18 +90,28 @@ def sinusoid(t: torch.Tensor, width: int) -> torch.Tensor:
 class ResidualBlock(nn.Module):
     def __init__(self, channels: int) -> None:
         super().__init__()
+        self.norm = nn.GroupNorm(_groups(channels), channels)
         self.conv = nn.Conv2d(channels, channels, 3, padding=1)
         nn.init.zeros_(self.conv.weight)  # starts as the identity
         nn.init.zeros_(self.conv.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x + self.conv(F.gelu(x))
+        return x + self.conv(F.gelu(self.norm(x)))
+
+
+def _groups(channels: int) -> int:
+    return next(g for g in (8, 4, 2, 1) if channels % g == 0)
 
 
 class VisionEncoder(nn.Module):
     """A CNN per camera (shared weights) over the observation window stacked as channels; every
     cell of its last feature map is a token, so a cue a few pixels wide keeps a token of its own
-    instead of being averaged away."""
+    instead of being averaged away.
+
+    Each stage is normalised (GroupNorm): without it the features grew to a scale at which a
+    few image-independent channels dominated every token, and the transformer learned to
+    ignore the cameras (text loss unchanged with the images shuffled).
+    """
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
@@ -110,6 +120,7 @@ class VisionEncoder(nn.Module):
         for width in config.vision_channels:
             layers += [
                 nn.Conv2d(channels, width, 3, stride=2, padding=1),
+                nn.GroupNorm(_groups(width), width),
                 nn.GELU(),
                 ResidualBlock(width),
             ]
@@ -117,8 +128,6 @@ class VisionEncoder(nn.Module):
         self.convs = nn.Sequential(*layers)
         for layer in self.convs:
             if isinstance(layer, nn.Conv2d):
-                # He init keeps the signal's scale through the stages; PyTorch's default
-                # shrinks it stage by stage until the biases drown the image.
                 nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
                 nn.init.zeros_(layer.bias)
         self.norm = nn.LayerNorm(channels)
@@ -182,7 +191,9 @@ class SIPlanner(nn.Module):
         projections scaled by 1/sqrt(2 n_layers) so the stream's scale does not grow with depth;
         the velocity head starts at zero (the first flow step is the mean trajectory)."""
         residual_std = 0.02 / math.sqrt(2 * self.config.n_layers)
-        for name, module in self.named_modules():  # the CNN keeps PyTorch's fan-in init
+        for name, module in self.named_modules():
+            if name.startswith("vision."):
+                continue  # the camera tokens start at unit scale, so the image is heard at once
             if isinstance(module, nn.Linear):
                 is_residual_out = name.endswith(("attention.out", "ffn.2"))
                 nn.init.normal_(module.weight, std=residual_std if is_residual_out else 0.02)

@@ -269,6 +269,19 @@ class StepBuilder:
         return inputs_to(inputs, device), text_to(text, device), intent
 
 
+def drop_text_tokens(
+    text: TextInputs, rate: float, tokenizer: WordTokenizer, rng: np.random.Generator
+) -> TextInputs:
+    """The text as the model is fed it in training: each token after <bos> replaced by <unk>
+    with probability ``rate`` (word dropout). The targets stay the true tokens, so a model that
+    only continues its own text cannot predict what follows a dropped word and has to read the
+    scene and the past states instead; the visibility masks keep the original structure."""
+    drop = torch.from_numpy(rng.random(tuple(text.ids.shape)) < rate).to(text.ids.device)
+    drop[:, 0] = False
+    ids = torch.where(drop & text.valid, torch.full_like(text.ids, tokenizer.unk_id), text.ids)
+    return TextInputs(ids, text.valid, text.from_intent, text.from_plan)
+
+
 def window_batches(
     windows: Sequence[np.ndarray], batch_size: int, rng: np.random.Generator, ddp: Distributed
 ) -> list[list[np.ndarray]]:
@@ -318,12 +331,15 @@ def run_windows(
             ),
             device,
         )
+        fed = text
+        if dropout and builder.train.text_token_dropout > 0:
+            fed = drop_text_tokens(text, builder.train.text_token_dropout, builder.tokenizer, rng)
         future = torch.from_numpy(builder.clips.future[indices]).float().to(device)
         x0 = model.normalize_trajectory(future, inputs.past)
         noise = torch.randn(x0.shape, generator=generator).to(device)
         t = sample_time(len(batch), generator).to(device)
         intent_t = torch.from_numpy(intent).to(device)
-        outputs = model.forward_joint(inputs, text, interpolate(x0, noise, t), t, intent_t, bank)
+        outputs = model.forward_joint(inputs, fed, interpolate(x0, noise, t), t, intent_t, bank)
         active = torch.from_numpy(active_rows).to(device)
         target_valid = text.valid[:, 1:] & active[:, None]
         ce = F.cross_entropy(

@@ -307,10 +307,10 @@ def test_distill_prints_no_torch_warning(data: Data) -> None:
     args = ["distill", "--teacher", data.checkpoint, "--out", data.root / "distilled"]
     result = _ok(*args, "--epochs", 1, "--cache-dir", data.cache, *CPU)
     assert "Warning" not in result.stderr and "detach" not in result.stderr
-    # The tiny checkpoint saw every clip: there is nothing held out, and the summary says so
-    # instead of printing nan.
+    # Student and teacher are compared on the teacher's own held-out log, and the summary
+    # prints a distance, never nan.
     assert not re.search(r"\bnan\b", result.stderr)
-    assert "no held-out clips" in unwrapped(result.stderr)
+    assert "apart on held-out clips" in unwrapped(result.stderr)
 
 
 def test_convert_rosbag_out_with_a_slash_on_a_file_is_refused(data: Data, tmp_path: Path) -> None:

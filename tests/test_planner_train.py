@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+from planner.batching import observation_window
 from planner.checkpoint import MANIFEST, WEIGHTS, CheckpointError, load_checkpoint
 from planner.config import PRESETS
 from planner.dataset import ClipArrays, load_clips
@@ -202,6 +203,45 @@ def test_streaming_planner_is_deterministic_and_forced_intents_apply(
         np.testing.assert_allclose(plan.sweep[5], plan.trajectory, atol=1e-4)
 
 
+def test_streaming_observation_window_is_the_training_one(clips: ClipArrays, teacher: Path) -> None:
+    """The planner's own history of frames, clip after clip, is exactly the window training
+    reads out of the clip arrays (this clip, then the clips 0.5 s and 1 s before)."""
+    checkpoint = load_checkpoint(teacher)
+    planner = StreamingPlanner(checkpoint, PlanSettings.from_checkpoint(checkpoint))
+    frames = checkpoint.model.config.observation_frames
+    rows = np.flatnonzero(clips.log_index == 0)
+    rows = rows[np.argsort(clips.clip_index[rows])]
+    for position, index in enumerate(rows):
+        streamed = planner.observation_window(clips, int(index))
+        expected = observation_window(clips, np.array([index]), frames)
+        np.testing.assert_array_equal(streamed, expected)
+        # The first clip repeats itself; later ones show their predecessor.
+        earlier = rows[max(position - 1, 0)]
+        np.testing.assert_array_equal(streamed[0, 1], clips.images[earlier])
+
+
+def test_decoded_chains_of_thought_always_end_in_a_span(clips: ClipArrays, teacher: Path) -> None:
+    """A barely trained planner still ends every CoT with a parseable span, and says where the
+    decoding constraint had to force it."""
+    checkpoint = load_checkpoint(teacher)
+    plans = list(
+        StreamingPlanner(checkpoint, PlanSettings.from_checkpoint(checkpoint)).plan_log(clips, 0)
+    )
+    assert all(p.parse_ok for p in plans)
+    assert all(p.cot_text.endswith("</INTENT>") for p in plans)
+    assert any(p.constrained for p in plans)  # 3 tiny epochs have not learned the form
+
+
+def test_distill_never_compares_on_logs_it_trained_on(logs: Path, teacher: Path) -> None:
+    train_log = load_checkpoint(teacher).stats["train_logs"][0]
+    result = run_silog(
+        "distill", "--teacher", str(teacher), "--out", str(teacher.parent / "student-overlap"),
+        "--held-out", train_log, check=False,
+    )  # fmt: skip
+    assert result.returncode == 1
+    assert "held-out logs the teacher or the student trains on" in " ".join(result.stderr.split())
+
+
 def test_distillation_learns_and_keeps_the_teacher(
     clips: ClipArrays, teacher: Path, tmp_path: Path
 ) -> None:
@@ -212,9 +252,11 @@ def test_distillation_learns_and_keeps_the_teacher(
         clips,
         clips.subset(np.arange(8)),
         tmp_path / "student",
-        DistillConfig(epochs=4, batch_size=4, window_clips=2),
+        DistillConfig(epochs=6, batch_size=4, window_clips=2),
     )
-    assert result.epochs[-1].loss < result.initial_loss
+    # Epoch means, not the first batch (a barely trained teacher's CFG field is tiny and noisy).
+    losses = [e.loss for e in result.epochs]
+    assert losses[-1] < losses[0], losses
     student = load_checkpoint(tmp_path / "student")
     assert student.distilled
     for name, value in before.items():  # everything of the teacher is frozen
