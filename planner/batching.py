@@ -54,7 +54,7 @@ def observation_window(clips: ClipArrays, indices: np.ndarray, frames: int) -> n
     """uint8 (B, frames, cameras, H, W, 3): each clip's images, then its predecessors' (0.5 s,
     1 s ... earlier in the same log). Where the log has no earlier clip the oldest one found
     repeats, as it does for a streaming planner that has just started."""
-    predecessor = predecessor_positions(clips)
+    predecessor = clips.predecessors
     window = np.empty((len(indices), frames), dtype=np.int64)
     window[:, 0] = indices
     for f in range(1, frames):
@@ -63,18 +63,6 @@ def observation_window(clips: ClipArrays, indices: np.ndarray, frames: int) -> n
     return np.asarray(clips.images[window.reshape(-1)]).reshape(
         len(indices), frames, *clips.images.shape[1:]
     )
-
-
-def predecessor_positions(clips: ClipArrays) -> np.ndarray:
-    """Position of each clip's predecessor (same log, clip index one less), -1 where none."""
-    order = np.lexsort((clips.clip_index, clips.log_index))
-    before = np.full(len(clips), -1, dtype=np.int64)
-    if len(order) > 1:
-        follows = (clips.log_index[order[1:]] == clips.log_index[order[:-1]]) & (
-            clips.clip_index[order[1:]] == clips.clip_index[order[:-1]] + 1
-        )
-        before[order[1:][follows]] = order[:-1][follows]
-    return before
 
 
 def clip_inputs(
@@ -125,7 +113,7 @@ def text_to(text: TextInputs, device: torch.device | str) -> TextInputs:
 def previous_intents(clips: ClipArrays, uncond: int) -> np.ndarray:
     """The trusted intent of each clip's predecessor in its log, ``uncond`` when there is none."""
     prev = np.full(len(clips), uncond, dtype=np.int64)
-    before = predecessor_positions(clips)
+    before = clips.predecessors
     has = before >= 0
     trusted = np.zeros(len(clips), dtype=bool)
     trusted[has] = (clips.intent[before[has]] >= 0) & ~clips.pseudo_label[before[has]]

@@ -62,11 +62,6 @@ class ModelConfig:
         return height, width
 
     @property
-    def vision_tokens(self) -> int:
-        rows, columns = self.vision_grid
-        return self.cameras * rows * columns
-
-    @property
     def uncond_index(self) -> int:
         return self.num_intents
 

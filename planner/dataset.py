@@ -8,6 +8,7 @@ epochs and later runs read a memory map and never touch the JPEGs again.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -88,6 +89,19 @@ class ClipArrays:
 
     def __len__(self) -> int:
         return len(self.time_ns)
+
+    @functools.cached_property
+    def predecessors(self) -> np.ndarray:
+        """Position of each clip's predecessor (same log, clip index one less), -1 where none;
+        computed once, since every training step's inputs look it up."""
+        order = np.lexsort((self.clip_index, self.log_index))
+        before = np.full(len(self), -1, dtype=np.int64)
+        if len(order) > 1:
+            follows = (self.log_index[order[1:]] == self.log_index[order[:-1]]) & (
+                self.clip_index[order[1:]] == self.clip_index[order[:-1]] + 1
+            )
+            before[order[1:][follows]] = order[:-1][follows]
+        return before
 
     def subset(self, indices: np.ndarray) -> ClipArrays:
         """The clips at ``indices`` (integer positions or a boolean mask), in this set's order:

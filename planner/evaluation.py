@@ -254,14 +254,10 @@ def _image_ablations(
     chosen = counterfactual_logs(clips)
     subset = clips.subset(chosen) if len(chosen) else clips
     order = clip_order(subset)
-    # Rows of the full evaluation order that belong to the subset, in the subset's order.
-    full_order = clip_order(clips)
-    keys = {
-        (clips.log_paths[clips.log_index[i]], int(clips.clip_index[i])): row
-        for row, i in enumerate(full_order)
-    }
-    rows = np.array(
-        [keys[(subset.log_paths[subset.log_index[i]], int(subset.clip_index[i]))] for i in order]
+    # A subset keeps its clips' relative order, so its evaluation order is the full one
+    # restricted to the chosen positions.
+    rows = (
+        np.flatnonzero(np.isin(clip_order(clips), chosen)) if len(chosen) else np.arange(len(clips))
     )
     truth, has_future = subset.future[order], subset.has_future[order]
     labelled = (subset.intent[order] >= 0) & ~subset.pseudo_label[order]

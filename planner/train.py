@@ -450,9 +450,9 @@ def _window_figures(
         sums["clips"] += 1
 
         _, text, intent = builder.labelled(indices, device)
-        labelled = model.encode_prefix(inputs, bank)
+        # The same prefix, extended by the labelled text instead of the decoded one.
         labelled, _ = model.append_text(
-            labelled, text.ids, 0, text.from_intent, text.from_plan, text.valid
+            state, text.ids, 0, text.from_intent, text.from_plan, text.valid
         )
         x0 = sample_actions(
             model,
