@@ -29,7 +29,7 @@ import pyarrow.parquet as pq
 
 from queries.extract import extract_log, log_key
 from queries.tables import TABLES
-from silog.log_reader import LogError
+from silog.log_reader import LogError, read_summary
 from silog.topics import validate_run_name
 
 MANIFEST = "manifest.json"
@@ -44,6 +44,7 @@ class BuildReport:
     removed: int = 0
     clips: int = 0
     errors: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # logs cut short, indexed up to the cut
     seconds: float = 0.0
 
     def to_json(self) -> dict[str, object]:
@@ -67,16 +68,26 @@ def build_index(
     sources: Iterable[str | os.PathLike[str]],
     index_dir: Path,
     on_log: Callable[[Path, bool], None] | None = None,
+    *,
+    check_crc: bool = True,
+    strict: bool = False,
 ) -> BuildReport:
     """Bring ``index_dir`` up to date with the logs under ``sources``.
 
     ``on_log(path, read)`` is called per log (``read`` False when it was unchanged). A log that
-    cannot be read is reported in ``errors`` and left out; the build goes on.
+    cannot be read is reported in ``errors`` and left out; the build goes on. A log cut short
+    is indexed up to its cut and named in ``warnings``. With ``strict`` the first of either
+    raises LogError, before anything is written.
     """
     import time
 
     started = time.monotonic()
     logs = find_logs(sources)
+    if strict:
+        for path in logs:
+            summary = read_summary(path, check_crc=check_crc)
+            if summary.warning is not None:
+                raise LogError(f"{summary.warning} (--strict)")
     index_dir.mkdir(parents=True, exist_ok=True)
     for table in TABLES:
         (index_dir / table).mkdir(exist_ok=True)
@@ -101,8 +112,13 @@ def build_index(
                 on_log(path, False)
             continue
         try:
-            clips, log_row = extract_log(path)
+            summary = read_summary(path, check_crc=check_crc)
+            clips, log_row = extract_log(path, summary, check_crc=check_crc)
+            if summary.warning is not None:
+                report.warnings.append(summary.warning)
         except (LogError, OSError, ValueError) as exc:
+            if strict:
+                raise LogError(str(exc)) from None
             report.errors.append(str(exc))
             _remove_fragments(index_dir, key)
             removed.add(key)

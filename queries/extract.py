@@ -15,7 +15,8 @@ import pyarrow as pa
 from queries.tables import CLIPS, LOGS, WINDOW_FUTURE_S, WINDOW_PAST_S
 from silog import topics
 from silog.annotate.clips import CLIP_PERIOD_FRAMES
-from silog.log_reader import iter_raw_messages, read_summary
+from silog.log_reader import LogSummary, iter_raw_messages, read_summary
+from silog.logs.decoding import decode_or_raise
 from silog.schema_decoder import SchemaDecoder
 
 _HASH_BLOCK = 1 << 20
@@ -37,9 +38,13 @@ def content_hash(path: Path) -> str:
     return digest.hexdigest()
 
 
-def extract_log(path: Path) -> tuple[pa.Table, pa.Table]:
-    """The clips and logs rows of one log. Raises silog.log_reader.LogError on bad files."""
-    summary = read_summary(path)
+def extract_log(
+    path: Path, summary: LogSummary | None = None, *, check_crc: bool = True
+) -> tuple[pa.Table, pa.Table]:
+    """The clips and logs rows of one log (``summary``: its summary, where read already).
+    Raises silog.log_reader.LogError on bad files."""
+    if summary is None:
+        summary = read_summary(path, check_crc=check_crc)
     key = log_key(path)
     wod = summary.metadata.get("wod", {})
     silog_meta = summary.metadata.get("silog", {})
@@ -55,16 +60,12 @@ def extract_log(path: Path) -> tuple[pa.Table, pa.Table]:
     wanted = [t for t in (topics.LABEL_CLIP, topics.WOD_RATED) if t in present]
     decoder = _DECODER
     if wanted:
-        for schema, channel, message in iter_raw_messages(path, topics=wanted):
+        for schema, channel, message in iter_raw_messages(summary, wanted, check_crc=check_crc):
             if channel.topic == topics.WOD_RATED:
                 rated_times.append(message.log_time)
             elif schema is not None:
-                labels.append(
-                    (
-                        message.log_time,
-                        decoder.decode(schema.name, schema.data.decode(), message.data),
-                    )
-                )
+                label = decode_or_raise(decoder, summary, channel.topic, schema, message.data)
+                labels.append((message.log_time, label))
     rows = [
         _clip_row(t, label, path, key, sequence_id, split, cluster, start_ns, end_ns, rated_times)
         for t, label in labels

@@ -14,7 +14,7 @@ ever get one name.
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,13 +59,20 @@ def export_windows(
     pre_roll_s: float = 0.0,
     merge: bool = True,
     on_skip: Callable[[SkippedWindow], None] | None = None,
+    summaries: Mapping[str, LogSummary] | None = None,
+    check_crc: bool = True,
 ) -> list[ExportedWindow]:
     """Cut each window (overlapping ones of a log merged, unless ``merge`` is off; identical
     ones once) into its own file under ``out_dir``. Every log is checked before the first file
     is written. A window with no message of its log inside it gets no file: it goes to
-    ``on_skip``, or without one raises :class:`EmptyWindowError`."""
+    ``on_skip``, or without one raises :class:`EmptyWindowError`. ``summaries``: the logs'
+    summaries where the caller has read them (by the windows' ``log``)."""
     chosen = merge_overlapping(windows) if merge else sorted(set(windows))
-    summaries = {log: read_summary(Path(log)) for log in dict.fromkeys(w.log for w in chosen)}
+    known = dict(summaries or {})
+    summaries = {
+        log: known[log] if log in known else read_summary(Path(log), check_crc=check_crc)
+        for log in dict.fromkeys(w.log for w in chosen)
+    }
     targets = [out_dir / name for name in cut_file_names(chosen)]
     for window, target in zip(chosen, targets, strict=True):
         if target.resolve() == Path(window.log).resolve():
@@ -76,7 +83,7 @@ def export_windows(
         reason = _outside_reason(window, summary)
         if reason is None:
             out_dir.mkdir(parents=True, exist_ok=True)
-            cut = _cut(window, target, pre_roll_s, summary)
+            cut = _cut(window, target, pre_roll_s, summary, check_crc)
             if cut is not None:
                 exported.append(cut)
                 continue
@@ -147,7 +154,7 @@ def _outside_reason(window: Window, summary: LogSummary) -> str | None:
 
 
 def _cut(
-    window: Window, target: Path, pre_roll_s: float, summary: LogSummary
+    window: Window, target: Path, pre_roll_s: float, summary: LogSummary, check_crc: bool
 ) -> ExportedWindow | None:
     """The cut, or None (and no file) when no message of the log lies inside the window."""
     source = Path(window.log)
@@ -159,7 +166,7 @@ def _cut(
         with LogWriter(target) as log:
             copy = log.copy_message
 
-            for schema, channel, message in iter_raw_messages(source):
+            for schema, channel, message in iter_raw_messages(summary, check_crc=check_crc):
                 if message.log_time < start_ns:
                     before[channel.id] = (schema, channel, message)
                     continue

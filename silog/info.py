@@ -8,7 +8,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from silog import topics
-from silog.log_reader import channel_time_ranges, iter_raw_messages, read_summary
+from silog.log_reader import (
+    LogSummary,
+    channel_time_ranges,
+    iter_raw_messages,
+    read_summary,
+)
+from silog.logs.decoding import decode_or_raise
 from silog.schema_decoder import SchemaDecoder
 
 
@@ -20,8 +26,8 @@ class TopicInfo:
     rate_hz: float
 
 
-def log_info(path: str | os.PathLike[str]) -> dict[str, Any]:
-    summary = read_summary(path)
+def log_info(log: str | os.PathLike[str] | LogSummary, *, check_crc: bool = True) -> dict[str, Any]:
+    summary = log if isinstance(log, LogSummary) else read_summary(log, check_crc=check_crc)
     stats = summary.statistics
     start, end = stats.message_start_time, stats.message_end_time
     duration = (end - start) / 1e9 if stats.message_count else 0.0
@@ -44,13 +50,19 @@ def log_info(path: str | os.PathLike[str]) -> dict[str, Any]:
         "duration_s": duration,
         "topics": [t.__dict__ for t in topic_rows],
         "metadata": summary.metadata,
-        "labels": label_counts(path)
+        "attachment_count": summary.attachment_count,
+        "empty": summary.empty,
+        "indexed": summary.indexed,
+        "recovery": summary.recovery.__dict__ if summary.recovery else None,
+        "labels": label_counts(summary, check_crc=check_crc)
         if any(c.topic == topics.LABEL_CLIP for c in summary.channels.values())
         else None,
     }
 
 
-def label_counts(path: str | os.PathLike[str]) -> dict[str, dict[str, int]]:
+def label_counts(
+    log: str | os.PathLike[str] | LogSummary, *, check_crc: bool = True
+) -> dict[str, dict[str, int]]:
     """Clips per intent, per meta-action and per intent source, from /label/clip."""
     decoder = SchemaDecoder()
     counts: dict[str, Counter[str]] = {
@@ -60,9 +72,8 @@ def label_counts(path: str | os.PathLike[str]) -> dict[str, dict[str, int]]:
         "intent_source": Counter(),
     }
     overridden = 0
-    for schema, _, message in iter_raw_messages(path, topics=[topics.LABEL_CLIP]):
-        assert schema is not None
-        label = decoder.decode(schema.name, schema.data.decode(), message.data)
+    for schema, _, message in iter_raw_messages(log, [topics.LABEL_CLIP], check_crc=check_crc):
+        label = decode_or_raise(decoder, log, topics.LABEL_CLIP, schema, message.data)
         counts["intent"][label.intent or "(none)"] += 1
         counts["lon_action"][label.lon_action or "(none)"] += 1
         counts["lat_action"][label.lat_action or "(none)"] += 1

@@ -40,8 +40,13 @@ class LogWriter:
         self.path = Path(path)
         self._tmp = partial_path(self.path)
         self._stream = open(self._tmp, "wb")  # noqa: SIM115 - closed in close()/abort()
+        # The data section's CRC too, so a reader can tell damage outside chunks (metadata,
+        # a chunk's head) from a valid log.
         self._writer = Writer(
-            self._stream, chunk_size=chunk_size, compression=COMPRESSIONS[compression]
+            self._stream,
+            chunk_size=chunk_size,
+            compression=COMPRESSIONS[compression],
+            enable_data_crcs=True,
         )
         self._writer.start(profile="ros2", library=f"silog/{__version__}")
         self._schemas: dict[tuple[str, str, bytes], int] = {}

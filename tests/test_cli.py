@@ -69,10 +69,20 @@ def test_info_table(converted_log: Path) -> None:
 
 
 def test_info_on_a_broken_file_fails_clearly(tmp_path: Path, converted_log: Path) -> None:
+    """A log cut short is read up to its cut with a warning (exit 3); a file that is not MCAP
+    at all is one line and exit 1."""
     truncated = tmp_path / "cut.mcap"
     truncated.write_bytes(converted_log.read_bytes()[:5000])
     result = subprocess.run(
         [sys.executable, "-m", "silog", "info", str(truncated)], capture_output=True, text=True
     )
+    assert result.returncode == 3, result.stderr
+    assert "cut short at byte" in result.stderr and str(truncated) in result.stderr
+    assert "Traceback" not in result.stderr
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"not an mcap file at all")
+    result = subprocess.run(
+        [sys.executable, "-m", "silog", "info", str(garbage)], capture_output=True, text=True
+    )
     assert result.returncode == 1
-    assert "not a complete MCAP file" in result.stderr and str(truncated) in result.stderr
+    assert "not an MCAP file" in result.stderr and str(garbage) in result.stderr

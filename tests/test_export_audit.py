@@ -157,14 +157,19 @@ def test_windows_with_nothing_inside_are_skipped(root: Path, tmp_path: Path) -> 
 
 
 def test_a_missing_log_is_named_before_anything_is_written(root: Path, tmp_path: Path) -> None:
+    """A window's log that is missing is skipped with a line naming it (exit 3); with
+    --strict the export stops on it before any file is written (exit 1)."""
     log = _logs(root, "val")[0]
     missing = tmp_path / "gone" / log.name
     windows = _write_windows(tmp_path / "w.jsonl", [(log, 0.5, 1.0), (missing, 0.5, 1.0)])
-    result = _export(windows, tmp_path / "cuts")
+    result = _export(windows, tmp_path / "cuts", "--strict")
     assert result.exit_code == 1
     assert result.stderr.strip() == f"error: {missing}: does not exist"
-    assert "not a complete MCAP" not in result.output
     assert not (tmp_path / "cuts").exists()
+    result = _export(windows, tmp_path / "cuts")
+    assert result.exit_code == 3
+    assert f"skipped {missing}: does not exist" in result.stderr
+    assert [p.name for p in (tmp_path / "cuts").iterdir()] == [f"{log.stem}_00000500-00001000.mcap"]
 
 
 def _readme_rosbag2_examples(sequence_id: str) -> list[list[str]]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import shutil
 import signal
+import struct
 import subprocess
 import time
 from pathlib import Path
@@ -268,6 +269,10 @@ def corrupt_chunk_log(tmp: Path) -> Path:
     data_at = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4 + (4 + 4) + 8
     data = bytearray(path.read_bytes())
     data[data_at : data_at + 16] = bytes(16)  # the zstd frame's magic and header
+    # The data section's CRC is left out (0), as writers may: it would give the damage away
+    # before the replay starts. DataEnd's CRC is the last 4 bytes before the summary.
+    (summary_start,) = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)
+    data[summary_start - 4 : summary_start] = bytes(4)
     path.write_bytes(bytes(data))
     return path
 
@@ -277,11 +282,12 @@ def test_a_damaged_log_is_a_clear_error(tmp_path: Path, log: Path, damage: str) 
     if damage == "truncated":
         damaged = tmp_path / "truncated.mcap"
         damaged.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
-        phrase = "not a complete MCAP file"
+        phrase = "cut short at byte"  # without --strict: a warning, what was recovered, exit 3
     else:
         damaged = corrupt_chunk_log(tmp_path)
         phrase = "the log is corrupt"
-    result = silog("replay", damaged, "--publish", "zenoh", "--listen", loopback(), "--rate", "100")
+    args = ("--publish", "zenoh", "--listen", loopback(), "--rate", "100", "--strict")
+    result = silog("replay", damaged, *args)
     assert_error(result, EXIT_FAILURE, phrase)
 
 

@@ -244,6 +244,12 @@ def plan_bag(source: Path, target: Path, topic_filter: TopicFilter | None = None
         summary = read_summary(source)
     except LogError as exc:
         raise RosbagExportError(str(exc)) from exc
+    if summary.warning is not None:
+        # A bag of half a log would look whole to ROS tools; the user decides, by recovering.
+        raise RosbagExportError(
+            f"{summary.warning}; not a complete MCAP file: write a complete copy with "
+            "`silog export recover` first"
+        )
     counts = summary.statistics.channel_message_counts
     definitions: dict[str, str] = {}
     chosen: dict[str, _TopicDraft] = {}

@@ -19,8 +19,9 @@ from silog import topics
 from silog.annotate.clips import FRONT_CAMERAS, extra_anchors, is_clip_anchor
 from silog.annotate.label import Annotator
 from silog.annotate.writer import ClipLabelWriter
-from silog.log_reader import iter_raw_messages, read_summary
+from silog.log_reader import LogSummary, iter_raw_messages, read_summary
 from silog.log_writer import LogWriter
+from silog.logs.decoding import decode_or_raise
 from silog.schema_decoder import SchemaDecoder
 from silog.trajectory import TrajectoryStates, states_from_message
 
@@ -38,10 +39,21 @@ class RelabelResult:
     fallbacks: int = 0  # clips the annotator could not label and the rules did
 
 
-def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResult:
+def relabel_log(
+    source: Path,
+    target: Path,
+    annotator: Annotator,
+    summary: LogSummary | None = None,
+    *,
+    check_crc: bool = True,
+) -> RelabelResult:
+    """``source`` relabelled into ``target``; ``summary``, the source's summary where the
+    caller has read it already. A source cut short gives a complete log of what was
+    recovered."""
     if target.resolve() == source.resolve():
         raise ValueError(f"{source}: the output would overwrite the original; choose another --out")
-    summary = read_summary(source)
+    if summary is None:
+        summary = read_summary(source, check_crc=check_crc)
     try:
         anchors = extra_anchors(summary.metadata.get("wod", {}))
     except ValueError as exc:
@@ -58,12 +70,12 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
             for schema, channel, message in group:
                 log.copy_message(schema, channel, message)
                 copied += 1
-            frame_index = _add_clip(group, decoder, labels, anchors)
+            frame_index = _add_clip(summary, group, decoder, labels, anchors)
             if frame_index is not None:
                 frames.add(frame_index)
             group.clear()
 
-        for schema, channel, message in iter_raw_messages(source):
+        for schema, channel, message in iter_raw_messages(summary, check_crc=check_crc):
             if channel.topic == topics.LABEL_CLIP:
                 continue
             if group and message.log_time != group[0][2].log_time:
@@ -88,6 +100,7 @@ def relabel_log(source: Path, target: Path, annotator: Annotator) -> RelabelResu
 
 
 def _add_clip(
+    summary: LogSummary,
     group: list[tuple[Schema | None, Channel, Message]],
     decoder: SchemaDecoder,
     labels: ClipLabelWriter,
@@ -101,9 +114,11 @@ def _add_clip(
         if schema is None:
             continue
         if channel.topic in (topics.EGO_STATE, topics.EGO_FUTURE, topics.WOD_ROUTE):
-            decoded[channel.topic] = decoder.decode(schema.name, schema.data.decode(), message.data)
+            decoded[channel.topic] = decode_or_raise(
+                decoder, summary, channel.topic, schema, message.data
+            )
         elif channel.topic in _FRONT_IMAGE_TOPICS:
-            image = decoder.decode(schema.name, schema.data.decode(), message.data)
+            image = decode_or_raise(decoder, summary, channel.topic, schema, message.data)
             front[_FRONT_IMAGE_TOPICS[channel.topic]] = bytes(image.data)
     state = decoded.get(topics.EGO_STATE)
     rated = any(channel.topic == topics.WOD_RATED for _, channel, _ in group)

@@ -21,6 +21,7 @@ from silog.cli.common import (
     print_label_warnings,
     progress_bar,
 )
+from silog.cli.logs import LogProblems, log_reading_options, read_logs
 
 
 @main.command()
@@ -34,28 +35,34 @@ from silog.cli.common import (
 )
 @annotation_options(("rules", "import", "vlm"))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@log_reading_options
 def annotate(
     logs: tuple[Path, ...],
     out_dir: Path,
     annotator: str,
     labels: Path | None,
     as_json: bool,
+    strict: bool,
+    no_crc_check: bool,
     **vlm: Any,
 ) -> None:
     """Re-annotate existing logs into new files; every other message is copied bit-exact.
 
+    A damaged log is one located line and gets no output (exit 3; --strict: exit 1 before
+    anything is written); a log cut short by a crash gives a complete, indexed log of what
+    was recovered, with a warning (exit 3).
+
     Exit codes: 1 also when no line of --labels names a frame of the logs, 3 when the VLM did
     not answer for some clips and the rules labelled them."""
     from silog.annotate.relabel import relabel_log
-    from silog.log_reader import LogError, read_summary
+    from silog.log_reader import LogError
 
     choice = annotator_choice(annotator, labels, vlm)
-    paths = log_paths(logs)
-    try:
-        # As the log records it: a cut or a copy is named otherwise (the name is the fallback).
-        sequences = [read_summary(path).sequence_id or path.stem for path in paths]
-    except LogError as exc:
-        fail(str(exc))
+    problems = LogProblems(strict=strict)
+    summaries = read_logs(log_paths(logs), problems, check_crc=not no_crc_check)
+    paths = list(summaries)
+    # As the log records it: a cut or a copy is named otherwise (the name is the fallback).
+    sequences = [summaries[path].sequence_id or path.stem for path in paths]
     if choice.name == "import" and not choice.labelled_sequences & set(sequences):
         fail(f"no line of {labels} is for the sequences of these logs; wrong file or split?")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -65,8 +72,18 @@ def annotate(
         task = bar.add_task("annotate logs", total=len(paths), rate="")
         for path, sequence_id in zip(paths, sequences, strict=True):
             try:
-                result = relabel_log(path, out_dir / path.name, choice.for_sequence(sequence_id))
-            except (LogError, ValueError) as exc:
+                result = relabel_log(
+                    path,
+                    out_dir / path.name,
+                    choice.for_sequence(sequence_id),
+                    summaries[path],
+                    check_crc=not no_crc_check,
+                )
+            except LogError as exc:  # damage inside a chunk: no output for this log
+                problems.skip(str(exc))
+                bar.update(task, advance=1)
+                continue
+            except ValueError as exc:
                 fail(str(exc))
             results.append(result)
             frames.setdefault(sequence_id, set()).update(result.frames)
@@ -82,6 +99,7 @@ def annotate(
             sorted(sum((Counter(r.label_counts) for r in results), Counter()).items())
         ),
         "label_warnings": warnings,
+        **problems.to_json(),
     }
     if as_json:
         click.echo(json.dumps(summary, indent=2))
@@ -98,3 +116,4 @@ def annotate(
         fail(f"no line of {labels} names a frame of these logs; every clip has the rules label")
     if choice.name == "vlm" and fallbacks:
         sys.exit(EXIT_SKIPPED_INPUT)
+    problems.exit()

@@ -23,6 +23,7 @@ from silog.cli.common import (
     main,
     progress_bar,
 )
+from silog.cli.logs import LogProblems, log_reading_options, read_logs
 
 
 def _windows_options(required: bool) -> Any:
@@ -68,6 +69,7 @@ def _windows_options(required: bool) -> Any:
 
 @main.group(invoke_without_command=True)
 @_windows_options(required=False)
+@log_reading_options
 @click.pass_context
 def export(
     ctx: click.Context,
@@ -76,13 +78,24 @@ def export(
     pre_roll: float,
     no_merge: bool,
     as_json: bool,
+    strict: bool,
+    no_crc_check: bool,
 ) -> None:
     """Cut clip windows out of logs into new MCAP files (with the last message before each
     window on every channel, so static transforms and camera infos are present):
     `silog export --windows FILE --out DIR`, the same as `silog export windows`. Or write a
     WOD-E2E challenge submission: `silog export wod-submission`. Or write ROS 2 bags:
-    `silog export rosbag2`."""
-    given = windows_file is not None or out_dir is not None or no_merge or as_json or pre_roll
+    `silog export rosbag2`. Or write a complete, indexed copy of a log cut short by a crash:
+    `silog export recover`."""
+    given = (
+        windows_file is not None
+        or out_dir is not None
+        or no_merge
+        or as_json
+        or pre_roll
+        or strict
+        or no_crc_check
+    )
     if ctx.invoked_subcommand is not None:
         if given:
             fail(
@@ -95,34 +108,113 @@ def export(
     if windows_file is None or out_dir is None:
         click.echo(ctx.get_help(), err=True)
         fail("give --windows FILE and --out DIR, or a subcommand", EXIT_USAGE)
-    _export_windows(windows_file, out_dir, pre_roll, no_merge, as_json)
+    _export_windows(windows_file, out_dir, pre_roll, no_merge, as_json, strict, no_crc_check)
 
 
 @export.command("windows")
 @_windows_options(required=True)
+@log_reading_options
 def export_windows_command(
-    windows_file: Path, out_dir: Path, pre_roll: float, no_merge: bool, as_json: bool
+    windows_file: Path,
+    out_dir: Path,
+    pre_roll: float,
+    no_merge: bool,
+    as_json: bool,
+    strict: bool,
+    no_crc_check: bool,
 ) -> None:
     """Cut clip windows out of logs into new MCAP files (what bare `silog export` does), one
     per window, named after its log (with the log's folder first where logs share a name). A
-    window holding no message of its log gets no file: exit 3, or 1 when nothing is exported."""
-    _export_windows(windows_file, out_dir, pre_roll, no_merge, as_json)
+    window holding no message of its log gets no file: exit 3, or 1 when nothing is exported.
+    The windows of a log that is missing or damaged are skipped (exit 3; --strict: exit 1
+    before any file is written)."""
+    _export_windows(windows_file, out_dir, pre_roll, no_merge, as_json, strict, no_crc_check)
+
+
+@export.command("recover")
+@click.argument("log", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    "target",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="The complete log to write (never the source).",
+)
+@click.option(
+    "--compression",
+    type=click.Choice(["none", "lz4", "zstd"]),
+    default="none",
+    show_default=True,
+)
+@click.option("--no-crc-check", is_flag=True, help="Do not check the source's checksums.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+def export_recover(
+    log: Path, target: Path, compression: str, no_crc_check: bool, as_json: bool
+) -> None:
+    """Write a complete, indexed copy of LOG (as `mcap recover` does): for a log cut short
+    by a crash, every message and metadata record up to its last complete record (exit 3,
+    saying what was lost); for a valid log without summary or indexes, the same log indexed
+    (exit 0). A damaged log is refused (exit 1): it is never rewritten under a fresh
+    checksum. The copy appears only when complete; LOG is only read."""
+    from silog.log_reader import LogError
+    from silog.recover import RecoverTargetError, recover_log
+
+    try:
+        recovered = recover_log(log, target, compression=compression, check_crc=not no_crc_check)
+    except RecoverTargetError as exc:
+        fail(str(exc), EXIT_USAGE)
+    except LogError as exc:
+        fail(str(exc))
+    warning = recovered.summary.warning
+    if warning is not None:
+        err.print(f"[yellow]warning:[/] {warning}", highlight=False, soft_wrap=True)
+    if as_json:
+        click.echo(json.dumps(recovered.to_json(), indent=2))
+    else:
+        err.print(
+            f"{target}: {recovered.messages} messages and {recovered.metadata} metadata "
+            f"records of {log}",
+            highlight=False,
+        )
+    if warning is not None:
+        sys.exit(EXIT_SKIPPED_INPUT)
 
 
 def _export_windows(
-    windows_file: Path, out_dir: Path, pre_roll: float, no_merge: bool, as_json: bool
+    windows_file: Path,
+    out_dir: Path,
+    pre_roll: float,
+    no_merge: bool,
+    as_json: bool,
+    strict: bool = False,
+    no_crc_check: bool = False,
 ) -> None:
     from silog.export import SkippedWindow, export_windows
     from silog.log_reader import LogError
     from silog.windows import WindowFileError, read_windows
 
     skipped: list[SkippedWindow] = []
+    problems = LogProblems(strict=strict)
     try:
         windows = read_windows(windows_file)
+    except (WindowFileError, ValueError, OSError) as exc:
+        fail(error_text(exc))
+    # Every log is read before the first file is written: a bad one is skipped or stops
+    # the run here.
+    readable = read_logs([w.log for w in windows], problems, check_crc=not no_crc_check)
+    summaries = {str(path): summary for path, summary in readable.items()}
+    windows = [w for w in windows if w.log in summaries]
+    try:
         exported = export_windows(
-            windows, out_dir, pre_roll_s=pre_roll, merge=not no_merge, on_skip=skipped.append
+            windows,
+            out_dir,
+            pre_roll_s=pre_roll,
+            merge=not no_merge,
+            on_skip=skipped.append,
+            summaries=summaries,
+            check_crc=not no_crc_check,
         )
-    except (WindowFileError, LogError, ValueError, OSError) as exc:
+    except (LogError, ValueError, OSError) as exc:
         fail(error_text(exc))
     for window in skipped:
         err.print(f"[yellow]warning:[/] skipped {window}", highlight=False)
@@ -151,6 +243,7 @@ def _export_windows(
         )
     if skipped:
         sys.exit(EXIT_SKIPPED_INPUT)
+    problems.exit()
 
 
 @export.command("wod-submission")

@@ -21,6 +21,7 @@ from silog.cli.common import (
     out,
     progress_bar,
 )
+from silog.cli.logs import log_reading_options
 
 _INDEX_OPTION = index_option()
 
@@ -63,10 +64,16 @@ def index() -> None:
 @click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
 @_INDEX_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
-def index_build(sources: tuple[Path, ...], index_dir: Path, as_json: bool) -> None:
+@log_reading_options
+def index_build(
+    sources: tuple[Path, ...], index_dir: Path, as_json: bool, strict: bool, no_crc_check: bool
+) -> None:
     """Index logs (files or directories, searched recursively): only new or changed logs are
-    read again, and logs no longer under SOURCES leave the index."""
+    read again, and logs no longer under SOURCES leave the index. A damaged log is one located
+    line and left out, a log cut short is indexed up to its cut with a warning (both exit 3;
+    --strict: exit 1 before anything is written)."""
     from queries.build import build_index, find_logs
+    from silog.log_reader import LogError
 
     try:
         total = len(find_logs(sources))
@@ -81,7 +88,12 @@ def index_build(sources: tuple[Path, ...], index_dir: Path, as_json: bool) -> No
             read += int(was_read)
             bar.update(task, advance=1, rate=f"{read} read")
 
-        report = build_index(sources, index_dir, on_log)
+        try:
+            report = build_index(
+                sources, index_dir, on_log, check_crc=not no_crc_check, strict=strict
+            )
+        except LogError as exc:
+            fail(str(exc))
     if as_json:
         click.echo(json.dumps(report.to_json(), indent=2))
     else:
@@ -90,9 +102,11 @@ def index_build(sources: tuple[Path, ...], index_dir: Path, as_json: bool) -> No
             f"{report.removed} removed; {report.clips} clips in {index_dir} "
             f"({report.seconds:.2f} s)"
         )
+    for warning in report.warnings:
+        err.print(f"[yellow]warning:[/] {warning}", highlight=False, soft_wrap=True)
     for error in report.errors:
-        err.print(f"[yellow]skipped[/] {error}", highlight=False)
-    if report.errors:
+        err.print(f"[yellow]skipped[/] {error}", highlight=False, soft_wrap=True)
+    if report.errors or report.warnings:
         sys.exit(EXIT_SKIPPED_INPUT)
 
 

@@ -27,6 +27,7 @@ from silog.cli.common import (
     zenoh_options,
     zenoh_session,
 )
+from silog.cli.logs import LogProblems, read_logs
 from silog.replay.clock import MAX_RATE, MIN_RATE, UNPACED, parse_rate, rate_label
 from silog.windows import Window, read_windows
 
@@ -130,8 +131,13 @@ def _windows_on(windows_file: Path, logs: tuple[Path, ...]) -> list[Window]:
 @click.option(
     "--no-crc-check",
     is_flag=True,
-    help="Skip the chunk checksums (checked by default before a chunk's messages go out; "
-    "skipping saves ~0.1 s per GB).",
+    help="Skip the checksums (the summary's and data section's before the replay starts, a "
+    "chunk's before its messages go out; skipping saves ~0.1 s per GB).",
+)
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="Stop at a damaged or cut-short log instead of skipping it or playing what it holds.",
 )
 @click.option(
     "--wait-subscribers",
@@ -171,6 +177,7 @@ def replay(
     ros2_node_name: str | None,
     best_effort: bool,
     no_crc_check: bool,
+    strict: bool,
     wait_subscribers: float,
     zenoh_settings: ZenohSettings,
     plan: bool,
@@ -190,12 +197,22 @@ def replay(
     from silog.replay.source import TopicFilter, time_range
     from silog.windows import WindowFileError
 
+    problems = LogProblems(strict=strict)
+    summaries = read_logs(logs, problems, check_crc=not no_crc_check)
+    logs = tuple(summaries)
+    if all(summary.empty for summary in summaries.values()):
+        # Valid logs with no message (only metadata or attachments): nothing to do, no failure.
+        err.print(f"nothing to replay: {', '.join(map(str, logs))} holds no messages")
+        if as_json:
+            click.echo(json.dumps({"messages": 0, "empty": True, **problems.to_json()}))
+        problems.exit()
+        return
     try:
         topic_filter = TopicFilter(
             re.compile(topics) if topics else None, re.compile(exclude) if exclude else None
         )
         windows = _windows_on(windows_file, logs) if windows_file else None
-        first_ns, last_ns = time_range(list(logs))
+        first_ns, last_ns = time_range(list(logs), check_crc=not no_crc_check)
     except re.error as exc:
         fail(f"bad topic regex: {exc}", EXIT_USAGE)
     except (WindowFileError, LogError) as exc:
@@ -220,7 +237,7 @@ def replay(
     )
     try:  # a range that holds nothing, or a window on a log that is not there, fails up front
         segments = plan_segments(list(logs), options)
-        channels = _channels(list(logs), topic_filter) if publish == "zenoh" else []
+        channels = _channels(list(summaries.values()), topic_filter) if publish == "zenoh" else []
     except ReplayRangeError as exc:
         fail(str(exc), EXIT_USAGE)
     except LogError as exc:
@@ -343,6 +360,7 @@ def replay(
                 f"{plan_json['cot_ms_mean']} ms, action head {plan_json['action_ms_mean']} ms "
                 f"per clip; intent parse failures {plan_json['parse_failures']}"
             )
+    problems.exit()
 
 
 LINGER_S = 0.5
@@ -380,13 +398,10 @@ def _ros2_settings(
         fail(str(exc), EXIT_USAGE)
 
 
-def _channels(logs: list[Path], topic_filter: Any) -> list[tuple[str, Any, str]]:
+def _channels(summaries: list[Any], topic_filter: Any) -> list[tuple[str, Any, str]]:
     """(topic, schema, message encoding) of every selected channel, a topic's first kept."""
-    from silog.log_reader import read_summary
-
     channels: dict[str, tuple[str, Any, str]] = {}
-    for log in logs:
-        summary = read_summary(log)
+    for summary in summaries:
         for channel in summary.channels.values():
             if topic_filter(channel.topic) and channel.topic not in channels:
                 schema = summary.schemas.get(channel.schema_id)

@@ -72,9 +72,9 @@ def plan_segments(paths: list[Path], options: ReplayOptions) -> list[Segment]:
             )
         windows = merge_overlapping(options.windows)
         for log in dict.fromkeys(w.log for w in windows):
-            read_summary(log)
+            read_summary(log, check_crc=options.check_crc)
         return [Segment([Path(w.log)], w.start_ns, w.end_ns) for w in windows]
-    first, last = time_range(paths)
+    first, last = time_range(paths, check_crc=options.check_crc)
     start = first + round((options.start_s or 0.0) * 1e9)
     end = last if options.end_s is None else first + round(options.end_s * 1e9)
     length_s = (last - first) / 1e9

@@ -19,12 +19,9 @@ from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
 from isal.isal_zlib import crc32
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, ChunkIndex, Message, Schema
-from mcap.stream_reader import CRCValidationError
+from mcap.records import Channel, Message, Schema
 
-from silog.log_reader import LogError, read_summary
+from silog.log_reader import LogError, LogSummary, read_summary
 from silog.replay.chunk_records import parse_message_records
 
 
@@ -85,9 +82,9 @@ class LogMessage(NamedTuple):
         return Message(self.channel.id, self.log_time, self.data, self.publish_time, self.sequence)
 
 
-def time_range(paths: list[Path]) -> tuple[int, int]:
+def time_range(paths: list[Path], *, check_crc: bool = True) -> tuple[int, int]:
     """First and last log time over all ``paths``."""
-    summaries = [read_summary(p) for p in paths]
+    summaries = [read_summary(p, check_crc=check_crc) for p in paths]
     starts = [s.statistics.message_start_time for s in summaries if s.statistics.message_count]
     ends = [s.statistics.message_end_time for s in summaries if s.statistics.message_count]
     if not starts:
@@ -165,16 +162,20 @@ def _file_batches(
     topics: TopicFilter,
     check_crc: bool,
 ) -> Iterator[list[LogMessage]]:
+    summary = read_summary(path, check_crc=check_crc)  # LogError names file and offset
     with open(path, "rb") as stream:
         try:
-            yield from _ordered_batches(number, stream, start_ns, end_ns, topics, check_crc)
-        except (LogError, McapError, CRCValidationError) as exc:
+            yield from _ordered_batches(
+                number, stream, summary, start_ns, end_ns, topics, check_crc
+            )
+        except LogError as exc:
             raise LogError(f"{path}: {exc}") from None
 
 
 def _ordered_batches(
     number: int,
     stream: BinaryIO,
+    summary: LogSummary,
     start_ns: int | None,
     end_ns: int | None,
     topics: TopicFilter,
@@ -183,22 +184,13 @@ def _ordered_batches(
     """One file's messages in log-time order, ties in file order, in runs of consecutive
     messages.
 
-    Chunks are opened lazily in order of their first message time, so only the chunks that
-    overlap the current time are in memory. Their messages are kept in one sorted list (a
-    LogMessage sorts by log time, then place in the file): a chunk's messages are nearly
-    sorted already, so sorting after each load costs little, and everything before the next
-    chunk's start goes out as one run. Files without a chunk index go through the mcap reader
-    instead.
+    Blocks (chunks, and runs of records outside chunks in an unchunked log; the summary
+    locates both, from the file's indexes or a scan) are opened lazily in order of their first
+    message time, so only the blocks that overlap the current time are in memory. Their
+    messages are kept in one sorted list (a LogMessage sorts by log time, then place in the
+    file): a block's messages are nearly sorted already, so sorting after each load costs
+    little, and everything before the next block's start goes out as one run.
     """
-    reader = make_reader(stream, validate_crcs=check_crc)
-    summary = reader.get_summary()
-    if summary is None or not summary.chunk_indexes:
-        for order, (schema, channel, message) in enumerate(
-            reader.iter_messages(starting_at=start_ns, ending_at=end_ns, log_time_order=True)
-        ):
-            if topics(channel.topic):
-                yield [LogMessage.from_record(number, schema, channel, message, order)]
-        return
     # The filter is decided once per channel, not once per message.
     channels = {
         channel_id: (summary.schemas.get(channel.schema_id), channel)
@@ -207,13 +199,16 @@ def _ordered_batches(
     }
     lo = start_ns if start_ns is not None else -1
     hi = end_ns if end_ns is not None else 1 << 63
+    blocks = [
+        _Block(c.chunk_start_offset, c.chunk_length, c.message_start_time, c.message_end_time, True)
+        for c in summary.chunk_indexes
+    ] + [
+        _Block(r.offset, r.length, r.message_start_time, r.message_end_time, False)
+        for r in summary.loose_runs
+    ]
     chunks = sorted(
-        (
-            c
-            for c in summary.chunk_indexes
-            if c.message_end_time >= lo and c.message_start_time <= hi
-        ),
-        key=lambda c: (c.message_start_time, c.chunk_start_offset),
+        (b for b in blocks if b.message_end_time >= lo and b.message_start_time <= hi),
+        key=lambda b: (b.message_start_time, b.chunk_start_offset),
     )
     if not channels or not chunks:
         return
@@ -247,6 +242,17 @@ def _ordered_batches(
             batch = pending[at:until]
             at = until
             yield batch
+
+
+class _Block(NamedTuple):
+    """A chunk, or a run of message records outside chunks (``chunked`` False), named as a
+    chunk index names its fields."""
+
+    chunk_start_offset: int
+    chunk_length: int
+    message_start_time: int
+    message_end_time: int
+    chunked: bool
 
 
 class _ChunkBodies:
@@ -285,7 +291,7 @@ _RECORD_HEAD = struct.Struct("<BQ")
 def _load_chunk(
     bodies: _ChunkBodies,
     number: int,
-    index: ChunkIndex,
+    index: _Block,
     lo: int,
     hi: int,
     channels: dict[int, tuple[Schema | None, Channel]],
@@ -296,6 +302,24 @@ def _load_chunk(
     mcap reader's generic record reader costs more than everything else in a replay. With
     ``check_crc`` the chunk's checksum must match first (LogError otherwise). True when the
     appended messages are in log-time order (they usually are), so need no sorting."""
+    order = index.chunk_start_offset << 32
+    if not index.chunked:  # records outside chunks: the file's bytes are the records
+        buffer, base = bodies.read(index.chunk_start_offset, index.chunk_length)
+        try:
+            return parse_message_records(
+                buffer,
+                base,
+                base + index.chunk_length,
+                number,
+                order,
+                lo,
+                hi,
+                channels,
+                pending,
+                LogMessage,
+            )
+        except ValueError as exc:
+            raise LogError(f"the records at byte {index.chunk_start_offset} {exc}") from None
     body_at = index.chunk_start_offset + _RECORD_HEAD.size
     body_length = index.chunk_length - _RECORD_HEAD.size
     buffer, base = bodies.read(body_at, body_length)
@@ -323,7 +347,6 @@ def _load_chunk(
         if actual != crc:
             raise _corrupt(index, f"fails its checksum ({actual:#010x}, recorded {crc:#010x})")
     # A record's place in the file: its chunk's offset, then its number in the chunk.
-    order = index.chunk_start_offset << 32
     try:
         return parse_message_records(
             records, position, end, number, order, lo, hi, channels, pending, LogMessage
@@ -332,7 +355,7 @@ def _load_chunk(
         raise _corrupt(index, str(exc)) from None
 
 
-def _corrupt(index: ChunkIndex, what: str) -> LogError:
+def _corrupt(index: _Block, what: str) -> LogError:
     return LogError(f"the chunk at byte {index.chunk_start_offset} {what}: the log is corrupt")
 
 
