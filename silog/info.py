@@ -17,6 +17,9 @@ from silog.log_reader import (
 from silog.logs.decoding import decode_or_raise
 from silog.schema_decoder import SchemaDecoder
 
+# Shared by every log of a run: a decoder builds its types once per distinct schema text.
+_DECODER = SchemaDecoder()
+
 
 @dataclass(frozen=True)
 class TopicInfo:
@@ -64,7 +67,7 @@ def label_counts(
     log: str | os.PathLike[str] | LogSummary, *, check_crc: bool = True
 ) -> dict[str, dict[str, int]]:
     """Clips per intent, per meta-action and per intent source, from /label/clip."""
-    decoder = SchemaDecoder()
+    decoder = _DECODER
     counts: dict[str, Counter[str]] = {
         "intent": Counter(),
         "lon_action": Counter(),

@@ -54,22 +54,24 @@ def _load(fd: int, path: Path, check_crc: bool) -> LogSummary:
 def _agrees(path: Path, section: SummarySection, scanned: LogSummary) -> None:
     """What a partial summary section says must match what the scan found (a cheap check
     that catches a damaged summary in a file without a summary CRC)."""
-    for channel_id, channel in section.channels.items():
-        if scanned.channels.get(channel_id) != channel:
-            raise DamagedLogError(
-                path,
-                section.channels_at[channel_id],
-                "Channel",
-                f"the summary's channel "
-                f"{channel_id} ({channel.topic}) differs from the data section's",
-            )
+    # A schema or channel without messages may be in the summary alone (a writer registers
+    # them lazily in the data section): it is taken from there.
     for schema_id, schema in section.schemas.items():
-        if scanned.schemas.get(schema_id) != schema:
+        if scanned.schemas.setdefault(schema_id, schema) != schema:
             raise DamagedLogError(
                 path,
                 section.footer.summary_start,
                 "Schema",
                 f"the summary's schema {schema_id} ({schema.name}) differs from the data section's",
+            )
+    for channel_id, channel in section.channels.items():
+        if scanned.channels.setdefault(channel_id, channel) != channel:
+            raise DamagedLogError(
+                path,
+                section.channels_at[channel_id],
+                "Channel",
+                f"the summary's channel {channel_id} ({channel.topic}) differs from the data "
+                "section's",
             )
     stats = section.statistics
     if stats is None:

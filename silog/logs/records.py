@@ -69,7 +69,7 @@ CHUNK_FIELDS = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompre
 
 
 def kind_of(opcode: int) -> str:
-    return KINDS.get(opcode, f"unknown record 0x{opcode:02x}")
+    return KINDS.get(opcode, f"0x{opcode:02x}")  # a record kind newer than this reader
 
 
 class Fields:

@@ -246,6 +246,8 @@ def scan_log(path: Path, size: int, *, complete: bool, check_crc: bool) -> LogSu
             except RecordError as exc:
                 raise DamagedLogError(path, at, kind, str(exc)) from None
     runs.close()
+    if recovery is None and not complete:  # cut inside the summary: every message is there
+        recovery = Recovery(stream.offset, "summary section", size, counts.messages)
     if recovery is not None and recovery.cut_at <= len(MAGIC):
         raise LogError(f"{path}: cut short at byte {recovery.cut_at}, inside its Header record")
     statistics = Statistics(

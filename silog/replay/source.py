@@ -286,6 +286,7 @@ class _ChunkBodies:
 
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _RECORD_HEAD = struct.Struct("<BQ")
+_RECORDS_LENGTH = struct.Struct("<Q")
 
 
 def _load_chunk(
@@ -326,7 +327,9 @@ def _load_chunk(
     _, _, size, crc, name_length = _CHUNK_HEAD.unpack_from(buffer, base)
     compression = bytes(buffer[base + _CHUNK_HEAD.size : base + _CHUNK_HEAD.size + name_length])
     records_at = base + _CHUNK_HEAD.size + name_length + 8
-    records_end = base + body_length
+    # The records' own length, not the body's: a newer writer may pad the record after them.
+    (records_length,) = _RECORDS_LENGTH.unpack_from(buffer, records_at - 8)
+    records_end = min(records_at + records_length, base + body_length)
     if compression:
         try:
             records = _decompress(compression.decode(), buffer[records_at:records_end], size)
