@@ -73,6 +73,8 @@ def read_logs(
         try:
             summary = read_summary(path, check_crc=check_crc)
         except LogError as exc:
+            if len(paths) == 1:  # the only log: one error line, nothing to go on with
+                fail(str(exc))
             problems.skip(str(exc))
             continue
         if summary.warning is not None:
