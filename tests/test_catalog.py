@@ -19,7 +19,8 @@ def test_groups_frames_shuffled_across_shards(tmp_path: Path) -> None:
     assert [r.index for r in catalog.sequences[B]] == list(range(8, 17))
     # Frames of one sequence really come from several shards, out of order within each.
     assert len({r.shard for r in catalog.sequences[A]}) > 1
-    assert catalog.issues == []
+    # Every sequence starts at frame 000, so B's first eight frames are reported lost.
+    assert [(i.kind, i.frame) for i in catalog.issues] == [(IssueKind.MISSING_FRAMES, B)]
     assert catalog.frame_count() == 22
 
 

@@ -53,7 +53,9 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
     _rated(frames[A], 4)
     shards = write_shards(tmp_path / "in", frames[A] + frames[B], shards=3)
     report = convert_wod(shards, ConvertOptions(out_dir=tmp_path / "out"))
-    assert report.sequences_written == 2 and report.frames == 17 and not report.issues
+    assert report.sequences_written == 2 and report.frames == 17
+    # A starts at frame 3: its first three frames are reported lost (every sequence starts at 0).
+    assert [(i.kind, i.frame) for i in report.issues] == [(IssueKind.MISSING_FRAMES, A)]
 
     for sequence_id, source in frames.items():
         log = read_log(log_path(tmp_path / "out", sequence_id))

@@ -162,6 +162,9 @@ class ImportOptions:
     mapping_path: Path | None = None
     annotator: str = "rules"  # rules | none (and whatever AnnotatorChoice accepts)
     compression: str = "none"
+    # ``--out newdir/``: a folder even though it does not exist yet (created when the log is
+    # written, so a failed import leaves nothing behind).
+    out_is_dir: bool = False
 
 
 # --- opening a bag ----------------------------------------------------------------------------
@@ -854,7 +857,8 @@ def import_bag(
     sequence_id = mapping.sequence_id or sanitized_sequence_id(
         Path(bag).stem if Path(bag).is_file() else Path(bag).resolve().name
     )
-    target = options.out / f"{sequence_id}.mcap" if options.out.is_dir() else options.out
+    as_folder = options.out_is_dir or options.out.is_dir()
+    target = options.out / f"{sequence_id}.mcap" if as_folder else options.out
     report = ImportReport(bag=str(bag), bag_format=bag_format, sequence_id=sequence_id)
     with _open_bag(paths, label) as reader:
         context = _Context(reader, mapping, label)

@@ -12,6 +12,7 @@ import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 from converters.wod.codec import FrameDecodeError, decode_frame, peek_frame_name
 from converters.wod.frame import split_frame_name
@@ -45,6 +46,8 @@ class SplitCatalog:
     sequences: dict[str, list[RecordLocation]] = field(default_factory=dict)
     issues: list[InputIssue] = field(default_factory=list)
     total_bytes: int = 0
+    empty_shards: list[Path] = field(default_factory=list)  # no record at all
+    cut_shards: list[Path] = field(default_factory=list)  # framing broke: the tail is lost
 
     def frame_count(self) -> int:
         return sum(len(records) for records in self.sequences.values())
@@ -79,8 +82,11 @@ def catalog_split(
     """Scan ``shards`` and group their records by sequence, ordered by frame index.
 
     Bad framing and records that are not E2EDFrames become issues (or raise
-    :class:`StrictModeError` under ``strict``); duplicates keep the first occurrence in shard
-    order, and gaps in the indices are reported.
+    :class:`StrictModeError` under ``strict``). Names are read without the data CRC, so
+    wherever a name decides something (two records of one name, gaps) the records involved are
+    CRC-checked first: a damaged copy is reported as corrupt and the good one kept; of two good
+    copies the first in shard order is kept. Sequences not starting at frame 000 and gaps in
+    the indices are reported.
     """
     catalog = SplitCatalog(shards=list(shards))
 
@@ -89,6 +95,7 @@ def catalog_split(
             raise StrictModeError(issue)
         catalog.issues.append(issue)
 
+    checker = _PayloadChecker(catalog.shards)
     seen: dict[tuple[str, int], RecordLocation] = {}
     for shard_number, shard in enumerate(shards):
         records = 0
@@ -102,17 +109,15 @@ def catalog_split(
                 location = RecordLocation(shard_number, header.offset, header.length, index)
                 first = seen.get((sequence_id, index))
                 if first is not None:
-                    report(
-                        InputIssue(
-                            IssueKind.DUPLICATE_FRAME,
-                            str(shard),
-                            f"frame index {index} already read from "
-                            f"{shards[first.shard]} @ offset {first.offset}; this copy is skipped",
-                            header.offset,
-                            name,
-                        )
-                    )
-                    continue
+                    # The name was read without the data CRC: a flipped digit can make a
+                    # damaged record claim a good frame's name. Only checked copies decide.
+                    keep = _settle_duplicate(checker, sequence_id, first, location, report)
+                    if keep is first:
+                        continue
+                    catalog.sequences[sequence_id].remove(first)
+                    if keep is None:
+                        del seen[(sequence_id, index)]
+                        continue
                 seen[(sequence_id, index)] = location
                 catalog.sequences.setdefault(sequence_id, []).append(location)
         except TFRecordError as exc:
@@ -122,15 +127,116 @@ def catalog_split(
                 else IssueKind.TRUNCATED
             )
             report(InputIssue(kind, exc.path, exc.reason + "; later records skipped", exc.offset))
+            catalog.cut_shards.append(shard)
+        if records == 0:
+            catalog.empty_shards.append(shard)
         catalog.total_bytes += shard.stat().st_size
         if on_shard_done is not None:
             on_shard_done(shard, records)
+    checker.close()
 
-    for sequence_id, records in catalog.sequences.items():
+    for sequence_id in list(catalog.sequences):
+        records = catalog.sequences[sequence_id]
         records.sort(key=lambda r: r.index)
-        _report_gaps(sequence_id, records, shards, report)
+        if _has_gaps(records):
+            # A gap may be a damaged name rather than a lost frame: drop records whose data
+            # CRC fails (reported as such) before blaming the sequence for missing frames.
+            records = _checked_records(catalog, sequence_id, records, report)
+            if not records:
+                del catalog.sequences[sequence_id]
+                continue
+            catalog.sequences[sequence_id] = records
+        _report_gaps(sequence_id, records, catalog, report)
     catalog.sequences = dict(sorted(catalog.sequences.items()))
     return catalog
+
+
+class _PayloadChecker:
+    """Reads records by location to check their data CRC; keeps one stream per shard open."""
+
+    def __init__(self, shards: list[Path]) -> None:
+        self.shards = shards
+        self._streams: dict[int, BinaryIO] = {}
+
+    def error(self, location: RecordLocation) -> TFRecordError | None:
+        stream = self._streams.get(location.shard)
+        if stream is None:
+            stream = self._streams[location.shard] = open(self.shards[location.shard], "rb")  # noqa: SIM115
+        try:
+            read_payload(stream, self.shards[location.shard], location.header)
+        except TFRecordError as exc:
+            return exc
+        return None
+
+    def close(self) -> None:
+        for stream in self._streams.values():
+            stream.close()
+        self._streams.clear()
+
+
+def _corrupt_issue(exc: TFRecordError, name: str) -> InputIssue:
+    return InputIssue(
+        IssueKind.CORRUPT_DATA,
+        exc.path,
+        f"{exc.reason}; the frame name read from it cannot be trusted, the record is skipped",
+        exc.offset,
+        name,
+    )
+
+
+def _settle_duplicate(
+    checker: _PayloadChecker,
+    sequence_id: str,
+    first: RecordLocation,
+    second: RecordLocation,
+    report: IssueSink,
+) -> RecordLocation | None:
+    """Which of two records with one frame name to keep: the one whose data CRC holds (the
+    damaged one is reported as corrupt, never the good one as a duplicate); the first when both
+    hold (the second is a true duplicate); None when neither does."""
+    name = f"{sequence_id}-{first.index:03d}"
+    shards = checker.shards
+    first_error = checker.error(first)
+    if first_error is not None:
+        report(_corrupt_issue(first_error, name))
+    second_error = checker.error(second)
+    if second_error is not None:
+        report(_corrupt_issue(second_error, name))
+        return None if first_error is not None else first
+    if first_error is not None:
+        return second
+    report(
+        InputIssue(
+            IssueKind.DUPLICATE_FRAME,
+            str(shards[second.shard]),
+            f"frame index {second.index} already read from "
+            f"{shards[first.shard]} @ offset {first.offset}; this copy is skipped",
+            second.offset,
+            name,
+        )
+    )
+    return first
+
+
+def _checked_records(
+    catalog: SplitCatalog, sequence_id: str, records: list[RecordLocation], report: IssueSink
+) -> list[RecordLocation]:
+    checker = _PayloadChecker(catalog.shards)
+    try:
+        kept = []
+        for record in records:
+            error = checker.error(record)
+            if error is None:
+                kept.append(record)
+            else:
+                report(_corrupt_issue(error, f"{sequence_id}-{record.index:03d}"))
+        return kept
+    finally:
+        checker.close()
+
+
+def _has_gaps(records: list[RecordLocation]) -> bool:
+    return records[0].index != 0 or records[-1].index - records[0].index + 1 != len(records)
 
 
 def _frame_name_of(
@@ -159,18 +265,30 @@ def _frame_name_of(
 
 
 def _report_gaps(
-    sequence_id: str, records: list[RecordLocation], shards: list[Path], report: IssueSink
+    sequence_id: str, records: list[RecordLocation], catalog: SplitCatalog, report: IssueSink
 ) -> None:
     indices = [r.index for r in records]
-    missing = sorted(set(range(indices[0], indices[-1] + 1)) - set(indices))
-    if missing:
-        shown = ", ".join(map(str, missing[:10])) + (" ..." if len(missing) > 10 else "")
-        report(
-            InputIssue(
-                IssueKind.MISSING_FRAMES,
-                str(shards[records[0].shard]),
-                f"sequence {sequence_id} lacks {len(missing)} frame indices between "
-                f"{indices[0]} and {indices[-1]}: {shown}",
-                frame=sequence_id,
-            )
+    # Every WOD-E2E sequence starts at frame 000: a later first frame means frames were lost
+    # (a shard cut exactly at a record boundary looks whole, so nothing else would say so).
+    missing = sorted(set(range(0, indices[-1] + 1)) - set(indices))
+    if not missing:
+        return
+    shown = ", ".join(map(str, missing[:10])) + (" ..." if len(missing) > 10 else "")
+    report(
+        InputIssue(
+            IssueKind.MISSING_FRAMES,
+            _blamed_shards(records, catalog),
+            f"sequence {sequence_id} lacks {len(missing)} frame indices between 0 and "
+            f"{indices[-1]}: {shown}",
+            frame=sequence_id,
         )
+    )
+
+
+def _blamed_shards(records: list[RecordLocation], catalog: SplitCatalog) -> str:
+    """Where lost frames were: a shard that was cut short or broken lost its tail; otherwise
+    any shard holding the sequence may have been cut at a record boundary, so all are named."""
+    if catalog.cut_shards:
+        return ", ".join(map(str, catalog.cut_shards))
+    holding = sorted({r.shard for r in records})
+    return ", ".join(str(catalog.shards[s]) for s in holding)

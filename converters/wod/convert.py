@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -21,6 +22,12 @@ from converters.wod.catalog import RecordLocation, SplitCatalog, catalog_split, 
 from converters.wod.codec import FrameDecodeError, decode_frame
 from converters.wod.frame import CameraName
 from converters.wod.issues import InputIssue, IssueKind, StrictModeError, count_by_kind
+from converters.wod.side_files import (
+    SCENARIO_CLUSTERS_FILE,
+    SUBMISSION_FRAMES_FILE,
+    SideFiles,
+    read_side_files,
+)
 from converters.wod.splits import split_of_shard
 from converters.wod.tfrecord import TFRecordError, read_payload
 from converters.wod.to_mcap import SequenceLogBuilder
@@ -30,9 +37,10 @@ from silog.annotate.clips import extra_anchors
 from silog.annotate.label import Annotator
 from silog.log_reader import is_complete_mcap
 from silog.log_writer import LogWriter
+from silog.orphans import exit_with_parent
+from silog.output_lock import hold_workers_lock, output_lock
 
-SCENARIO_CLUSTERS_FILE = "val_sequence_name_to_scenario_cluster.json"
-SUBMISSION_FRAMES_FILE = "test_sequence_frames_for_submission.json"
+__all__ = ["SCENARIO_CLUSTERS_FILE", "SUBMISSION_FRAMES_FILE", "ConvertOptions", "convert_wod"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +85,7 @@ class ConvertReport:
     label_counts: Counter[str] = field(default_factory=Counter)
     label_warnings: list[str] = field(default_factory=list)
     fell_back_to_rules: int = 0
+    warnings: list[str] = field(default_factory=list)  # nothing skipped, but worth saying
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -93,6 +102,7 @@ class ConvertReport:
             "label_counts": dict(sorted(self.label_counts.items())),
             "label_warnings": self.label_warnings,
             "fell_back_to_rules": self.fell_back_to_rules,
+            "warnings": self.warnings,
             "issue_counts": count_by_kind(self.issues),
             "issues": [i.to_json() for i in self.issues],
         }
@@ -121,13 +131,35 @@ def convert_wod(
     if not shards:
         raise FileNotFoundError(f"no *.tfrecord* shards in {', '.join(map(str, sources))}")
     split = options.split or _common_split(shards)
-    side = _side_metadata(shards, options)
-    options.out_dir.mkdir(parents=True, exist_ok=True)
-    _remove_partials(options.out_dir)
+    side = read_side_files(shards, options.scenario_clusters, options.submission_frames)
+    # Everything that reads only the input comes first; then the folder is ours alone.
+    with output_lock(options.out_dir) as workers_lock:
+        return _convert_locked(shards, split, side, options, progress, workers_lock, started)
 
+
+def _convert_locked(
+    shards: list[Path],
+    split: str,
+    side: SideFiles,
+    options: ConvertOptions,
+    progress: ConvertProgress,
+    workers_lock: Path,
+    started: float,
+) -> ConvertReport:
+    _remove_partials(options.out_dir)
     report = ConvertReport(shards=len(shards))
+    if split == "unknown":
+        report.warnings.append(
+            "no shard name starts with a split name (training_, val_, test_): the logs say "
+            "split 'unknown'; pass --split to name it"
+        )
     progress.catalog_started(len(shards), sum(p.stat().st_size for p in shards))
     catalog = catalog_split(shards, strict=options.strict, on_shard_done=progress.shard_cataloged)
+    if len(catalog.empty_shards) == len(shards):
+        raise ValueError(
+            f"every shard is empty (no record): {', '.join(map(str, catalog.empty_shards))}"
+        )
+    report.warnings.extend(f"{p}: empty shard (no record)" for p in catalog.empty_shards)
     report.input_bytes = catalog.total_bytes
     report.issues.extend(catalog.issues)
     report.label_warnings = options.annotator.unmatched_labels(
@@ -161,7 +193,7 @@ def convert_wod(
         )
         for s in todo
     ]
-    for result in _run_jobs(jobs, options.workers, progress):
+    for result in _run_jobs(jobs, options.workers, progress, workers_lock):
         report.issues.extend(result.issues)
         report.frames += result.frames
         report.images += result.images
@@ -191,13 +223,18 @@ class _SequenceJob:
 _progress_queue: Any = None
 
 
-def _init_worker(queue: Any) -> None:
-    global _progress_queue
+def _init_worker(queue: Any, parent_pid: int, workers_lock: Path) -> None:
+    global _progress_queue, _workers_lock_fd
+    exit_with_parent(parent_pid)
+    _workers_lock_fd = hold_workers_lock(workers_lock)
     _progress_queue = queue
 
 
+_workers_lock_fd: int | None = None  # held for the worker's life; the kernel drops it at exit
+
+
 def _run_jobs(
-    jobs: list[_SequenceJob], workers: int, progress: ConvertProgress
+    jobs: list[_SequenceJob], workers: int, progress: ConvertProgress, workers_lock: Path
 ) -> list[SequenceResult]:
     if workers <= 1 or len(jobs) <= 1:
         return [convert_sequence(job, progress.frames_done) for job in jobs]
@@ -205,7 +242,10 @@ def _run_jobs(
     queue = context.Queue()
     results: list[SequenceResult] = []
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(queue,)
+        max_workers=workers,
+        mp_context=context,
+        initializer=_init_worker,
+        initargs=(queue, os.getpid(), workers_lock),
     )
     try:
         pending = {pool.submit(_convert_in_worker, job) for job in jobs}
@@ -321,17 +361,17 @@ def _final_metadata(job: _SequenceJob, builder: SequenceLogBuilder) -> dict[str,
 
 
 def _log_metadata(
-    sequence_id: str, split: str, catalog: SplitCatalog, side: dict[str, dict[str, Any]]
+    sequence_id: str, split: str, catalog: SplitCatalog, side: SideFiles
 ) -> dict[str, dict[str, str]]:
     source_shards = sorted({catalog.shards[r.shard].name for r in catalog.sequences[sequence_id]})
     wod = {"sequence_id": sequence_id, "split": split}
-    cluster = side.get("scenario_clusters", {}).get(sequence_id)
+    cluster = side.scenario_clusters.get(sequence_id)
     if cluster is not None:
-        wod["scenario_cluster"] = str(cluster.get("scenario_cluster", ""))
-    submission_index = side.get("submission_frames", {}).get(sequence_id)
+        wod["scenario_cluster"] = cluster
+    submission_index = side.submission_frames.get(sequence_id)
     if submission_index is not None:
-        wod["submission_frame_index"] = str(int(submission_index))
-        wod["submission_frame_name"] = f"{sequence_id}-{int(submission_index):03d}"
+        wod["submission_frame_index"] = str(submission_index)
+        wod["submission_frame_name"] = f"{sequence_id}-{submission_index:03d}"
     return {
         "silog": {
             "silog_version": __version__,
@@ -352,32 +392,6 @@ def _common_split(shards: list[Path]) -> str:
             "convert one split at a time or pass --split"
         )
     return splits.pop()
-
-
-def _side_metadata(shards: list[Path], options: ConvertOptions) -> dict[str, dict[str, Any]]:
-    """Side files given explicitly, else found beside the shards."""
-    found: dict[str, dict[str, Any]] = {}
-    folders = sorted({p.parent for p in shards})
-    for key, explicit, file_name in (
-        ("scenario_clusters", options.scenario_clusters, SCENARIO_CLUSTERS_FILE),
-        ("submission_frames", options.submission_frames, SUBMISSION_FRAMES_FILE),
-    ):
-        candidates = [explicit] if explicit else [d / file_name for d in folders]
-        for candidate in candidates:
-            if candidate is not None and (explicit or candidate.is_file()):
-                found[key] = _read_json_object(candidate)
-                break
-    return found
-
-
-def _read_json_object(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read side file {path}: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ValueError(f"side file {path} is not a JSON object keyed by sequence id")
-    return data
 
 
 def _remove_partials(out_dir: Path) -> None:

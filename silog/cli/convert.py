@@ -15,7 +15,6 @@ from rich.progress import (
 )
 
 from silog.cli.common import (
-    EXIT_FAILURE,
     EXIT_SKIPPED_INPUT,
     annotation_options,
     annotator_choice,
@@ -113,6 +112,7 @@ def convert_wod_command(
     """Convert WOD-E2E TFRecord shards (files or directories) into one MCAP log per sequence."""
     from converters.wod.convert import ConvertOptions, convert_wod
     from converters.wod.issues import StrictModeError
+    from silog.output_lock import OutputLockedError
 
     choice = annotator_choice(annotator, labels, vlm)
     options = ConvertOptions(
@@ -132,14 +132,14 @@ def convert_wod_command(
             report = convert_wod(list(sources), options, _ConvertBars(bar))
         except StrictModeError as exc:
             fail(f"--strict: {exc}")
-        except (FileNotFoundError, ValueError) as exc:
+        except (FileNotFoundError, ValueError, OutputLockedError) as exc:
             fail(str(exc))
     if as_json:
         click.echo(json.dumps(report.to_json(), indent=2))
     else:
         _print_convert_report(report)
     if report.sequences_written + report.sequences_skipped == 0:
-        sys.exit(EXIT_FAILURE)
+        fail("no log written: no sequence had a readable frame (see the skipped input above)")
     if choice.no_line_matched(report.label_warnings):
         fail(f"no line of {labels} names a frame of these shards; every clip has the rules label")
     if report.issues or (choice.name == "vlm" and report.fell_back_to_rules):
@@ -197,6 +197,8 @@ def _print_convert_report(report: Any) -> None:
             "(no label line, or the VLM gave no answer)"
         )
     print_label_warnings(report.label_warnings)
+    for warning in report.warnings:
+        err.print(f"[yellow]warning:[/] {warning}", highlight=False, soft_wrap=True)
     if report.issues:
         counts = ", ".join(f"{n} {kind}" for kind, n in count_by_kind(report.issues).items())
         err.print(f"[yellow]skipped input[/]: {counts}", highlight=False)
@@ -206,21 +208,28 @@ def _print_convert_report(report: Any) -> None:
             err.print(f"  ... and {len(report.issues) - 20} more (see --json)")
 
 
-def _log_out(_ctx: object, _param: object, value: str) -> Path:
-    """A trailing slash means a folder: ``afile/`` must not write over the file ``afile``."""
+def _names_a_folder(value: str) -> bool:
+    return value.endswith(("/", os.sep))
+
+
+def _log_out(_ctx: object, _param: object, value: str) -> str:
+    """A trailing slash means a folder: ``afile/`` must not write over the file ``afile``, and
+    a missing ``newdir/`` is created as a folder, never written as a file ``newdir``."""
     path = Path(value)
-    if value.endswith(("/", os.sep)) and path.exists() and not path.is_dir():
+    if _names_a_folder(value) and path.exists() and not path.is_dir():
         raise click.BadParameter(f"{value} names a folder, but {path} is a file")
-    return path
+    return value  # the text itself: Path() would drop the trailing slash that says "folder"
 
 
 @convert.command("rosbag")
 @click.argument("bag", type=click.Path(exists=True, path_type=Path))
 @click.option(
     "--out",
+    "out_text",
     callback=_log_out,
     required=True,
-    help="The log file to write (an existing directory: <sequence id>.mcap inside it).",
+    help="The log file to write (an existing directory, or any path ending in '/': "
+    "<sequence id>.mcap inside it).",
 )
 @click.option(
     "--map",
@@ -245,7 +254,7 @@ def _log_out(_ctx: object, _param: object, value: str) -> Path:
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def convert_rosbag_command(
-    bag: Path, out: Path, mapping_path: Path, annotator: str, compression: str, as_json: bool
+    bag: Path, out_text: str, mapping_path: Path, annotator: str, compression: str, as_json: bool
 ) -> None:
     """Convert a ROS 1 bag (.bag file) or ROS 2 bag directory (sqlite3 or mcap storage) into
     one silog log, sampled on a frame grid clocked by one camera.
@@ -256,12 +265,14 @@ def convert_rosbag_command(
     from converters.rosbag.import_bag import ImportOptions, import_bag
     from converters.rosbag.mapping import MappingError, load_mapping
 
+    out = Path(out_text)
     try:
         mapping = load_mapping(mapping_path)
     except MappingError as exc:
         fail(str(exc))
     options = ImportOptions(
         out=out,
+        out_is_dir=_names_a_folder(out_text),
         mapping=mapping,
         mapping_path=mapping_path,
         annotator=annotator,
