@@ -115,14 +115,14 @@ def test_label_lines_for_frames_not_in_the_input_are_reported(tmp_path: Path, sh
     [
         ("{not json", "not JSON"),
         ("[1, 2]", "expected a JSON object"),
-        (json.dumps({"intent": "cruising"}), "missing 'frame_name'"),
+        (json.dumps({"intent": "cruising"}), "frame_name: missing"),
         (
             json.dumps({"frame_name": "nodash", "intent": "cruising"}),
             "is not '<sequence id>-<frame",
         ),
         (json.dumps(_label(5, "flying")), "unknown intent 'flying'"),
-        (json.dumps(_label(5, "cruising", confidence=2)), "confidence must be"),
-        (json.dumps(_label(5, "cruising", cot={"perceive": "x"})), "'cot' must be an object"),
+        (json.dumps(_label(5, "cruising", confidence=2)), "confidence: must be"),
+        (json.dumps(_label(5, "cruising", cot={"perceive": "x"})), "cot: must be an object"),
         (
             json.dumps(
                 _label(5, "cruising", vqa=[{"category": "gossip", "question": "q", "answer": "a"}])

@@ -43,19 +43,27 @@ class ImportedLabel:
 
 
 def load_label_file(path: Path) -> dict[str, ImportedLabel]:
-    """Read and check every line; raises :class:`LabelFileError` at the first bad one."""
+    """Read and check every line; raises :class:`LabelFileError` at the first bad one.
+
+    Lines end at ``\n`` only, as JSONL defines them: U+2028, U+0085 and friends are valid
+    inside JSON strings and must not split a record (``str.splitlines`` would). Each line is
+    decoded on its own so that bad UTF-8 is reported with its line number.
+    """
     labels: dict[str, ImportedLabel] = {}
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LabelFileError(path, 0, f"cannot read: {exc}") from exc
-    for number, text in enumerate(lines, start=1):
+        data = path.read_bytes()
+    except OSError as exc:
+        raise LabelFileError(path, 0, f"cannot read: {exc.strerror or exc}") from exc
+    for number, raw in enumerate(data.split(b"\n"), start=1):
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise LabelFileError(
+                path, number, f"not UTF-8 (byte {exc.start} of the line)"
+            ) from None
         if not text.strip():
             continue
-        try:
-            record = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise LabelFileError(path, number, f"not JSON: {exc.msg}") from None
+        record = _json_line(path, number, text)
         name, proposal = _parse_record(path, number, record)
         if name in labels:
             raise LabelFileError(
@@ -65,25 +73,78 @@ def load_label_file(path: Path) -> dict[str, ImportedLabel]:
     return labels
 
 
+# A label record is at most three levels deep (record -> vqa list -> entry); anything much
+# deeper is not a label, and Python's parser would need a frame per level.
+_MAX_DEPTH = 32
+
+
+def _json_line(path: Path, number: int, text: str) -> Any:
+    if _nesting_depth(text) > _MAX_DEPTH:
+        raise LabelFileError(path, number, f"nested more than {_MAX_DEPTH} levels deep")
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise LabelFileError(path, number, f"not JSON: {exc.msg} (column {exc.colno})") from None
+    except RecursionError:  # the depth scan above is a bound, this a last resort
+        raise LabelFileError(path, number, "nested too deeply") from None
+
+
+def _nesting_depth(text: str) -> int:
+    """The deepest bracket nesting outside strings, without parsing (linear, no recursion)."""
+    if "[" not in text and "{" not in text:
+        return 0
+    depth = deepest = 0
+    in_string = escaped = False
+    for char in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == '"':
+                in_string = False
+        elif char == '"':
+            in_string = True
+        elif char in "[{":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > _MAX_DEPTH:
+                    return deepest
+        elif char in "]}":
+            depth -= 1
+    return deepest
+
+
 def _parse_record(path: Path, line: int, record: Any) -> tuple[str, Proposal]:
     def bad(message: str) -> LabelFileError:
         return LabelFileError(path, line, message)
 
     if not isinstance(record, dict):
-        raise bad("expected a JSON object")
+        raise bad(f"expected a JSON object, got {_json_type(record)}")
+    _no_lone_surrogates(record, "", bad)
     name = record.get("frame_name")
+    if name is None:
+        raise bad("frame_name: missing")
     if not isinstance(name, str):
-        raise bad("missing 'frame_name'")
+        raise bad(f"frame_name: must be a string, got {_json_type(name)}")
     try:
         split_frame_name(name)
     except ValueError as exc:
-        raise bad(str(exc)) from None
+        raise bad(f"frame_name: {exc}") from None
     intent = record.get("intent")
+    if intent is not None and not isinstance(intent, str):
+        raise bad(f"intent: must be a string or null, got {_json_type(intent)}")
     if intent is not None and intent not in INTENT_INDEX:
         raise bad(f"unknown intent {intent!r}; expected one of {', '.join(INTENT_INDEX)}")
     confidence = record.get("confidence", 1.0)
-    if not isinstance(confidence, int | float) or not 0.0 <= confidence <= 1.0:
-        raise bad(f"confidence must be a number in [0, 1], got {confidence!r}")
+    # bool is an int to Python, but `true` is not a confidence.
+    if (
+        isinstance(confidence, bool)
+        or not isinstance(confidence, int | float)
+        or not 0.0 <= confidence <= 1.0
+    ):
+        raise bad(f"confidence: must be a number in [0, 1], got {json.dumps(confidence)}")
     cot_record = record.get("cot")
     cot = EMPTY_COT
     if cot_record is not None:
@@ -91,19 +152,44 @@ def _parse_record(path: Path, line: int, record: Any) -> tuple[str, Proposal]:
         if not isinstance(cot_record, dict) or not all(
             isinstance(cot_record.get(k), str) for k in steps
         ):
-            raise bad("'cot' must be an object with string perceive, predict, judge and plan")
+            raise bad("cot: must be an object with string perceive, predict, judge and plan")
         cot = ChainOfThought(*(cot_record[k] for k in steps))
+    vqa_record = record.get("vqa")
+    if vqa_record is not None and not isinstance(vqa_record, list):
+        raise bad(f"vqa: must be a list of entries or null, got {_json_type(vqa_record)}")
     vqa: list[VqaPair] = []
-    for item in record.get("vqa") or []:
+    for number, item in enumerate(vqa_record or []):
         if not isinstance(item, dict) or not all(
             isinstance(item.get(k), str) for k in ("category", "question", "answer")
         ):
-            raise bad("each 'vqa' entry needs string category, question and answer")
+            raise bad(f"vqa[{number}]: needs string category, question and answer")
         if item["category"] not in VQA_CATEGORIES:
-            raise bad(f"unknown VQA category {item['category']!r}")
+            raise bad(f"vqa[{number}]: unknown VQA category {item['category']!r}")
         vqa.append(VqaPair(item["category"], item["question"], item["answer"]))
     counterfactual = _counterfactual(record.get("counterfactual"), bad)
     return name, Proposal(intent, float(confidence), cot, tuple(vqa), counterfactual=counterfactual)
+
+
+def _no_lone_surrogates(value: Any, where: str, bad: Callable[[str], LabelFileError]) -> None:
+    """JSON's ``\\ud800`` escapes can name half a surrogate pair, which no UTF-8 writer can
+    encode: caught here, with its field, rather than when the label is written."""
+    if isinstance(value, str):
+        if any("\ud800" <= c <= "\udfff" for c in value):
+            raise bad(f"{where or 'value'}: a lone surrogate (\\ud800-\\udfff) is not text")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            _no_lone_surrogates(key, where or "key", bad)
+            _no_lone_surrogates(item, f"{where}.{key}" if where else key, bad)
+    elif isinstance(value, list):
+        for number, item in enumerate(value):
+            _no_lone_surrogates(item, f"{where}[{number}]", bad)
+
+
+def _json_type(value: object) -> str:
+    names = {dict: "an object", list: "a list", bool: "a boolean", str: "a string"}
+    if value is None:
+        return "null"
+    return names.get(type(value), "a number" if isinstance(value, int | float) else "a value")
 
 
 def _counterfactual(value: Any, bad: Callable[[str], LabelFileError]) -> Counterfactual | None:
