@@ -19,18 +19,30 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from planner.config import ConfigError, ModelConfig, SamplingConfig, from_json, to_json
+from planner.config import SamplingConfig, to_json
 from planner.intent_embedding import DistilledIntentEmbedder
+from planner.manifest import (
+    FORMAT,
+    ManifestContent,
+    ManifestError,
+    TrainState,
+    parse_manifest_text,
+    validate_manifest,
+    validate_train_state,
+    with_digest,
+)
 from planner.model import SIPlanner
 from planner.tokenizer import TokenizerError, WordTokenizer
 
-FORMAT = "silog-si-planner/1"
+__all__ = ["FORMAT", "MANIFEST", "WEIGHTS", "Checkpoint", "CheckpointError", "load_checkpoint"]
+
 WEIGHTS = "model.safetensors"
 MANIFEST = "checkpoint.json"
 
 
 class CheckpointError(Exception):
-    """A checkpoint that cannot be loaded: missing, corrupt, or not matching its config."""
+    """A checkpoint that cannot be loaded: missing, corrupt, or not matching its config.
+    Manifest and training-state errors read ``FILE: FIELD: reason``."""
 
 
 @dataclass
@@ -103,7 +115,9 @@ def save_checkpoint(
         "data_hash": data_hash,
         "weights_sha256": digest,
     }
-    _atomic_write_bytes(directory / MANIFEST, json.dumps(manifest, indent=1).encode())
+    # The manifest names its own hash too, so an edited or damaged manifest is detected.
+    text = json.dumps(with_digest(manifest), indent=1, allow_nan=False)
+    _atomic_write_bytes(directory / MANIFEST, text.encode())
     return digest
 
 
@@ -120,25 +134,18 @@ def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> Checkpoin
         raise CheckpointError(
             f"{directory}: not a planner checkpoint (needs {MANIFEST} and {WEIGHTS})"
         )
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{manifest_path}: unreadable manifest ({exc})") from exc
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        found = manifest.get("format") if isinstance(manifest, dict) else None
-        raise CheckpointError(f"{manifest_path}: format {found!r}, expected {FORMAT!r}")
+    content = read_manifest(manifest_path)
     digest = file_sha256(weights)
-    if digest != manifest.get("weights_sha256"):
+    if digest != content.weights_sha256:
         raise CheckpointError(
             f"{weights}: content hash {digest[:12]} does not match the manifest's "
-            f"{str(manifest.get('weights_sha256'))[:12]} (corrupt or replaced weights)"
+            f"{content.weights_sha256[:12]} (corrupt or replaced weights)"
         )
+    config, sampling = content.model, content.sampling
     try:
-        config = from_json(ModelConfig, manifest["model"])
-        sampling = from_json(SamplingConfig, manifest["sampling"])
-        tokenizer = WordTokenizer.from_json(manifest["tokenizer"])
+        tokenizer = WordTokenizer.from_json(content.tokenizer)
         config.validate()
-    except (KeyError, TypeError, ConfigError, TokenizerError) as exc:
+    except (TypeError, ValueError, TokenizerError) as exc:
         raise CheckpointError(f"{manifest_path}: bad configuration: {exc}") from exc
     if config.vocab_size != tokenizer.vocab_size:
         raise CheckpointError(
@@ -146,7 +153,7 @@ def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> Checkpoin
             f"{tokenizer.vocab_size}"
         )
     model = SIPlanner(config)
-    kind = manifest.get("kind", "teacher")
+    kind = content.kind
     if kind == "distilled":
         model.distilled_embedder = DistilledIntentEmbedder(
             config.num_intents, config.intent_hidden, config.d_model
@@ -173,11 +180,25 @@ def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> Checkpoin
         path=directory,
         sha256=digest,
         kind=kind,
-        stats=manifest.get("stats", {}),
-        data_hash=manifest.get("data_hash", ""),
-        train_config=manifest.get("train", {}),
-        preset=manifest.get("preset", ""),
+        stats=content.stats,
+        data_hash=content.data_hash,
+        train_config=content.train,
+        preset=content.preset,
     )
+
+
+def read_manifest(manifest_path: Path) -> ManifestContent:
+    """``checkpoint.json`` parsed and checked against its schema."""
+    try:
+        text = manifest_path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise CheckpointError(f"{manifest_path}: unreadable manifest ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise CheckpointError(f"{manifest_path}: not UTF-8 (byte {exc.start})") from None
+    try:
+        return validate_manifest(manifest_path, parse_manifest_text(manifest_path, text))
+    except ManifestError as exc:
+        raise CheckpointError(str(exc)) from None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -226,30 +247,65 @@ def load_train_state(
     json_path = directory / STATE_JSON
     if not json_path.is_file():
         return None
+    state = read_train_state(directory)
     try:
-        payload = json.loads(json_path.read_text())
         tensors = load_file(str(directory / STATE_TENSORS))
-    except (OSError, json.JSONDecodeError, SafetensorError) as exc:
+    except (OSError, SafetensorError) as exc:
         raise CheckpointError(
-            f"{directory}: unreadable training state ({exc}); use a new --out"
+            f"{directory / STATE_TENSORS}: unreadable training state ({exc}); use a new --out"
         ) from exc
     entries: dict[int, dict[str, Any]] = {}
     for name, value in tensors.items():
         if name.startswith("optimizer."):
-            _, param_id, key = name.split(".", 2)
-            entries.setdefault(int(param_id), {})[key] = value
-    for param_id, values in payload["optimizer_scalars"].items():
+            parts = name.split(".", 2)
+            if len(parts) != 3 or not parts[1].isdigit():
+                raise CheckpointError(
+                    f"{directory / STATE_TENSORS}: {name}: not an optimizer.<param>.<key> "
+                    "tensor; use a new --out"
+                )
+            entries.setdefault(int(parts[1]), {})[parts[2]] = value
+    if "rng.torch" not in tensors:
+        raise CheckpointError(f"{directory / STATE_TENSORS}: rng.torch: missing; use a new --out")
+    for param_id, values in state.optimizer_scalars.items():
         entries.setdefault(int(param_id), {}).update(values)
-    optimizer.load_state_dict({"state": entries, "param_groups": payload["param_groups"]})
+    try:
+        optimizer.load_state_dict({"state": entries, "param_groups": state.param_groups})
+    except (ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(
+            f"{json_path}: param_groups: do not fit this model's optimizer ({exc}); use a new --out"
+        ) from None
     scheduler_state = scheduler.state_dict()
-    planned = payload["scheduler"].get("total_steps")
+    planned = state.scheduler.get("total_steps")
     if planned != scheduler_state.get("total_steps"):
         raise CheckpointError(
             f"{directory}: this run's schedule has {planned} steps, the requested one "
             f"{scheduler_state.get('total_steps')}; resume with the same --epochs, --batch-size "
             "and data, or use a new --out"
         )
-    scheduler_state.update(payload["scheduler"])
+    scheduler_state.update(state.scheduler)
     scheduler.load_state_dict(scheduler_state)
-    torch.set_rng_state(tensors["rng.torch"])
-    return payload["progress"], payload["rng"]
+    try:
+        torch.set_rng_state(tensors["rng.torch"])
+    except (RuntimeError, TypeError) as exc:
+        raise CheckpointError(
+            f"{directory / STATE_TENSORS}: rng.torch: not a generator state ({exc})"
+        ) from None
+    return state.progress, state.rng
+
+
+def read_train_state(directory: Path) -> TrainState:
+    """``train_state.json`` parsed and checked (a TrainState): ``progress`` with an integer
+    ``epochs_done`` and a ``history`` of epoch reports, and the optimizer's and scheduler's
+    parts, each as its type. Errors read ``FILE: FIELD: reason``. Use it instead of reading
+    the JSON directly wherever training state is resumed."""
+    json_path = directory / STATE_JSON
+    try:
+        text = json_path.read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CheckpointError(
+            f"{json_path}: unreadable training state ({exc}); use a new --out"
+        ) from None
+    try:
+        return validate_train_state(json_path, parse_manifest_text(json_path, text))
+    except ManifestError as exc:
+        raise CheckpointError(f"{exc}; use a new --out") from None

@@ -20,6 +20,7 @@ from planner.config import PRESETS
 from planner.dataset import ClipArrays, load_clips
 from planner.distill import DistillConfig, distill
 from planner.inference import PlanSettings, StreamingPlanner
+from planner.manifest import with_digest
 from planner.train import train
 from silog import topics
 from silog.log_reader import iter_raw_messages
@@ -160,6 +161,11 @@ def test_checkpoint_round_trip_and_bad_files(teacher: Path, tmp_path: Path) -> N
     manifest["model"]["d_model"] = 96
     manifest["model"]["n_heads"] = 4
     (mismatched / MANIFEST).write_text(json.dumps(manifest))
+    # Edited by hand: the manifest's own hash no longer matches ...
+    with pytest.raises(CheckpointError, match="manifest_sha256: does not match"):
+        load_checkpoint(mismatched)
+    # ... and re-hashed (a writer's bug, say), the weights are checked against the config.
+    (mismatched / MANIFEST).write_text(json.dumps(with_digest(manifest)))
     with pytest.raises(CheckpointError, match="do not match the config"):
         load_checkpoint(mismatched)
 
@@ -168,13 +174,13 @@ def test_checkpoint_round_trip_and_bad_files(teacher: Path, tmp_path: Path) -> N
     manifest = json.loads((unknown_field / MANIFEST).read_text())
     manifest["model"]["wings"] = 2
     (unknown_field / MANIFEST).write_text(json.dumps(manifest))
-    with pytest.raises(CheckpointError, match="unknown fields"):
+    with pytest.raises(CheckpointError, match=r"model\.wings: unknown field"):
         load_checkpoint(unknown_field)
 
     (tmp_path / "garbage").mkdir()
     (tmp_path / "garbage" / MANIFEST).write_text("{not json")
     (tmp_path / "garbage" / WEIGHTS).write_bytes(b"\x00" * 16)
-    with pytest.raises(CheckpointError, match="unreadable manifest"):
+    with pytest.raises(CheckpointError, match="not JSON"):
         load_checkpoint(tmp_path / "garbage")
     with pytest.raises(CheckpointError, match="not a planner checkpoint"):
         load_checkpoint(tmp_path)
