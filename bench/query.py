@@ -444,11 +444,11 @@ def query_latency(
     index_dir: Path, query: Callable[[IndexQuery], object], runs: int
 ) -> tuple[list[float], list[float], int]:
     """(warm times, per-invocation times, rows returned)."""
-    with IndexQuery(index_dir) as engine:
+    with IndexQuery(index_dir, timeout_s=None) as engine:
         warm, result = timed(lambda: query(engine), runs, budget_s=QUERY_BUDGET_S)
 
     def invocation() -> object:
-        with IndexQuery(index_dir) as engine:
+        with IndexQuery(index_dir, timeout_s=None) as engine:
             return query(engine)
 
     cold, _ = timed(invocation, runs, budget_s=QUERY_BUDGET_S)
@@ -579,11 +579,11 @@ def main() -> None:
         build_index(real, real_index)
         scan_times, (matches, scanned) = timed(lambda: scan_logs(real, *QUESTION), 3, warmup=1)
         read_times, _ = timed(lambda: scan_logs(real, *QUESTION, decode=False), 3, warmup=0)
-        with IndexQuery(real_index) as engine:
+        with IndexQuery(real_index, timeout_s=None) as engine:
             index_warm, result = timed(lambda: engine.filter(QUESTION_SQL), args.runs)
 
         def invocation() -> object:
-            with IndexQuery(real_index) as engine:
+            with IndexQuery(real_index, timeout_s=None) as engine:
                 return engine.filter(QUESTION_SQL)
 
         index_call, _ = timed(invocation, args.runs)

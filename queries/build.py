@@ -9,13 +9,16 @@ Layout of an index directory::
     index.duckdb             the fragments materialised as tables, rebuilt by every build
 
 Incremental: a log whose size and modification time match the manifest is not read again
-(unless its fragments predate a column this version adds); logs that are gone from the sources
-are dropped with their fragments. Every file is written under a temporary name and renamed, so
-a killed build leaves the previous index usable.
+(unless its fragments predate a column this version adds, or no longer hash as they did when
+written: a damaged or replaced fragment is rebuilt from its log, never passed on; fragments no
+build wrote are removed, damaged prediction fragments moved aside); logs that are gone from the
+sources are dropped with their fragments. Every file is written under a temporary name and
+renamed, so a killed build leaves the previous index usable.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -45,6 +48,8 @@ class BuildReport:
     clips: int = 0
     errors: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # logs cut short, indexed up to the cut
+    # Fragments found damaged or not written by a build: rebuilt from their log, or removed.
+    repaired: list[str] = field(default_factory=list)
     seconds: float = 0.0
 
     def to_json(self) -> dict[str, object]:
@@ -104,7 +109,7 @@ def build_index(
             entry is not None
             and entry.get("size") == stat.st_size
             and entry.get("mtime_ns") == stat.st_mtime_ns
-            and _fragments_current(index_dir, key)
+            and _fragments_current(index_dir, key, entry, report.repaired)
         ):
             current[str(path)] = entry
             report.unchanged += 1
@@ -125,12 +130,15 @@ def build_index(
             if on_log:
                 on_log(path, True)
             continue
-        _write_parquet(clips, index_dir / "clips" / f"{key}.parquet")
-        _write_parquet(log_row, index_dir / "logs" / f"{key}.parquet")
+        hashes = {
+            "clips": _write_parquet(clips, index_dir / "clips" / f"{key}.parquet"),
+            "logs": _write_parquet(log_row, index_dir / "logs" / f"{key}.parquet"),
+        }
         current[str(path)] = {
             "size": stat.st_size,
             "mtime_ns": stat.st_mtime_ns,
             "key": key,
+            "fragment_sha256": hashes,
             "content_hash": log_row.column("content_hash")[0].as_py(),
         }
         report.indexed += 1
@@ -142,6 +150,14 @@ def build_index(
             _remove_fragments(index_dir, str(entry.get("key", "")))
             removed.add(str(entry.get("key", "")))
             report.removed += 1
+    for stray in _remove_strays(index_dir, {str(e.get("key", "")) for e in current.values()}):
+        report.repaired.append(f"{stray}: not written by an index build; removed")
+        removed.add(stray.stem)
+    for damaged in _readable_predictions(index_dir)[1]:
+        report.errors.append(
+            f"{damaged}: not a readable Parquet file; moved aside as .{damaged.name}.damaged "
+            "(rerun silog eval --index for that run)"
+        )
     _write_manifest(index_dir, current)
     # A first build, or one after the manifest was lost, starts the database afresh.
     report.clips = (
@@ -210,7 +226,7 @@ def build_database(
 def _load_predictions(con: duckdb.DuckDBPyConnection, index_dir: Path) -> None:
     """Predictions are one fragment per run (``silog eval --index``), small, reloaded whole."""
     con.execute("DROP TABLE IF EXISTS predictions")
-    fragments = sorted((index_dir / "predictions").glob("*.parquet"))
+    fragments = _readable_predictions(index_dir)[0]
     if fragments:
         con.execute(f"CREATE TABLE predictions AS SELECT * FROM {_parquet_scan(fragments)}")
     else:
@@ -237,17 +253,60 @@ def store_predictions(index_dir: Path, run: str, table: object) -> int:
     return int(row[0]) if row else 0
 
 
-def _fragments_current(index_dir: Path, key: str) -> bool:
-    """Whether a log's clips and logs fragments exist with this version's columns: a fragment
-    written before a column was added is rebuilt from its log (its footer is all that is read)."""
+def _fragments_current(
+    index_dir: Path, key: str, entry: dict[str, object], repaired: list[str]
+) -> bool:
+    """Whether a log's clips and logs fragments exist with this version's columns and the
+    content they were written with: a fragment written before a column was added, or since
+    damaged or replaced (its hash differs from the manifest's), is rebuilt from its log."""
+    hashes = entry.get("fragment_sha256")
+    if not isinstance(hashes, dict):
+        return False  # written before fragments were hashed: rebuilt once
     for table in ("clips", "logs"):
         path = index_dir / table / f"{key}.parquet"
         try:
+            if _file_sha256(path) != hashes.get(table):
+                repaired.append(f"{path}: damaged or replaced; rebuilt from its log")
+                return False
             if pq.read_schema(path).names != TABLES[table].names:
                 return False
         except (OSError, pa.ArrowInvalid):
             return False
     return True
+
+
+def _remove_strays(index_dir: Path, keys: set[str]) -> list[Path]:
+    """Fragments in clips/ and logs/ that no indexed log wrote (copied in, or left by a tool):
+    the database is built from these folders, and other engines read them, so they go."""
+    strays = []
+    for table in ("clips", "logs"):
+        for path in sorted((index_dir / table).glob("*.parquet")):
+            if path.stem not in keys:
+                path.unlink(missing_ok=True)
+                strays.append(path)
+    return strays
+
+
+def _readable_predictions(index_dir: Path) -> tuple[list[Path], list[Path]]:
+    """Prediction fragments that read as Parquet, and those that do not: a damaged one is moved
+    aside (``.NAME.damaged``) so that neither the database nor another engine reads it."""
+    good, damaged = [], []
+    for path in sorted((index_dir / "predictions").glob("*.parquet")):
+        try:
+            pq.read_table(path)
+            good.append(path)
+        except (OSError, pa.ArrowException):
+            path.replace(path.with_name(f".{path.name}.damaged"))
+            damaged.append(path)
+    return good, damaged
+
+
+def _file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _parquet_scan(fragments: list[Path]) -> str:
@@ -272,10 +331,13 @@ def sql_string(text: str | Path) -> str:
     return str(text).replace("'", "''")
 
 
-def _write_parquet(table: object, path: Path) -> None:
+def _write_parquet(table: object, path: Path) -> str:
+    """Write atomically; returns the file's SHA-256 for the manifest."""
     tmp = path.with_name(f".{path.name}.partial")
     pq.write_table(table, tmp, compression="zstd")
+    digest = _file_sha256(tmp)
     os.replace(tmp, path)
+    return digest
 
 
 def _remove_fragments(index_dir: Path, key: str) -> None:

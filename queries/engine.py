@@ -4,12 +4,18 @@ User text is SQL, so the connection is what keeps it harmless: the index databas
 read-only, with external access (files, network, extensions) disabled and the configuration
 locked before any user text runs, and only a single SELECT statement is accepted. A filter
 cannot read ``/etc/passwd``, ``COPY`` anywhere, ``ATTACH`` a database, or ``INSTALL``/``LOAD``
-an extension; each attempt gets a clear error.
+an extension; each attempt gets a clear error. Nothing about the machine is readable either:
+functions and views that report settings, paths, databases or extensions (``duckdb_settings()``
+shows the home directory) are refused before the query runs, from its parsed form. Every query
+runs under a time limit (``timeout_s``), after which DuckDB is interrupted.
 """
 
 from __future__ import annotations
 
+import json
 import re
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,11 +33,34 @@ _SAFE_CONFIG = {
     "lock_configuration": "true",
 }
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+DEFAULT_TIMEOUT_S = 10.0
+# Functions and relations that describe the machine rather than the index: settings (home,
+# temp and secret directories), attached databases (their paths), extensions (install paths),
+# secrets, the platform. Names are compared lower-cased; the prefixes cover their families.
+_HIDDEN_PREFIXES = ("duckdb_", "pragma_", "pg_")
+_HIDDEN_NAMES = frozenset(
+    {
+        "current_setting",
+        "getenv",
+        "which_secret",
+        "glob",
+        "current_database",
+        "current_catalog",
+        "version",
+        "sniff_csv",
+    }
+)
+# SHOW/DESCRIBE of these names lists settings or databases instead of a relation.
+_HIDDEN_SHOW = frozenset({"__show_tables_expanded", "databases", "all"})
 WINDOW_COLUMNS = ("log", "t_start", "t_end")
 
 
 class QueryError(ValueError):
     """A query that was refused or failed; the message says why."""
+
+
+class QueryTimeoutError(QueryError):
+    """A query that ran past its time limit and was interrupted."""
 
 
 @dataclass(frozen=True)
@@ -59,7 +88,10 @@ class QueryResult:
 class IndexQuery:
     """A read-only, sandboxed connection to an index built by ``silog index build``."""
 
-    def __init__(self, index_dir: Path) -> None:
+    def __init__(self, index_dir: Path, *, timeout_s: float | None = DEFAULT_TIMEOUT_S) -> None:
+        # One budget for the whole command: a table view runs up to three queries.
+        self._deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        self._timeout_s = timeout_s
         database = index_dir / DATABASE
         if not database.is_file():
             raise QueryError(
@@ -188,17 +220,75 @@ class IndexQuery:
             )
         if statements[0].type != duckdb.StatementType.SELECT:
             raise QueryError(f"{what}: only SELECT is allowed, got {statements[0].type.name}")
+        self._refuse_machine_details(sql, what)
+        remaining = None if self._deadline is None else self._deadline - time.monotonic()
+        if remaining is not None and remaining <= 0:
+            raise self._timed_out(what)
+        timer = None if remaining is None else threading.Timer(remaining, self._con.interrupt)
+        if timer is not None:
+            timer.daemon = True
+            timer.start()
         try:
             cursor = self._con.execute(sql)
             columns = [d[0] for d in cursor.description or []]
             return QueryResult(columns, cursor.fetchall())
+        except duckdb.InterruptException:
+            raise self._timed_out(what) from None
         except duckdb.Error as exc:
             raise QueryError(self._explain(what, exc)) from None
+        finally:
+            if timer is not None:
+                timer.cancel()
+
+    def _timed_out(self, what: str) -> QueryTimeoutError:
+        return QueryTimeoutError(
+            f"{what}: stopped after the time limit of {self._timeout_s:g} s (--timeout S for "
+            "more, 0 for none)"
+        )
+
+    def _refuse_machine_details(self, sql: str, what: str) -> None:
+        """Refuse a query naming any function or relation of the hidden families. The check
+        walks DuckDB's own parse tree, so quoting, case or nesting do not hide a call."""
+        row = self._con.execute("SELECT json_serialize_sql(?)", [sql]).fetchone()
+        tree = json.loads(row[0]) if row else {"error": True}
+        if tree.get("error"):
+            raise QueryError(
+                f"{what}: this form of SELECT cannot be checked by the sandbox "
+                f"({tree.get('error_message', 'not serializable')}); write it as a plain SELECT"
+            )
+        for name in _named_things(tree):
+            lowered = name.lower()
+            if lowered in _HIDDEN_NAMES or lowered.startswith((*_HIDDEN_PREFIXES, "show ")):
+                raise QueryError(
+                    f"{what}: {name} is not available: it describes the machine, not the index"
+                )
 
     def _explain(self, what: str, exc: duckdb.Error) -> str:
         message = str(exc).strip()
         tables = ", ".join(f"{t} ({', '.join(self.columns(t))})" for t in self.tables())
         return f"{what} failed: {message}\navailable tables and columns: {tables}"
+
+
+def _named_things(node: object) -> list[str]:
+    """Function names, table names and SHOW targets anywhere in a serialized parse tree
+    (iterative: a deeply nested expression must not exhaust the Python stack)."""
+    names: list[str] = []
+    stack = [node]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            for key in ("function_name", "table_name", "schema_name", "catalog_name"):
+                value = item.get(key)
+                if isinstance(value, str) and value:
+                    names.append(value)
+            if item.get("type") == "SHOW_REF":
+                target = item.get("table_name")
+                if isinstance(target, str) and target.lower() in _HIDDEN_SHOW:
+                    names.append("SHOW ALL" if target.startswith("__") else f"SHOW {target}")
+            stack.extend(item.values())
+        elif isinstance(item, list):
+            stack.extend(item)
+    return names
 
 
 def _quoted(name: str, columns: list[str]) -> str:

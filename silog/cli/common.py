@@ -24,6 +24,7 @@ from rich.progress import (
 from silog import __version__
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_SKIPPED_INPUT = 0, 1, 2, 3
+EXIT_TIME_LIMIT = 5  # a query ran past --timeout (4 is the regression gate's)
 
 # Off a terminal rich would wrap at 80 columns; logs and pipes get wide lines instead.
 err = Console(stderr=True, width=None if sys.stderr.isatty() else 160)

@@ -13,6 +13,7 @@ from rich.table import Table
 from silog.cli.common import (
     EXIT_FAILURE,
     EXIT_SKIPPED_INPUT,
+    EXIT_TIME_LIMIT,
     EXIT_USAGE,
     err,
     fail,
@@ -102,6 +103,8 @@ def index_build(
             f"{report.removed} removed; {report.clips} clips in {index_dir} "
             f"({report.seconds:.2f} s)"
         )
+    for repaired in report.repaired:
+        err.print(f"[yellow]repaired:[/] {repaired}", highlight=False, soft_wrap=True)
     for warning in report.warnings:
         err.print(f"[yellow]warning:[/] {warning}", highlight=False, soft_wrap=True)
     for error in report.errors:
@@ -137,6 +140,15 @@ def index_build(
     type=click.Path(dir_okay=False, path_type=Path),
     help="Write the clip windows (log, t_start, t_end) as JSONL for export/replay.",
 )
+@click.option(
+    "--timeout",
+    "timeout_s",
+    type=click.FloatRange(min=0),
+    default=10.0,
+    show_default=True,
+    help="Seconds the query may run (all of it); past that it is stopped with exit code 5. "
+    "0: no limit.",
+)
 def query(
     expression: str | None,
     index_dir: Path,
@@ -149,11 +161,13 @@ def query(
     count: bool,
     run_name: str | None,
     windows_out: Path | None,
+    timeout_s: float,
 ) -> None:
     """Find clips: EXPRESSION is a SQL condition over the clips table, e.g.
     "intent='yielding' AND lon_action='decelerate'". Exit code 1 when nothing matches, 2 for a
-    bad expression or SQL, an unknown --run, or no index at --index."""
-    from queries.engine import IndexQuery, QueryError, QueryResult
+    bad expression or SQL, an unknown --run, or no index at --index, 5 when the query ran past
+    --timeout."""
+    from queries.engine import IndexQuery, QueryError, QueryResult, QueryTimeoutError
     from queries.presets import load_presets
     from silog.windows import write_windows
 
@@ -173,7 +187,7 @@ def query(
             EXIT_USAGE,
         )
     try:
-        with IndexQuery(index_dir) as engine:
+        with IndexQuery(index_dir, timeout_s=timeout_s or None) as engine:
             shown = None  # rows matched, when the table shows only the first TABLE_ROWS
             if sql:
                 result = engine.select(sql, limit=limit)
@@ -209,6 +223,8 @@ def query(
                         if windows_out
                         else None
                     )
+    except QueryTimeoutError as exc:
+        fail(str(exc), EXIT_TIME_LIMIT)
     except QueryError as exc:
         fail(str(exc), EXIT_USAGE)
     if windows is not None and windows_out is not None:
