@@ -1,8 +1,8 @@
 """The shared transformer: pre-norm layers whose attention can extend a key/value cache.
 
-Training runs every token of a clip in one pass under a block mask; inference runs the prefix
-once, then text tokens one at a time, then the action block, each against the cache. Because
-earlier tokens never attend to later ones, both paths compute the same keys and values.
+Training and inference both run a clip's prefix once, then its text, then the action block,
+each against the cache of the blocks before it (inference feeds the text one token at a time).
+Because earlier tokens never attend to later ones, both compute the same keys and values.
 """
 
 from __future__ import annotations

@@ -52,6 +52,8 @@ class ModelConfig:
     # What the action block may read of the text: "no_intent_span" hides <INTENT>name</INTENT>
     # so the CFG embedder is the only intent channel (dropped rows are truly unconditional).
     fm_cot_visibility: str = "no_plan"
+    # Add the prefix's summary to every text token's input (SIPlanner.scene_to_text).
+    scene_to_text: bool = True
 
     @property
     def vision_grid(self) -> tuple[int, int]:
@@ -113,6 +115,8 @@ class TrainConfig:
     fm_weight: float = 1.0
     grad_norm_every: int = 10  # steps between per-loss gradient-norm measurements (0: never)
     proto_weight: float = 0.1
+    # Weight of the auxiliary intent-from-the-scene loss (SIPlanner.scene_intent_head).
+    scene_intent_weight: float = 1.0
     val_fraction: float = 0.1
     val_decode_windows: int = 4  # held-out windows decoded after each epoch (CoT, intent, plan)
     seed: int = 0

@@ -9,8 +9,10 @@ Token layout of one clip (block order = attention order):
     text     <bos> CoT ... <intent> name </intent> <eos>  (or a VQA answer)       causal
     action   time token + T waypoint tokens, intent bias e(k) on every one        bidirectional
 
-The prefix never reads text or action tokens and text never reads action tokens, so one joint
-pass trains both branches and the cached inference path computes the very same activations.
+The prefix never reads text or action tokens and text never reads action tokens, so training
+runs the prefix, then the whole text (causal), then the action block, each against the keys and
+values of the blocks before it: the passes inference makes, with the text at once instead of
+token by token, so both compute the very same activations.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ class JointOutputs:
     logits: torch.Tensor  # (B, L, vocab): next-token logits at each text position
     velocity: torch.Tensor  # (B, T, D)
     memory: torch.Tensor  # (B, M, d): this clip's compressed tokens for the bank
+    scene_logits: torch.Tensor  # (B, K): the intent read off the prefix alone (training aid)
 
 
 @dataclass
@@ -68,6 +71,7 @@ class PrefixState:
     valid: torch.Tensor  # (B, S) keys that exist (prefix and decoded text)
     action_visible: torch.Tensor  # (B, S) keys the action block may read
     hidden: torch.Tensor  # (B, S, d) final hidden states, for the memory compressor
+    scene: torch.Tensor  # (B, d) mean of the prefix's final hidden states
 
     def select(self, rows: torch.Tensor) -> PrefixState:
         """The state of scene ``rows[i]`` as row i (CFG and sweep rows share a scene's cache)."""
@@ -76,6 +80,7 @@ class PrefixState:
             self.valid[rows],
             self.action_visible[rows],
             self.hidden[rows],
+            self.scene[rows],
         )
 
 
@@ -179,10 +184,24 @@ class SIPlanner(nn.Module):
         self.waypoint_index = nn.Parameter(torch.randn(1, config.horizon, d) * 0.02)
         self.velocity_out = nn.Linear(d, config.action_dim)
         self.prototype_head = nn.Linear(d, config.horizon * config.action_dim)
-        # Trajectories are learned as z-scored residuals over constant velocity; the statistics
-        # and the per-intent prototypes come from the training data and travel with the weights.
+        # The intent read off the scene tokens alone, before any text. Only training uses it:
+        # in the chain of thought a handful of tokens ("red", "stalled") depend on the pixels,
+        # too few for their gradient to teach a from-scratch CNN to see; this loss gives the
+        # cameras a direct one.
+        self.scene_intent_head = nn.Linear(d, k)
+        # The scene summary added to every text token's input: a direct line from what the
+        # prefix saw to each word, where attention alone let the text ignore the prefix.
+        self.scene_to_text = nn.Linear(d, d) if config.scene_to_text else None
+        # Trajectories are learned as whitened residuals over constant velocity (ZCA: the
+        # residuals' covariance is the identity, each coordinate still belongs to its
+        # waypoint). Unit Gaussian noise then maps back to noise with the covariance of real
+        # trajectories, so what a few Euler steps leave undenoised is a smooth deviation, not
+        # a zig-zag. The statistics and the per-intent prototypes come from the training data
+        # and travel with the weights.
+        flat = config.horizon * config.action_dim
         self.register_buffer("trajectory_mean", torch.zeros(config.horizon, config.action_dim))
-        self.register_buffer("trajectory_std", torch.ones(config.horizon, config.action_dim))
+        self.register_buffer("trajectory_whiten", torch.eye(flat))
+        self.register_buffer("trajectory_color", torch.eye(flat))
         self.register_buffer("prototypes", torch.zeros(k, config.horizon, config.action_dim))
         self._initialize()
 
@@ -215,12 +234,25 @@ class SIPlanner(nn.Module):
         return velocity[:, None, :] * steps[None, :, None]
 
     def normalize_trajectory(self, trajectory: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
-        residual = trajectory - self.constant_velocity(past)
-        return (residual - self.trajectory_mean) / self.trajectory_std
+        residual = trajectory - self.constant_velocity(past) - self.trajectory_mean
+        return (residual.flatten(1) @ self.trajectory_whiten.T).view_as(residual)
 
     def denormalize_trajectory(self, x0: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
-        residual = x0 * self.trajectory_std + self.trajectory_mean
-        return residual + self.constant_velocity(past)
+        residual = (x0.flatten(1) @ self.trajectory_color.T).view_as(x0)
+        return residual + self.trajectory_mean + self.constant_velocity(past)
+
+    def set_trajectory_statistics(self, residuals: torch.Tensor, floor_m: float) -> None:
+        """Mean and ZCA whitening of residuals (N, T, D); every principal direction keeps a
+        spread of at least ``floor_m`` so near-deterministic ones are not blown up."""
+        flat = residuals.flatten(1).double()
+        mean = flat.mean(dim=0)
+        centred = flat - mean
+        covariance = centred.T @ centred / max(len(flat) - 1, 1)
+        values, vectors = torch.linalg.eigh(covariance)
+        spread = values.clamp_min(floor_m**2).sqrt()
+        self.trajectory_mean.copy_(mean.view_as(self.trajectory_mean))
+        self.trajectory_color.copy_(vectors @ torch.diag(spread) @ vectors.T)
+        self.trajectory_whiten.copy_(vectors @ torch.diag(1.0 / spread) @ vectors.T)
 
     # ----------------------------------------------------------------------------------------
     # token blocks
@@ -250,8 +282,11 @@ class SIPlanner(nn.Module):
         ]
         return torch.cat(blocks, dim=1), torch.cat(valid, dim=1)
 
-    def text_tokens(self, ids: torch.Tensor, start: int = 0) -> torch.Tensor:
-        return self.tokens(ids) + self.text_position[:, start : start + ids.shape[1]]
+    def text_tokens(self, ids: torch.Tensor, scene: torch.Tensor, start: int = 0) -> torch.Tensor:
+        x = self.tokens(ids) + self.text_position[:, start : start + ids.shape[1]]
+        if self.scene_to_text is not None:
+            x = x + self.scene_to_text(scene)[:, None]
+        return x
 
     def intent_bias(self, intent: torch.Tensor, distilled: bool = False) -> torch.Tensor:
         if not distilled:
@@ -299,22 +334,36 @@ class SIPlanner(nn.Module):
         bank: MemoryBank | None = None,
     ) -> JointOutputs:
         prefix, prefix_valid = self.prefix_tokens(inputs, bank)
-        texts = self.text_tokens(text.ids)
-        actions = self.action_tokens(x_t, t, self.intent_bias(intent))
-        x = torch.cat([prefix, texts, actions], dim=1)
-        p, n = prefix.shape[1], texts.shape[1]
-        mask = joint_mask(
-            prefix_valid,
-            text.valid,
-            self.action_visibility(prefix_valid, text.valid, text.from_intent, text.from_plan),
-            actions.shape[1],
+        p = prefix.shape[1]
+        prefix_mask = prefix_valid[:, None, :].expand(-1, p, -1) | torch.eye(
+            p, dtype=torch.bool, device=prefix.device
         )
-        hidden, _ = self.backbone(x, mask)
-        logits = self.text_head(hidden[:, p : p + n])
-        velocity = self.velocity_out(hidden[:, p + n + 1 :])
+        # The prefix never reads text or actions, so it runs alone first and its summary can
+        # condition the text; the cached inference path does the same (encode_prefix).
+        prefix_hidden, cache = self.backbone(prefix, prefix_mask)
+        scene = scene_summary(prefix_hidden, prefix_valid)
+        texts = self.text_tokens(text.ids, scene)
+        actions = self.action_tokens(x_t, t, self.intent_bias(intent))
+        n = texts.shape[1]
+        eye = torch.eye(n, dtype=torch.bool, device=texts.device)
+        own = eye.cumsum(dim=0).bool()[None] & text.valid[:, None, :] | eye  # causal
+        text_mask = torch.cat([prefix_valid[:, None, :].expand(-1, n, -1), own], dim=2)
+        text_hidden, added = self.backbone(texts, text_mask, cache)
+        visible = self.action_visibility(prefix_valid, text.valid, text.from_intent, text.from_plan)
+        a = actions.shape[1]
+        action_mask = torch.cat(
+            [
+                visible[:, None, :].expand(-1, a, -1),
+                torch.ones(actions.shape[0], a, a, dtype=torch.bool, device=actions.device),
+            ],
+            dim=2,
+        )
+        action_hidden, _ = self.backbone(actions, action_mask, cache.extend(added))
+        logits = self.text_head(text_hidden)
+        velocity = self.velocity_out(action_hidden[:, 1:])
         context_valid = torch.cat([prefix_valid, text.valid], dim=1)
-        memory = self.compress(hidden[:, : p + n], context_valid)
-        return JointOutputs(logits, velocity, memory)
+        memory = self.compress(torch.cat([prefix_hidden, text_hidden], dim=1), context_valid)
+        return JointOutputs(logits, velocity, memory, self.scene_intent_head(scene))
 
     # ----------------------------------------------------------------------------------------
     # inference: prefix once, text token by token, action block against the cache
@@ -326,7 +375,7 @@ class SIPlanner(nn.Module):
             length, dtype=torch.bool, device=valid.device
         )
         hidden, cache = self.backbone(prefix, mask)
-        return PrefixState(cache, valid, valid.clone(), hidden)
+        return PrefixState(cache, valid, valid.clone(), hidden, scene_summary(hidden, valid))
 
     def append_text(
         self,
@@ -342,7 +391,7 @@ class SIPlanner(nn.Module):
         ``valid`` marks real tokens when rows are padded; padding follows the real tokens of a
         row, so only the keys it leaves behind need hiding."""
         valid = torch.ones_like(from_intent) if valid is None else valid
-        x = self.text_tokens(ids, start)
+        x = self.text_tokens(ids, state.scene, start)
         n = x.shape[1]
         causal = torch.ones(n, n, dtype=torch.bool, device=x.device).tril()
         mask = torch.cat(
@@ -356,6 +405,7 @@ class SIPlanner(nn.Module):
             torch.cat([state.valid, valid], dim=1),
             visible,
             torch.cat([state.hidden, hidden], dim=1),
+            state.scene,
         )
         return new_state, self.text_head(hidden)
 
@@ -399,27 +449,7 @@ class SIPlanner(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
-def joint_mask(
-    prefix_valid: torch.Tensor,
-    text_valid: torch.Tensor,
-    action_visible: torch.Tensor,
-    action_length: int,
-) -> torch.Tensor:
-    """(B, L, L) attention mask of the joint pass; True = may attend.
-
-    Prefix: bidirectional over valid prefix keys. Text: causal, sees the prefix. Action: sees
-    ``action_visible`` (prefix and text minus what fm_cot_visibility hides) and itself. Every
-    query may read itself, so padded rows never softmax over nothing.
-    """
-    batch, p = prefix_valid.shape
-    n = text_valid.shape[1]
-    a = action_length
-    device = prefix_valid.device
-    length = p + n + a
-    mask = torch.zeros(batch, length, length, dtype=torch.bool, device=device)
-    mask[:, : p + n, :p] = prefix_valid[:, None, :]
-    causal = torch.ones(n, n, dtype=torch.bool, device=device).tril()
-    mask[:, p : p + n, p : p + n] = causal[None] & text_valid[:, None, :]
-    mask[:, p + n :, : p + n] = action_visible[:, None, :]
-    mask[:, p + n :, p + n :] = True
-    return mask | torch.eye(length, dtype=torch.bool, device=device)
+def scene_summary(prefix_hidden: torch.Tensor, prefix_valid: torch.Tensor) -> torch.Tensor:
+    """(B, d): the mean of the valid prefix tokens' final hidden states."""
+    weights = prefix_valid.unsqueeze(-1).to(prefix_hidden.dtype)
+    return (prefix_hidden * weights).sum(dim=1) / weights.sum(dim=1).clamp_min(1.0)

@@ -101,6 +101,7 @@ def decode_text(
             dim=1,
         ),
         state.hidden,
+        state.scene,
     )
     return DecodedText(state, rows, valid, constrained)
 

@@ -50,7 +50,9 @@ from planner.model import ClipInputs, SIPlanner, TextInputs
 from planner.sampling import decode_text, sample_actions
 from planner.tokenizer import WordTokenizer
 
-STD_FLOOR_M = 0.25  # keeps the near-deterministic first waypoints from dominating once z-scored
+# Least spread of a whitened trajectory direction: keeps the near-deterministic ones (the
+# first waypoints, zig-zags no trajectory has) from dominating the flow-matching loss.
+SPREAD_FLOOR_M = 0.1
 
 
 @dataclass
@@ -62,6 +64,7 @@ class StepReport:
     ar_loss: float
     fm_loss: float
     proto_loss: float
+    scene_loss: float
     mode: str
     clips_per_s: float
     # Norm of each loss's own gradient over all parameters, as last measured (every
@@ -137,13 +140,12 @@ def train_tokenizer(clips: ClipArrays) -> WordTokenizer:
 
 
 def trajectory_statistics(model: SIPlanner, clips: ClipArrays) -> None:
-    """Set the residual mean/std and per-intent prototypes from the training clips."""
+    """Set the residual mean and whitening and the per-intent prototypes from the training clips."""
     with torch.no_grad():
         past = torch.from_numpy(clips.past[clips.has_future]).float()
         future = torch.from_numpy(clips.future[clips.has_future]).float()
         residual = future - model.constant_velocity(past)
-        model.trajectory_mean.copy_(residual.mean(dim=0))
-        model.trajectory_std.copy_(residual.std(dim=0).clamp_min(STD_FLOOR_M))
+        model.set_trajectory_statistics(residual, SPREAD_FLOOR_M)
         normalized = model.normalize_trajectory(future, past)
         intents = torch.from_numpy(clips.intent[clips.has_future])
         trusted = torch.from_numpy(~clips.pseudo_label[clips.has_future]) & (intents >= 0)
@@ -255,6 +257,12 @@ class StepBuilder:
             prev[rng.random(len(indices)) < self.train.prev_intent_dropout] = k
         return intent, prev
 
+    def trusted_intents(self, indices: np.ndarray) -> np.ndarray:
+        """Labelled intents of clips, -1 where there is none or only a pseudo label."""
+        intent = self.clips.intent[indices].copy()
+        intent[self.clips.pseudo_label[indices]] = -1
+        return intent
+
     def labelled(
         self, indices: np.ndarray, device: torch.device
     ) -> tuple[ClipInputs, TextInputs, np.ndarray]:
@@ -267,6 +275,17 @@ class StepBuilder:
             [text_ids(self.tokenizer, self.clips.cot_texts[i], limit) for i in indices],
         )
         return inputs_to(inputs, device), text_to(text, device), intent
+
+
+def scene_intent_loss(
+    logits: torch.Tensor, labels: np.ndarray, active: torch.Tensor
+) -> torch.Tensor:
+    """Cross-entropy of the scene-intent head over active rows with a trusted label."""
+    target = torch.from_numpy(labels).to(logits.device)
+    rows = active & (target >= 0)
+    if not bool(rows.any()):
+        return logits.sum() * 0.0
+    return F.cross_entropy(logits[rows], target[rows])
 
 
 def drop_text_tokens(
@@ -315,6 +334,7 @@ def run_windows(
         "ar": torch.zeros((), device=device),
         "fm": torch.zeros((), device=device),
         "proto": torch.zeros((), device=device),
+        "scene": torch.zeros((), device=device),
     }
     for c in range(length):
         active_rows = np.array([len(w) > c for w in batch])
@@ -349,6 +369,9 @@ def run_windows(
         fm = (outputs.velocity - velocity_target(x0, noise)).pow(2).mean(dim=(1, 2))
         totals["fm"] = totals["fm"] + (fm * active).sum() / active.sum().clamp_min(1)
         totals["proto"] = totals["proto"] + model.prototype_loss(intent_t[active])
+        totals["scene"] = totals["scene"] + scene_intent_loss(
+            outputs.scene_logits, builder.trusted_intents(indices), active
+        )
         bank = bank.push(outputs.memory, inputs.pose, inputs.time_s, active)
     return {k: v / length for k, v in totals.items()}
 
@@ -548,7 +571,7 @@ def train(
         started = time.perf_counter()
         rng = np.random.default_rng([train_config.seed, epoch])
         generator = torch.Generator().manual_seed(train_config.seed * 100_003 + epoch)
-        sums = {"loss": 0.0, "ar": 0.0, "fm": 0.0, "proto": 0.0}
+        sums = {"loss": 0.0, "ar": 0.0, "fm": 0.0, "proto": 0.0, "scene": 0.0}
         batches = window_batches(windows, train_config.batch_size, rng, ddp)
         grad_norms: dict[str, float] = {}
         for step, batch in enumerate(batches):
@@ -558,12 +581,14 @@ def train(
                 losses = run_windows(
                     model, builder, batch, mode, rng, device, dropout=True, generator=generator
                 )
-            weighted = {
-                "ar": losses["ar"],
-                "fm": train_config.fm_weight * losses["fm"],
-                "proto": train_config.proto_weight * losses["proto"],
+            weights = {
+                "ar": 1.0,
+                "fm": train_config.fm_weight,
+                "proto": train_config.proto_weight,
+                "scene": train_config.scene_intent_weight,
             }
-            loss = weighted["ar"] + weighted["fm"] + weighted["proto"]
+            weighted = {name: w * losses[name] for name, w in weights.items() if w}
+            loss = torch.stack(list(weighted.values())).sum()
             optimizer.zero_grad(set_to_none=True)
             every = train_config.grad_norm_every
             if every and (epoch * len(batches) + step) % every == 0:
@@ -581,6 +606,7 @@ def train(
                         losses["ar"].detach(),
                         losses["fm"].detach(),
                         losses["proto"].detach(),
+                        losses["scene"].detach(),
                     ]
                 ).cpu()
             )

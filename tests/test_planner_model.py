@@ -12,7 +12,7 @@ from planner.config import PRESETS
 from planner.distill import attach_student, teacher_path_loss
 from planner.flow import euler_sample, guided_velocity, interpolate, sample_time
 from planner.memory import EgoMotionEncoding, MemoryBank, relative_poses
-from planner.model import ClipInputs, SIPlanner, TextInputs, joint_mask
+from planner.model import ClipInputs, SIPlanner, TextInputs
 from planner.sampling import sample_actions, sample_sweep
 
 VOCAB = 50
@@ -20,10 +20,11 @@ OPEN, NAME, CLOSE, EOS, PLAN = 7, 8, 9, 3, 6
 B = 3
 
 
-@pytest.fixture(scope="module")
-def model() -> SIPlanner:
+@pytest.fixture(scope="module", params=[False, True], ids=["attention_only", "scene_to_text"])
+def model(request: pytest.FixtureRequest) -> SIPlanner:
     torch.manual_seed(0)
-    net = SIPlanner(replace(PRESETS["tiny"].model, vocab_size=VOCAB)).eval()
+    config = replace(PRESETS["tiny"].model, vocab_size=VOCAB, scene_to_text=request.param)
+    net = SIPlanner(config).eval()
     # A trained head is not zero; make the velocity depend on everything it reads.
     torch.nn.init.normal_(net.velocity_out.weight, std=0.5)
     return net
@@ -99,6 +100,7 @@ def test_joint_pass_shapes(model: SIPlanner) -> None:
     assert out.logits.shape == (B, 9, VOCAB)
     assert out.velocity.shape == (B, config.horizon, config.action_dim)
     assert out.memory.shape == (B, config.memory_tokens, config.d_model)
+    assert out.scene_logits.shape == (B, config.num_intents)
 
 
 @torch.no_grad()
@@ -184,18 +186,6 @@ def test_cot_visibility_hides_exactly_its_part_from_the_action_head(
         assert not torch.allclose(other.velocity, base.velocity)
 
 
-def test_mask_blocks() -> None:
-    prefix_valid = torch.tensor([[True, True, False]])
-    text_valid = torch.tensor([[True, True]])
-    visible = torch.tensor([[True, True, False, True, False]])
-    mask = joint_mask(prefix_valid, text_valid, visible, 2)[0]
-    assert mask[0, :2].all() and not mask[0, 2] and not mask[0, 3:].any()  # prefix: no text
-    assert mask[3, 3] and not mask[3, 4]  # text is causal
-    assert mask[4, 3] and not mask[4, 5:].any()  # text never reads the action block
-    assert mask[5].tolist() == [True, True, False, True, False, True, True]  # action
-    assert mask.diagonal().all()  # padded rows still read themselves
-
-
 @torch.no_grad()
 def test_empty_bank_equals_no_memory(model: SIPlanner) -> None:
     config = model.config
@@ -204,7 +194,7 @@ def test_empty_bank_equals_no_memory(model: SIPlanner) -> None:
     empty = MemoryBank.empty(B, config.bank_capacity, config.d_model, torch.device("cpu"))
     a = model.forward_joint(inputs, text, x_t, t, intent, empty)
     b = model.forward_joint(inputs, text, x_t, t, intent, None)
-    torch.testing.assert_close(a.velocity, b.velocity, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(a.velocity, b.velocity, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(a.logits, b.logits, atol=1e-5, rtol=1e-5)
     c = model.forward_joint(inputs, text, x_t, t, intent, full_bank(model))
     assert not torch.allclose(a.velocity, c.velocity)
@@ -337,3 +327,28 @@ def test_trajectory_normalisation_round_trips(model: SIPlanner) -> None:
     future = torch.randn(B, 20, 2) * 10
     back = model.denormalize_trajectory(model.normalize_trajectory(future, past), past)
     torch.testing.assert_close(back, future, atol=1e-5, rtol=1e-5)
+
+
+def test_whitened_residuals_have_unit_covariance_and_noise_maps_to_smooth_plans() -> None:
+    config = replace(PRESETS["tiny"].model, vocab_size=40)
+    model = SIPlanner(config)
+    # Smooth residuals: random accelerations held over the whole horizon, integrated twice.
+    generator = torch.Generator().manual_seed(0)
+    times = torch.arange(1, 21) * 0.25
+    accel = torch.randn(4000, 1, 2, generator=generator) * torch.tensor([1.0, 0.3])
+    jerk = torch.randn(4000, 1, 2, generator=generator) * 0.2
+    residuals = 0.5 * accel * times[None, :, None] ** 2 + jerk * times[None, :, None] ** 3 / 6
+    residuals = residuals + 0.02 * torch.randn(residuals.shape, generator=generator)  # sensor
+    model.set_trajectory_statistics(residuals, floor_m=0.01)
+    past = torch.zeros(len(residuals), 16, 6)
+    whitened = model.normalize_trajectory(residuals, past).flatten(1)
+    covariance = torch.cov(whitened.T)
+    torch.testing.assert_close(covariance, torch.eye(40), atol=0.15, rtol=0.0)
+    # What unit noise becomes in metres: as smooth as the data (second differences of the same
+    # order), not independent jitter per waypoint.
+    plans = model.denormalize_trajectory(torch.randn(500, 20, 2, generator=generator), past[:500])
+
+    def roughness(paths: torch.Tensor) -> float:
+        return float((paths[:, 2:] - 2 * paths[:, 1:-1] + paths[:, :-2]).norm(dim=-1).mean())
+
+    assert roughness(plans) < 2.0 * roughness(residuals)

@@ -199,6 +199,8 @@ def train(
     with progress_bar() as bar:
         task = bar.add_task("train", total=None, rate="")
 
+        scene_weighted = train_config.scene_intent_weight > 0
+
         def on_step(report: Any) -> None:
             norms = " ".join(f"{k} {v:.2f}" for k, v in report.grad_norms.items())
             bar.update(
@@ -207,7 +209,9 @@ def train(
                 completed=report.step,
                 total=report.steps,
                 rate=(
-                    f"loss {report.loss:.3f} (ar {report.ar_loss:.3f} fm {report.fm_loss:.3f}) "
+                    f"loss {report.loss:.3f} (ar {report.ar_loss:.3f} fm {report.fm_loss:.3f}"
+                    + (f" scene {report.scene_loss:.3f}" if scene_weighted else "")
+                    + ") "
                     + (f"|grad| {norms} " if norms else "")
                     + f"{report.mode} {report.clips_per_s:.1f} clips/s"
                 ),
@@ -436,6 +440,13 @@ def _training_logs(checkpoint: Any) -> list[Path]:
     return paths
 
 
+def _finite(value: float | None) -> float | None:
+    """click's FloatRange lets nan through (every comparison with it is false)."""
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"{value} is not a finite number")
+    return value
+
+
 @main.command()
 @click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
 @click.option("--checkpoint", type=click.Path(exists=True, path_type=Path), required=True)
@@ -450,9 +461,14 @@ def _training_logs(checkpoint: Any) -> list[Path]:
 @click.option("--distilled", is_flag=True, help="Use the distilled one-pass embedder.")
 @click.option("--intent", "forced_intent", help="Force this intent for every clip.")
 @click.option("--intent-sweep", is_flag=True, help="Also write one trajectory per intent.")
-@click.option("--guidance-scale", type=float, help="CFG scale w (default: the checkpoint's).")
 @click.option(
-    "--steps", type=click.IntRange(min=1), help="Euler steps (default: the checkpoint's)."
+    "--guidance-scale",
+    type=click.FloatRange(0, 100),
+    callback=lambda _ctx, _param, value: _finite(value),
+    help="CFG scale w (default: the checkpoint's).",
+)
+@click.option(
+    "--steps", type=click.IntRange(1, 10_000), help="Euler steps (default: the checkpoint's)."
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
 @cache_option
@@ -476,6 +492,7 @@ def plan(
     """Run the planner over each log's clips in order and write new logs with /plan/RUN/*."""
     from planner.inference import StreamingPlanner
     from planner.plan_log import PlanLogError, write_plan_log
+    from silog.log_reader import LogError
 
     loaded, settings, info, device = open_plan_run(
         checkpoint,
@@ -512,7 +529,7 @@ def plan(
 
             try:
                 results.append(write_plan_log(path, out_dir / path.name, planned(), info))
-            except PlanLogError as exc:
+            except (PlanLogError, LogError) as exc:
                 fail(str(exc))
     summary = {
         "run": run_name,
