@@ -31,16 +31,16 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from _cache import cached_folder  # noqa: E402
 
-from planner.batching import clip_inputs  # noqa: E402
-from planner.checkpoint import Checkpoint, load_checkpoint  # noqa: E402
-from planner.config import PRESETS  # noqa: E402
-from planner.dataset import ClipArrays, load_clips, sequence_windows  # noqa: E402
-from planner.evaluation import IMAGE_ABLATIONS, evaluate, fit_no_camera  # noqa: E402
-from planner.flow import euler_sample, guided_velocity  # noqa: E402
-from planner.inference import clip_noise  # noqa: E402
-from planner.memory import MemoryBank  # noqa: E402
-from planner.sampling import decode_text, sample_actions  # noqa: E402
-from planner.train import StepBuilder, build_model, run_windows, train_tokenizer  # noqa: E402
+from silog.planner.batching import clip_inputs  # noqa: E402
+from silog.planner.checkpoint import Checkpoint, load_checkpoint  # noqa: E402
+from silog.planner.config import PRESETS  # noqa: E402
+from silog.planner.dataset import ClipArrays, load_clips, sequence_windows  # noqa: E402
+from silog.planner.evaluation import IMAGE_ABLATIONS, evaluate, fit_no_camera  # noqa: E402
+from silog.planner.flow import euler_sample, guided_velocity  # noqa: E402
+from silog.planner.inference import clip_noise  # noqa: E402
+from silog.planner.memory import MemoryBank  # noqa: E402
+from silog.planner.sampling import decode_text, sample_actions  # noqa: E402
+from silog.planner.train import StepBuilder, build_model, run_windows, train_tokenizer  # noqa: E402
 
 OUT = ROOT / "bench_out" / "planner"
 SILOG = str(Path(sys.executable).with_name("silog"))

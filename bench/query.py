@@ -43,16 +43,16 @@ sys.path.insert(0, str(ROOT))
 
 from _cache import cached_folder  # noqa: E402
 
-from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
-from queries.build import build_database, build_index  # noqa: E402
-from queries.engine import IndexQuery  # noqa: E402
-from queries.presets import load_presets  # noqa: E402
-from queries.tables import CLIPS, LOGS, TABLES, WINDOW_FUTURE_S, WINDOW_PAST_S  # noqa: E402
 from silog import topics  # noqa: E402
 from silog.annotate.choice import AnnotatorChoice  # noqa: E402
 from silog.annotate.taxonomy import INTENTS, LATERAL_ACTIONS, LONGITUDINAL_ACTIONS  # noqa: E402
 from silog.cli.index import CLIP_TABLE_COLUMNS, TABLE_ROWS  # noqa: E402
+from silog.converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.log_reader import iter_raw_messages  # noqa: E402
+from silog.queries.build import build_database, build_index  # noqa: E402
+from silog.queries.engine import IndexQuery  # noqa: E402
+from silog.queries.presets import load_presets  # noqa: E402
+from silog.queries.tables import CLIPS, LOGS, TABLES, WINDOW_FUTURE_S, WINDOW_PAST_S  # noqa: E402
 from silog.schema_decoder import SchemaDecoder  # noqa: E402
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 

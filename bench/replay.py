@@ -41,7 +41,7 @@ sys.path.insert(0, str(ROOT))
 import zenoh  # noqa: E402
 from _cache import cached_folder  # noqa: E402
 
-from converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
+from silog.converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.log_reader import read_summary  # noqa: E402
 from silog.log_writer import LogWriter  # noqa: E402
 from silog.replay.chunk_records import NATIVE  # noqa: E402

@@ -7,10 +7,10 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from planner.config import ModelConfig
-from planner.dataset import ROUTES, ClipArrays
-from planner.model import ClipInputs, TextInputs
-from planner.tokenizer import WordTokenizer
+from silog.planner.config import ModelConfig
+from silog.planner.dataset import ROUTES, ClipArrays
+from silog.planner.model import ClipInputs, TextInputs
+from silog.planner.tokenizer import WordTokenizer
 
 # The question that asks for the 4-step chain of thought; VQA steps ask their own question.
 COT_QUESTION = "Perceive the scene, predict the other road users, judge, then plan the drive."

@@ -19,9 +19,9 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from planner.config import SamplingConfig, to_json
-from planner.intent_embedding import DistilledIntentEmbedder
-from planner.manifest import (
+from silog.planner.config import SamplingConfig, to_json
+from silog.planner.intent_embedding import DistilledIntentEmbedder
+from silog.planner.manifest import (
     FORMAT,
     ManifestContent,
     ManifestError,
@@ -31,8 +31,8 @@ from planner.manifest import (
     validate_train_state,
     with_digest,
 )
-from planner.model import SIPlanner
-from planner.tokenizer import TokenizerError, WordTokenizer
+from silog.planner.model import SIPlanner
+from silog.planner.tokenizer import TokenizerError, WordTokenizer
 
 __all__ = ["FORMAT", "MANIFEST", "WEIGHTS", "Checkpoint", "CheckpointError", "load_checkpoint"]
 

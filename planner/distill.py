@@ -18,15 +18,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from planner.checkpoint import Checkpoint, save_checkpoint
-from planner.config import TrainConfig, from_json
-from planner.dataset import ClipArrays, sequence_windows
-from planner.flow import guided_velocity
-from planner.intent_embedding import DistilledIntentEmbedder
-from planner.memory import MemoryBank
-from planner.model import PrefixState, SIPlanner
-from planner.sampling import sample_actions
-from planner.train import StepBuilder
+from silog.planner.checkpoint import Checkpoint, save_checkpoint
+from silog.planner.config import TrainConfig, from_json
+from silog.planner.dataset import ClipArrays, sequence_windows
+from silog.planner.flow import guided_velocity
+from silog.planner.intent_embedding import DistilledIntentEmbedder
+from silog.planner.memory import MemoryBank
+from silog.planner.model import PrefixState, SIPlanner
+from silog.planner.sampling import sample_actions
+from silog.planner.train import StepBuilder
 
 LABELLED_INTENT_SHARE = 0.5  # the rest of the rows ask for a random intent, as sweeps do
 

@@ -13,10 +13,6 @@ from typing import Any
 
 import numpy as np
 
-from planner.checkpoint import Checkpoint
-from planner.dataset import ClipArrays
-from planner.inference import PlanSettings, StreamingPlanner
-from planner.results import ClipPlan
 from silog.annotate.taxonomy import INTENTS
 from silog.eval.baselines import BASELINES
 from silog.eval.counterfactual import CounterfactualClip, pair_accuracy
@@ -24,6 +20,10 @@ from silog.eval.displacement import displacement_metrics
 from silog.eval.diversity import sweep_diversity
 from silog.eval.faithfulness import faithfulness, labeler_ceiling
 from silog.eval.no_camera import NoCameraBaseline
+from silog.planner.checkpoint import Checkpoint
+from silog.planner.dataset import ClipArrays
+from silog.planner.inference import PlanSettings, StreamingPlanner
+from silog.planner.results import ClipPlan
 
 
 @dataclass

@@ -18,14 +18,14 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from planner.batching import clip_inputs, inputs_to
-from planner.bridge import IntentParse, ParseStats, parse_intent
-from planner.checkpoint import Checkpoint
-from planner.dataset import ClipArrays
-from planner.memory import MemoryBank
-from planner.results import ClipPlan
-from planner.sampling import decode_text, sample_actions, sample_sweep
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
+from silog.planner.batching import clip_inputs, inputs_to
+from silog.planner.bridge import IntentParse, ParseStats, parse_intent
+from silog.planner.checkpoint import Checkpoint
+from silog.planner.dataset import ClipArrays
+from silog.planner.memory import MemoryBank
+from silog.planner.results import ClipPlan
+from silog.planner.sampling import decode_text, sample_actions, sample_sweep
 
 
 @dataclass(frozen=True)

@@ -14,11 +14,11 @@ from pathlib import Path
 
 from mcap.records import Channel, Message, Schema
 
-from planner.dataset import CLIP_TOPICS, clip_from_messages
-from planner.inference import StreamingPlanner
-from planner.plan_log import PlanRunInfo, plan_messages
-from planner.results import ClipPlan
 from silog.messages import schema_text, serialize
+from silog.planner.dataset import CLIP_TOPICS, clip_from_messages
+from silog.planner.inference import StreamingPlanner
+from silog.planner.plan_log import PlanRunInfo, plan_messages
+from silog.planner.results import ClipPlan
 from silog.replay.player import Send, Sink, send_nothing
 from silog.replay.source import LogMessage
 from silog.schema_decoder import SchemaDecoder

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from planner.config import COT_VISIBILITY, PRESETS, ModelConfig, SamplingConfig, TrainConfig
+from silog.planner.config import COT_VISIBILITY, PRESETS, ModelConfig, SamplingConfig, TrainConfig
 
 FORMAT = "silog-si-planner/1"
 KINDS = ("teacher", "distilled")

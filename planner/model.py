@@ -24,10 +24,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from planner.backbone import Backbone, KeyValueCache
-from planner.config import ModelConfig
-from planner.intent_embedding import DistilledIntentEmbedder, IntentEmbedder
-from planner.memory import EgoMotionEncoding, MemoryBank, MemoryCompressor, relative_poses
+from silog.planner.backbone import Backbone, KeyValueCache
+from silog.planner.config import ModelConfig
+from silog.planner.intent_embedding import DistilledIntentEmbedder, IntentEmbedder
+from silog.planner.memory import EgoMotionEncoding, MemoryBank, MemoryCompressor, relative_poses
 
 PAST_SCALE = torch.tensor([10.0, 10.0, 10.0, 10.0, 3.0, 3.0])
 WAYPOINT_DT_S = 0.25

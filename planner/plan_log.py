@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from planner.results import ClipPlan
 from silog import __version__, topics
 from silog import ros_builders as ros
 from silog.annotate.cot import INTENT_SPAN
@@ -27,6 +26,7 @@ from silog.annotate.taxonomy import INTENTS
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
 from silog.log_writer import LogWriter
 from silog.messages import message_class
+from silog.planner.results import ClipPlan
 from silog.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
 
 HORIZON = 20  # points of a planned trajectory: t = 0.25 ... 5 s at 4 Hz

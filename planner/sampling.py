@@ -8,9 +8,9 @@ from dataclasses import dataclass
 
 import torch
 
-from planner.flow import euler_sample, guided_velocity
-from planner.model import PrefixState, SIPlanner
-from planner.tokenizer import WordTokenizer
+from silog.planner.flow import euler_sample, guided_velocity
+from silog.planner.model import PrefixState, SIPlanner
+from silog.planner.tokenizer import WordTokenizer
 
 
 @dataclass

@@ -24,7 +24,7 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
-from planner.batching import (
+from silog.planner.batching import (
     COT_QUESTION,
     clip_inputs,
     inputs_to,
@@ -33,8 +33,8 @@ from planner.batching import (
     text_inputs,
     text_to,
 )
-from planner.bridge import parse_intent
-from planner.checkpoint import (
+from silog.planner.bridge import parse_intent
+from silog.planner.checkpoint import (
     MANIFEST,
     CheckpointError,
     load_checkpoint,
@@ -42,13 +42,13 @@ from planner.checkpoint import (
     save_checkpoint,
     save_train_state,
 )
-from planner.config import ModelConfig, SamplingConfig, TrainConfig, to_json
-from planner.dataset import ClipArrays, sequence_windows, split_by_log
-from planner.flow import interpolate, sample_time, velocity_target
-from planner.memory import MemoryBank
-from planner.model import ClipInputs, SIPlanner, TextInputs
-from planner.sampling import decode_text, sample_actions
-from planner.tokenizer import WordTokenizer
+from silog.planner.config import ModelConfig, SamplingConfig, TrainConfig, to_json
+from silog.planner.dataset import ClipArrays, sequence_windows, split_by_log
+from silog.planner.flow import interpolate, sample_time, velocity_target
+from silog.planner.memory import MemoryBank
+from silog.planner.model import ClipInputs, SIPlanner, TextInputs
+from silog.planner.sampling import decode_text, sample_actions
+from silog.planner.tokenizer import WordTokenizer
 
 # Least spread of a whitened trajectory direction: keeps the near-deterministic ones (the
 # first waypoints, zig-zags no trajectory has) from dominating the flow-matching loss.

@@ -30,9 +30,9 @@ import duckdb
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from queries.extract import extract_log, log_key
-from queries.tables import TABLES
 from silog.log_reader import LogError, read_summary
+from silog.queries.extract import extract_log, log_key
+from silog.queries.tables import TABLES
 from silog.topics import validate_run_name
 
 MANIFEST = "manifest.json"

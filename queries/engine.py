@@ -22,8 +22,8 @@ from typing import Any
 
 import duckdb
 
-from queries.build import DATABASE, sql_string
-from queries.tables import PREDICTION_COLUMNS
+from silog.queries.build import DATABASE, sql_string
+from silog.queries.tables import PREDICTION_COLUMNS
 
 _SAFE_CONFIG = {
     "enable_external_access": "false",

@@ -16,7 +16,7 @@ class Preset:
 
 def load_presets() -> dict[str, Preset]:
     presets = {}
-    for entry in sorted(resources.files("queries").iterdir(), key=lambda p: p.name):
+    for entry in sorted(resources.files("silog.queries").iterdir(), key=lambda p: p.name):
         if entry.name.endswith(".sql"):
             lines = entry.read_text().splitlines()
             description = " ".join(

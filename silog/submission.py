@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from converters.wod.frame import frame_name, split_frame_name
-from converters.wod.submission import (
+from silog import topics
+from silog.converters.wod.frame import frame_name, split_frame_name
+from silog.converters.wod.submission import (
     DEFAULT_NAME,
     FramePrediction,
     PredictionValueError,
@@ -30,7 +31,6 @@ from converters.wod.submission import (
     verify_submission,
     write_submission,
 )
-from silog import topics
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
 from silog.schema_decoder import SchemaDecoder
 

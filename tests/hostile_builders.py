@@ -8,10 +8,10 @@ from pathlib import Path
 
 import torch
 
-from planner.checkpoint import save_checkpoint, save_train_state
-from planner.config import PRESETS, SamplingConfig, TrainConfig, to_json
-from planner.model import SIPlanner
-from planner.tokenizer import WordTokenizer
+from silog.planner.checkpoint import save_checkpoint, save_train_state
+from silog.planner.config import PRESETS, SamplingConfig, TrainConfig, to_json
+from silog.planner.model import SIPlanner
+from silog.planner.tokenizer import WordTokenizer
 
 
 def tiny_checkpoint(directory: Path) -> Path:

@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from planner.plan_log import PlanRunInfo
-from planner.results import ClipPlan
 from silog.annotate.taxonomy import INTENT_INDEX
+from silog.planner.plan_log import PlanRunInfo
+from silog.planner.results import ClipPlan
 
 
 def hand_made_plan(

@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from mcap.records import ChunkIndex
 from mcap.writer import CompressionType, Writer
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.zenoh_config import free_loopback_port
 from tests.wod_builders import sequence_frames, write_shards
 

@@ -6,11 +6,11 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.annotate.choice import AnnotatorChoice
 from silog.annotate.imported import LabelFileError, load_label_file
 from silog.annotate.relabel import relabel_log
 from silog.annotate.rules import RulesAnnotator
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
 from tests.readback import read_log, read_metadata
 from tests.wod_builders import sequence_frames, write_shards
 

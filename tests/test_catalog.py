@@ -2,9 +2,9 @@ from pathlib import Path
 
 import pytest
 
-from converters.wod.catalog import catalog_split, find_shards
-from converters.wod.issues import IssueKind, StrictModeError
-from converters.wod.tfrecord import encode_record
+from silog.converters.wod.catalog import catalog_split, find_shards
+from silog.converters.wod.issues import IssueKind, StrictModeError
+from silog.converters.wod.tfrecord import encode_record
 from tests.wod_builders import sequence_frames, write_shards
 
 A, B, C = "a" * 32, "b" * 32, "c" * 32

@@ -7,8 +7,8 @@ import click
 import pytest
 from click.testing import CliRunner
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.cli import main
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
 from tests.wod_builders import sequence_frames, write_shards
 
 SEQ = "00112233445566778899aabbccddeeff"

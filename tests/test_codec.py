@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from converters.wod.codec import (
+from silog.converters.wod.codec import (
     FIELD_TABLES,
     FrameDecodeError,
     build_message_classes,
@@ -9,7 +9,7 @@ from converters.wod.codec import (
     encode_frame,
     peek_frame_name,
 )
-from converters.wod.frame import CameraName, TrajectoryStates, split_frame_name
+from silog.converters.wod.frame import CameraName, TrajectoryStates, split_frame_name
 from tests.wod_builders import straight_frame
 
 SEQ = "8e737334b520fdd0c04e36f463b2d211"

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
-from converters.wod.frame import CameraName, TrajectoryStates, WodFrame
-from converters.wod.issues import IssueKind, StrictModeError
-from converters.wod.to_mcap import OPTICAL_IN_WAYMO_CAMERA
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.converters.wod.frame import CameraName, TrajectoryStates, WodFrame
+from silog.converters.wod.issues import IssueKind, StrictModeError
+from silog.converters.wod.to_mcap import OPTICAL_IN_WAYMO_CAMERA
 from silog.log_reader import is_complete_mcap
 from tests.readback import read_log, read_metadata
 from tests.wod_builders import CAMERAS, sequence_frames, write_shards
@@ -287,8 +287,8 @@ def test_strict_with_workers_stops_and_reports_the_issue(tmp_path: Path) -> None
 
 def test_synth_to_logs_round_trip_is_exact(tmp_path: Path) -> None:
     """synth -> convert -> read back: every image byte, calibration and trajectory value."""
-    from converters.wod.codec import decode_frame
-    from converters.wod.tfrecord import iter_payloads
+    from silog.converters.wod.codec import decode_frame
+    from silog.converters.wod.tfrecord import iter_payloads
     from silog.synth import SynthConfig, generate_wod_split
 
     summary = generate_wod_split(

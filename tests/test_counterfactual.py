@@ -21,18 +21,18 @@ from PIL import Image
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 import silog.synth.generate as generate
-from converters.wod.codec import decode_frame
-from converters.wod.frame import CameraName, WodFrame
-from converters.wod.tfrecord import iter_payloads
-from queries.build import build_index
-from queries.engine import IndexQuery
 from silog import topics
 from silog.annotate.imported import LabelFileError, load_label_file
 from silog.annotate.intents import contradiction
 from silog.annotate.meta_actions import label_meta_actions
 from silog.cli.synth import DEFAULT_COUNTERFACTUAL_SHARE as CLI_SHARE
+from silog.converters.wod.codec import decode_frame
+from silog.converters.wod.frame import CameraName, WodFrame
+from silog.converters.wod.tfrecord import iter_payloads
 from silog.log_reader import iter_raw_messages, read_summary
 from silog.log_writer import LogWriter
+from silog.queries.build import build_index
+from silog.queries.engine import IndexQuery
 from silog.schema_decoder import SchemaDecoder
 from silog.synth import SynthConfig, generate_wod_split
 from silog.synth.deck import DEFAULT_COUNTERFACTUAL_SHARE, Card, scenario_deck, split_cards

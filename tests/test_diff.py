@@ -14,8 +14,6 @@ import pytest
 from click.testing import CliRunner, Result
 from PIL import Image
 
-from planner.plan_log import write_plan_log
-from planner.results import ClipPlan
 from silog import topics
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.cli import main
@@ -23,6 +21,8 @@ from silog.eval import diff as diff_module
 from silog.eval.baselines import constant_velocity
 from silog.log_reader import iter_raw_messages
 from silog.log_writer import LogWriter
+from silog.planner.plan_log import write_plan_log
+from silog.planner.results import ClipPlan
 from tests.cli_helpers import unwrapped
 from tests.plan_builders import hand_made_plan, run_info
 from tests.readback import read_log, read_metadata

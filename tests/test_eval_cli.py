@@ -24,8 +24,6 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from planner.plan_log import plan_messages, write_plan_log
-from planner.results import ClipPlan
 from silog import topics
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.cli import main
@@ -36,6 +34,8 @@ from silog.eval.faithfulness import admits
 from silog.eval.rfs import frame_rfs, leaderboard_aggregate, top_rated_ade
 from silog.log_reader import iter_raw_messages
 from silog.log_writer import LogWriter
+from silog.planner.plan_log import plan_messages, write_plan_log
+from silog.planner.results import ClipPlan
 from tests.cli_helpers import unwrapped
 from tests.plan_builders import hand_made_plan, run_info
 from tests.readback import read_log

@@ -27,13 +27,13 @@ import pytest
 from click.testing import CliRunner
 from rosbags.typesys import Stores, get_typestore
 
-from planner.plan_log import write_plan_log
-from planner.results import ClipPlan
 from silog import topics
 from silog.cli import main
 from silog.eval.baselines import constant_velocity
 from silog.log_reader import iter_raw_messages
 from silog.log_writer import LogWriter
+from silog.planner.plan_log import write_plan_log
+from silog.planner.results import ClipPlan
 from silog.schema_decoder import types_from_schema_text
 from tests.cli_helpers import unwrapped
 from tests.plan_builders import hand_made_plan, run_info

@@ -22,11 +22,14 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from converters.rosbag.mapping import MappingError, load_mapping
-from converters.wod.catalog import catalog_split
-from converters.wod.convert import ConvertOptions, convert_wod
-from converters.wod.tfrecord import RECORD_OVERHEAD
-from planner.checkpoint import (
+from silog.annotate.imported import LabelFileError, load_label_file
+from silog.cli import main
+from silog.converters.rosbag.mapping import MappingError, load_mapping
+from silog.converters.wod.catalog import catalog_split
+from silog.converters.wod.convert import ConvertOptions, convert_wod
+from silog.converters.wod.tfrecord import RECORD_OVERHEAD
+from silog.log_reader import is_complete_mcap
+from silog.planner.checkpoint import (
     MANIFEST,
     STATE_JSON,
     WEIGHTS,
@@ -34,9 +37,6 @@ from planner.checkpoint import (
     load_checkpoint,
     read_train_state,
 )
-from silog.annotate.imported import LabelFileError, load_label_file
-from silog.cli import main
-from silog.log_reader import is_complete_mcap
 from tests.hostile_builders import tiny_checkpoint, train_state
 from tests.rosbag_builders import write_mapping
 from tests.wod_builders import sequence_frames, write_shards

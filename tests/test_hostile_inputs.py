@@ -16,20 +16,20 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from converters.rosbag.mapping import MappingError, load_mapping
-from converters.wod.catalog import catalog_split
-from converters.wod.codec import encode_frame
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
-from converters.wod.issues import IssueKind, StrictModeError
-from converters.wod.splits import shard_name
-from converters.wod.tfrecord import encode_record
-from planner.checkpoint import MANIFEST, STATE_JSON, CheckpointError, load_checkpoint
-from planner.checkpoint import load_train_state as restore_train_state
-from planner.manifest import with_digest
 from silog.annotate.imported import LabelFileError, load_label_file
 from silog.cli import main
+from silog.converters.rosbag.mapping import MappingError, load_mapping
+from silog.converters.wod.catalog import catalog_split
+from silog.converters.wod.codec import encode_frame
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.converters.wod.issues import IssueKind, StrictModeError
+from silog.converters.wod.splits import shard_name
+from silog.converters.wod.tfrecord import encode_record
 from silog.log_reader import is_complete_mcap
 from silog.output_lock import output_lock
+from silog.planner.checkpoint import MANIFEST, STATE_JSON, CheckpointError, load_checkpoint
+from silog.planner.checkpoint import load_train_state as restore_train_state
+from silog.planner.manifest import with_digest
 from tests.hostile_builders import tiny_checkpoint, train_state
 from tests.rosbag_builders import write_bag, write_mapping
 from tests.wod_builders import sequence_frames, write_shards
@@ -106,7 +106,7 @@ def test_a_cut_at_a_record_boundary_that_loses_frame_000_is_reported(tmp_path: P
 
 
 def _is_record_start(data: bytes, offset: int) -> bool:
-    from converters.wod.tfrecord import HEADER_SIZE, masked_crc32c
+    from silog.converters.wod.tfrecord import HEADER_SIZE, masked_crc32c
 
     head = data[offset : offset + HEADER_SIZE]
     return len(head) == HEADER_SIZE and masked_crc32c(head[:8]) == int.from_bytes(

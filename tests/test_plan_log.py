@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
-from planner.plan_log import (
+from silog import __version__, topics
+from silog.annotate.taxonomy import INTENTS
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.log_writer import partial_path
+from silog.planner.plan_log import (
     PlanOrderError,
     PlanRunExistsError,
     PlanRunInfo,
@@ -20,10 +23,7 @@ from planner.plan_log import (
     plan_messages,
     write_plan_log,
 )
-from planner.results import ClipPlan
-from silog import __version__, topics
-from silog.annotate.taxonomy import INTENTS
-from silog.log_writer import partial_path
+from silog.planner.results import ClipPlan
 from tests.readback import read_log, read_metadata
 from tests.test_viewer_compat import CHECK, _require_node
 from tests.wod_builders import sequence_frames, write_shards

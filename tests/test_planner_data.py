@@ -13,10 +13,14 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from converters.wod.convert import ConvertOptions, convert_wod
-from converters.wod.frame import CameraName
-from planner import image_cache
-from planner.dataset import (
+from silog.annotate.choice import AnnotatorChoice
+from silog.annotate.relabel import relabel_log
+from silog.converters.wod.convert import ConvertOptions, convert_wod
+from silog.converters.wod.frame import CameraName
+from silog.log_reader import iter_raw_messages
+from silog.log_writer import LogWriter
+from silog.planner import image_cache
+from silog.planner.dataset import (
     FRONT_CAMERAS,
     ROUTES,
     ClipArrays,
@@ -26,12 +30,8 @@ from planner.dataset import (
     sequence_windows,
     split_by_log,
 )
-from queries.build import build_index
-from queries.engine import IndexQuery
-from silog.annotate.choice import AnnotatorChoice
-from silog.annotate.relabel import relabel_log
-from silog.log_reader import iter_raw_messages
-from silog.log_writer import LogWriter
+from silog.queries.build import build_index
+from silog.queries.engine import IndexQuery
 from silog.synth import SynthConfig, generate_wod_split
 from silog.windows import read_window_spans, write_windows
 from tests.readback import read_log

@@ -8,12 +8,12 @@ from dataclasses import replace
 import pytest
 import torch
 
-from planner.config import PRESETS
-from planner.distill import attach_student, teacher_path_loss
-from planner.flow import euler_sample, guided_velocity, interpolate, sample_time
-from planner.memory import EgoMotionEncoding, MemoryBank, relative_poses
-from planner.model import ClipInputs, SIPlanner, TextInputs
-from planner.sampling import sample_actions, sample_sweep
+from silog.planner.config import PRESETS
+from silog.planner.distill import attach_student, teacher_path_loss
+from silog.planner.flow import euler_sample, guided_velocity, interpolate, sample_time
+from silog.planner.memory import EgoMotionEncoding, MemoryBank, relative_poses
+from silog.planner.model import ClipInputs, SIPlanner, TextInputs
+from silog.planner.sampling import sample_actions, sample_sweep
 
 VOCAB = 50
 OPEN, NAME, CLOSE, EOS, PLAN = 7, 8, 9, 3, 6

@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 import torch
 
-from planner.batching import clip_inputs, observation_window
-from planner.checkpoint import load_checkpoint
-from planner.config import ModelConfig, TrainConfig
-from planner.dataset import ClipArrays, load_clips
-from planner.sampling import sample_actions
-from planner.train import train
+from silog.planner.batching import clip_inputs, observation_window
+from silog.planner.checkpoint import load_checkpoint
+from silog.planner.config import ModelConfig, TrainConfig
+from silog.planner.dataset import ClipArrays, load_clips
+from silog.planner.sampling import sample_actions
+from silog.planner.train import train
 
 SILOG = str(Path(sys.executable).with_name("silog"))
 MODEL = ModelConfig(

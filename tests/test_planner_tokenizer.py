@@ -5,19 +5,19 @@ import re
 import numpy as np
 import pytest
 
-from planner.bridge import DEFAULT_INTENT, IntentParse, ParseStats, parse_intent
-from planner.tokenizer import (
-    SPECIAL_TOKENS,
-    TokenizerError,
-    WordTokenizer,
-    canonical_text,
-)
 from silog.annotate.clips import ClipInput
 from silog.annotate.cot import ChainOfThought
 from silog.annotate.intents import rule_intent
 from silog.annotate.meta_actions import label_meta_actions
 from silog.annotate.rules import RulesAnnotator
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
+from silog.planner.bridge import DEFAULT_INTENT, IntentParse, ParseStats, parse_intent
+from silog.planner.tokenizer import (
+    SPECIAL_TOKENS,
+    TokenizerError,
+    WordTokenizer,
+    canonical_text,
+)
 from silog.synth.annotations import chain_of_thought, cot_text, vqa
 from silog.synth.facts import SceneFacts, Thing
 from silog.trajectory import TrajectoryStates

@@ -14,16 +14,16 @@ import numpy as np
 import pytest
 import torch
 
-from planner.batching import observation_window
-from planner.checkpoint import MANIFEST, WEIGHTS, CheckpointError, load_checkpoint
-from planner.config import PRESETS
-from planner.dataset import ClipArrays, load_clips
-from planner.distill import DistillConfig, distill
-from planner.inference import PlanSettings, StreamingPlanner
-from planner.manifest import with_digest
-from planner.train import train
 from silog import topics
 from silog.log_reader import iter_raw_messages
+from silog.planner.batching import observation_window
+from silog.planner.checkpoint import MANIFEST, WEIGHTS, CheckpointError, load_checkpoint
+from silog.planner.config import PRESETS
+from silog.planner.dataset import ClipArrays, load_clips
+from silog.planner.distill import DistillConfig, distill
+from silog.planner.inference import PlanSettings, StreamingPlanner
+from silog.planner.manifest import with_digest
+from silog.planner.train import train
 from silog.replay.zenoh_config import free_loopback_port
 
 SILOG = str(Path(sys.executable).with_name("silog"))

@@ -19,8 +19,8 @@ import pytest
 from mcap.reader import make_reader
 from PIL import Image
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
-from converters.wod.frame import CameraImage
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.converters.wod.frame import CameraImage
 from silog.replay.clock import ReplayClock
 from silog.replay.player import ReplayOptions, Send, replay
 from silog.replay.source import LogMessage

@@ -19,7 +19,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.replay.zenoh_config import ZenohSettings, free_loopback_port, open_session
 from silog.windows import write_windows
 from tests.cli_helpers import unwrapped

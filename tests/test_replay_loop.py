@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.log_reader import LogError
 from silog.replay.clock import UNPACED, ReplayClock, check_rate, parse_rate, rate_label
 from silog.replay.player import ReplayOptions, ReplayRangeError, Send, replay

@@ -22,16 +22,16 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from ruamel.yaml import YAML
 
-import converters.rosbag.export as rosbag_export
-from converters.rosbag.export import (
+import silog.converters.rosbag.export as rosbag_export
+from silog import topics
+from silog.annotate.taxonomy import INTENTS
+from silog.cli import main
+from silog.converters.rosbag.export import (
     BagExistsError,
     Rosbag2Options,
     RosbagExportError,
     export_rosbag2,
 )
-from silog import topics
-from silog.annotate.taxonomy import INTENTS
-from silog.cli import main
 from silog.log_reader import LogError, iter_raw_messages, read_summary
 from silog.schema_decoder import SchemaDecoder
 

@@ -17,16 +17,16 @@ import yaml
 from click.testing import CliRunner
 from PIL import Image
 
-from converters.rosbag.ego_track import EgoTrack
-from converters.rosbag.errors import (
+from silog.cli import main
+from silog.converters.rosbag.ego_track import EgoTrack
+from silog.converters.rosbag.errors import (
     BagReadError,
     BagTooShortError,
     MessageTypeError,
     MissingTopicError,
 )
-from converters.rosbag.import_bag import ImportOptions, import_bag
-from converters.rosbag.mapping import MappingError, load_mapping, parse_mapping
-from silog.cli import main
+from silog.converters.rosbag.import_bag import ImportOptions, import_bag
+from silog.converters.rosbag.mapping import MappingError, load_mapping, parse_mapping
 from tests.readback import read_log, read_metadata
 from tests.rosbag_builders import (
     CAMERA_OFFSET_S,
@@ -214,7 +214,7 @@ def test_cli_writes_a_log_that_silog_tools_accept(converted, tmp_path: Path) -> 
 
     assert labels(relabelled / log.name) == labels(log)
 
-    from planner.dataset import load_clips
+    from silog.planner.dataset import load_clips
 
     clips = load_clips([log], tmp_path / "cache", (16, 24))
     assert len(clips.frame_names) == 32 and clips.has_future.sum() == 22

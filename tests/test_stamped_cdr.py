@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from converters.wod.frame import CameraName
-from converters.wod.to_mcap import camera_info, ego_marker
+from silog.converters.wod.frame import CameraName
+from silog.converters.wod.to_mcap import camera_info, ego_marker
 from silog.messages import message_class, serialize
 from silog.ros_builders import header
 from silog.stamped_cdr import TrailingBytesTemplate, restamp

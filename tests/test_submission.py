@@ -14,8 +14,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner, Result
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
-from converters.wod.submission import (
+from silog import topics
+from silog.annotate.choice import AnnotatorChoice
+from silog.annotate.relabel import relabel_log
+from silog.annotate.taxonomy import INTENTS
+from silog.cli import main
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.converters.wod.submission import (
     FramePrediction,
     SubmissionMetadata,
     decode_submission,
@@ -23,14 +28,9 @@ from converters.wod.submission import (
     message_classes,
     read_submission,
 )
-from planner.plan_log import PlanRunInfo, write_plan_log
-from planner.results import ClipPlan
-from silog import topics
-from silog.annotate.choice import AnnotatorChoice
-from silog.annotate.relabel import relabel_log
-from silog.annotate.taxonomy import INTENTS
-from silog.cli import main
 from silog.log_reader import iter_raw_messages, read_summary
+from silog.planner.plan_log import PlanRunInfo, write_plan_log
+from silog.planner.results import ClipPlan
 from silog.schema_decoder import SchemaDecoder
 from silog.windows import write_windows
 from tests.wod_builders import sequence_frames, write_shards

@@ -3,7 +3,7 @@ from pathlib import Path
 import crc32c
 import pytest
 
-from converters.wod.tfrecord import (
+from silog.converters.wod.tfrecord import (
     CorruptRecordError,
     TruncatedRecordError,
     encode_record,

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.wod.convert import ConvertOptions, convert_wod, log_path
+from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
 from tests.wod_builders import sequence_frames, write_shards
 
 CHECK = Path(__file__).resolve().parent.parent / "tools" / "viewer_check"

@@ -506,7 +506,7 @@ def test_cli_annotate_with_vlm_across_processes(server: ScriptedServer, tmp_path
     import subprocess
     import sys
 
-    from converters.wod.convert import ConvertOptions, convert_wod, log_path
+    from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
     from tests.readback import read_log
     from tests.wod_builders import sequence_frames, write_shards
 

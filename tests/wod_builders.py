@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from converters.wod.codec import encode_frame
-from converters.wod.frame import (
+from silog.converters.wod.codec import encode_frame
+from silog.converters.wod.frame import (
     CameraCalibration,
     CameraImage,
     CameraName,
@@ -19,8 +19,8 @@ from converters.wod.frame import (
     WodFrame,
     frame_name,
 )
-from converters.wod.splits import shard_name
-from converters.wod.tfrecord import encode_record
+from silog.converters.wod.splits import shard_name
+from silog.converters.wod.tfrecord import encode_record
 
 CAMERAS = [c for c in CameraName if c is not CameraName.UNKNOWN]
 

@@ -8,7 +8,7 @@ steps, in that frame's ``base_link``.
 Two passes over the bag keep memory bounded: the first reads the ego motion, the camera message
 times, camera infos, the route and ``/tf_static``; the second reads the images (and ``/tf``) and
 writes each frame as soon as its images are in. Bad input raises a
-:class:`~converters.rosbag.errors.BagImportError` that names the bag, topic and time; the log
+:class:`~silog.converters.rosbag.errors.BagImportError` that names the bag, topic and time; the log
 appears under its final name only when complete.
 """
 
@@ -32,7 +32,12 @@ from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, get_typestore
 
-from converters.rosbag.ego_track import (
+from silog import __version__, topics
+from silog import ros_builders as ros
+from silog.annotate.choice import AnnotatorChoice
+from silog.annotate.clips import CLIP_PERIOD_FRAMES, FRONT_CAMERAS
+from silog.annotate.writer import ClipLabelWriter
+from silog.converters.rosbag.ego_track import (
     FUTURE_NS,
     FUTURE_STEPS,
     PAST_NS,
@@ -43,7 +48,7 @@ from converters.rosbag.ego_track import (
     wrap_angle,
     yaw_of_quaternion,
 )
-from converters.rosbag.errors import (
+from silog.converters.rosbag.errors import (
     BadMessageError,
     BagReadError,
     BagTooShortError,
@@ -51,8 +56,8 @@ from converters.rosbag.errors import (
     MissingTopicError,
     clock_text,
 )
-from converters.rosbag.mapping import BagMapping, sanitized_sequence_id
-from converters.rosbag.ros_messages import (
+from silog.converters.rosbag.mapping import BagMapping, sanitized_sequence_id
+from silog.converters.rosbag.ros_messages import (
     TfRenamer,
     bare_frame_id,
     camera_info,
@@ -60,13 +65,8 @@ from converters.rosbag.ros_messages import (
     image_jpeg,
     parse_route,
 )
-from converters.wod.frame import RouteIntent, frame_name
-from converters.wod.to_mcap import ego_marker
-from silog import __version__, topics
-from silog import ros_builders as ros
-from silog.annotate.choice import AnnotatorChoice
-from silog.annotate.clips import CLIP_PERIOD_FRAMES, FRONT_CAMERAS
-from silog.annotate.writer import ClipLabelWriter
+from silog.converters.wod.frame import RouteIntent, frame_name
+from silog.converters.wod.to_mcap import ego_marker
 from silog.log_writer import LogWriter
 from silog.messages import message_class, serialize
 from silog.stamped_cdr import TrailingBytesTemplate, restamp

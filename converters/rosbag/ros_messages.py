@@ -2,7 +2,7 @@
 route text, frame ids, transforms) and the log's own messages built from them.
 
 Each function handles one message and knows nothing of the bag it came from; the ``where`` and
-``label`` arguments only name it in a :class:`~converters.rosbag.errors.BadMessageError`.
+``label`` arguments only name it in a :class:`~silog.converters.rosbag.errors.BadMessageError`.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from typing import Any
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from converters.rosbag.ego_track import PAST_STEPS, EgoFrameStates
-from converters.rosbag.errors import BadMessageError, clock_text
-from converters.wod.frame import RouteIntent
 from silog import ros_builders as ros
 from silog import topics
+from silog.converters.rosbag.ego_track import PAST_STEPS, EgoFrameStates
+from silog.converters.rosbag.errors import BadMessageError, clock_text
+from silog.converters.wod.frame import RouteIntent
 from silog.messages import message_class
 from silog.trajectory import STATE_RATE_HZ, ego_trajectory
 

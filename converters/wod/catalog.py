@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
-from converters.wod.codec import FrameDecodeError, decode_frame, peek_frame_name
-from converters.wod.frame import split_frame_name
-from converters.wod.issues import InputIssue, IssueKind, StrictModeError
-from converters.wod.tfrecord import (
+from silog.converters.wod.codec import FrameDecodeError, decode_frame, peek_frame_name
+from silog.converters.wod.frame import split_frame_name
+from silog.converters.wod.issues import InputIssue, IssueKind, StrictModeError
+from silog.converters.wod.tfrecord import (
     CorruptRecordError,
     RecordHeader,
     TFRecordError,

@@ -15,7 +15,7 @@ from functools import cache
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message, message_factory
 
-from converters.wod.frame import (
+from silog.converters.wod.frame import (
     CameraCalibration,
     CameraImage,
     CameraName,

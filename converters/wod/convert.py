@@ -18,23 +18,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from converters.wod.catalog import RecordLocation, SplitCatalog, catalog_split, find_shards
-from converters.wod.codec import FrameDecodeError, decode_frame
-from converters.wod.frame import CameraName
-from converters.wod.issues import InputIssue, IssueKind, StrictModeError, count_by_kind
-from converters.wod.side_files import (
+from silog import __version__
+from silog.annotate.choice import AnnotatorChoice
+from silog.annotate.clips import extra_anchors
+from silog.annotate.label import Annotator
+from silog.converters.wod.catalog import RecordLocation, SplitCatalog, catalog_split, find_shards
+from silog.converters.wod.codec import FrameDecodeError, decode_frame
+from silog.converters.wod.frame import CameraName
+from silog.converters.wod.issues import InputIssue, IssueKind, StrictModeError, count_by_kind
+from silog.converters.wod.side_files import (
     SCENARIO_CLUSTERS_FILE,
     SUBMISSION_FRAMES_FILE,
     SideFiles,
     read_side_files,
 )
-from converters.wod.splits import split_of_shard
-from converters.wod.tfrecord import TFRecordError, read_payload
-from converters.wod.to_mcap import SequenceLogBuilder
-from silog import __version__
-from silog.annotate.choice import AnnotatorChoice
-from silog.annotate.clips import extra_anchors
-from silog.annotate.label import Annotator
+from silog.converters.wod.splits import split_of_shard
+from silog.converters.wod.tfrecord import TFRecordError, read_payload
+from silog.converters.wod.to_mcap import SequenceLogBuilder
 from silog.log_reader import is_complete_mcap
 from silog.log_writer import LogWriter
 from silog.orphans import exit_with_parent

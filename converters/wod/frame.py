@@ -1,8 +1,8 @@
 """Plain typed records for one WOD-E2E frame (the decoded subset of ``E2EDFrame``).
 
 These are what the reader yields and what the synthetic generator builds; the wire format lives
-in :mod:`converters.wod.codec`. Trajectory arrays are float32, as on the wire, so a round trip is
-bit-exact.
+in :mod:`silog.converters.wod.codec`. Trajectory arrays are float32, as on the wire, so a round
+trip is bit-exact.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """WOD-E2E challenge submissions, written and read without TensorFlow or generated code.
 
 The messages of ``end_to_end_driving_submission.proto`` are built as descriptors from their field
-table, like the frame subset in :mod:`converters.wod.codec`: numbers, types and packing exactly
-as the public proto declares them, so the bytes are what the official classes would write.
+table, like the frame subset in :mod:`silog.converters.wod.codec`: numbers, types and packing
+exactly as the public proto declares them, so the bytes are what the official classes would write.
 
 A submission is a folder of shards, each a raw serialized ``E2EDChallengeSubmission`` (no
 TFRecord framing) carrying all the metadata fields and a part of the predictions, named
@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 from google.protobuf import descriptor_pb2, message
 
-from converters.wod.codec import OPT, REP, EnumRow, FieldRow, build_message_classes
-from converters.wod.frame import split_frame_name
+from silog.converters.wod.codec import OPT, REP, EnumRow, FieldRow, build_message_classes
+from silog.converters.wod.frame import split_frame_name
 
 _F = descriptor_pb2.FieldDescriptorProto
 

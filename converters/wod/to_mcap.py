@@ -12,7 +12,12 @@ from collections.abc import Callable, Sequence, Set
 
 import numpy as np
 
-from converters.wod.frame import (
+from silog import ros_builders as ros
+from silog import topics
+from silog.annotate.clips import FRONT_CAMERAS, is_clip_anchor
+from silog.annotate.label import Annotator
+from silog.annotate.writer import ClipLabelWriter
+from silog.converters.wod.frame import (
     FRAME_RATE_HZ,
     STATE_RATE_HZ,
     CameraCalibration,
@@ -20,13 +25,8 @@ from converters.wod.frame import (
     TrajectoryStates,
     WodFrame,
 )
-from converters.wod.issues import InputIssue, IssueKind
-from converters.wod.odometry import OdometryIntegrator
-from silog import ros_builders as ros
-from silog import topics
-from silog.annotate.clips import FRONT_CAMERAS, is_clip_anchor
-from silog.annotate.label import Annotator
-from silog.annotate.writer import ClipLabelWriter
+from silog.converters.wod.issues import InputIssue, IssueKind
+from silog.converters.wod.odometry import OdometryIntegrator
 from silog.log_writer import LogWriter
 from silog.messages import message_class, serialize
 from silog.stamped_cdr import TrailingBytesTemplate, restamp

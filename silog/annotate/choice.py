@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Set
 from pathlib import Path
 
-from converters.wod.frame import split_frame_name
 from silog.annotate.imported import (
     ImportAnnotator,
     ImportedLabel,
@@ -15,6 +14,7 @@ from silog.annotate.imported import (
 from silog.annotate.label import Annotator
 from silog.annotate.rules import RulesAnnotator
 from silog.annotate.vlm import VlmAnnotator, VlmConfig
+from silog.converters.wod.frame import split_frame_name
 
 ANNOTATOR_NAMES = ("rules", "import", "vlm", "none")
 

@@ -14,11 +14,11 @@ from typing import Any
 
 from mcap.records import Channel, Message, Schema
 
-from converters.wod.frame import split_frame_name
 from silog import topics
 from silog.annotate.clips import FRONT_CAMERAS, extra_anchors, is_clip_anchor
 from silog.annotate.label import Annotator
 from silog.annotate.writer import ClipLabelWriter
+from silog.converters.wod.frame import split_frame_name
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
 from silog.log_writer import LogWriter
 from silog.logs.decoding import decode_or_raise

@@ -315,7 +315,7 @@ def progress_bar() -> Progress:
 
 def frames_matching(query: str, index_dir: Path) -> set[str]:
     """The frame names of the index's clips that ``query`` selects (--query)."""
-    from queries.engine import IndexQuery, QueryError
+    from silog.queries.engine import IndexQuery, QueryError
 
     try:
         with IndexQuery(index_dir) as engine:

@@ -32,7 +32,7 @@ def convert() -> None:
 
 
 def _parse_cameras(_ctx: click.Context, _param: click.Parameter, values: tuple[str, ...]) -> Any:
-    from converters.wod.frame import CameraName
+    from silog.converters.wod.frame import CameraName
 
     if not values:
         return tuple(CameraName)[1:]
@@ -110,8 +110,8 @@ def convert_wod_command(
     **vlm: Any,
 ) -> None:
     """Convert WOD-E2E TFRecord shards (files or directories) into one MCAP log per sequence."""
-    from converters.wod.convert import ConvertOptions, convert_wod
-    from converters.wod.issues import StrictModeError
+    from silog.converters.wod.convert import ConvertOptions, convert_wod
+    from silog.converters.wod.issues import StrictModeError
     from silog.output_lock import OutputLockedError
 
     choice = annotator_choice(annotator, labels, vlm)
@@ -183,7 +183,7 @@ class _ConvertBars:
 
 
 def _print_convert_report(report: Any) -> None:
-    from converters.wod.issues import count_by_kind
+    from silog.converters.wod.issues import count_by_kind
 
     err.print(
         f"{report.sequences_written} logs written, {report.sequences_skipped} already done, "
@@ -261,9 +261,9 @@ def convert_rosbag_command(
 
     Exit codes: 0 written, 1 bad bag or mapping (nothing written), 3 written but some input was
     left out (frames without a clock image, missing images, gaps in the ego motion)."""
-    from converters.rosbag.errors import BagImportError
-    from converters.rosbag.import_bag import ImportOptions, import_bag
-    from converters.rosbag.mapping import MappingError, load_mapping
+    from silog.converters.rosbag.errors import BagImportError
+    from silog.converters.rosbag.import_bag import ImportOptions, import_bag
+    from silog.converters.rosbag.mapping import MappingError, load_mapping
 
     out = Path(out_text)
     try:

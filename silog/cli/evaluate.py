@@ -123,7 +123,7 @@ def evaluate(
         rows_by_run[run] = rows
     stored = {}
     if store:
-        from queries.build import DATABASE, store_predictions  # duckdb, only when storing
+        from silog.queries.build import DATABASE, store_predictions  # duckdb, only when storing
 
         if (index_dir / DATABASE).is_file():
             for run, rows in rows_by_run.items():
@@ -216,7 +216,7 @@ def _select(clips: list[Any], query: str | None, windows: Path | None, index_dir
 def _prediction_table(run: str, rows: list[Any]) -> Any:
     import pyarrow as pa
 
-    from queries.tables import PREDICTIONS
+    from silog.queries.tables import PREDICTIONS
 
     def value(row: Any, name: str) -> Any:
         return row.values.get(name)

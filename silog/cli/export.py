@@ -314,7 +314,7 @@ def wod_submission(
     E2EDChallengeSubmission shards plus a .tar.gz to upload. Every shard is read back and
     compared with what was meant. Exit 1 when requested frames have no prediction (unless
     --allow-missing) or the read-back differs, 2 when required metadata is missing."""
-    from converters.wod.submission import (
+    from silog.converters.wod.submission import (
         SubmissionError,
         SubmissionMetadata,
         SubmissionMetadataError,
@@ -444,7 +444,7 @@ def rosbag2(
     when complete. Exit 1 when an output exists or a log is not a complete, exportable MCAP."""
     import re
 
-    from converters.rosbag.export import (
+    from silog.converters.rosbag.export import (
         BagExistsError,
         Rosbag2Options,
         RosbagExportError,

@@ -73,8 +73,8 @@ def index_build(
     read again, and logs no longer under SOURCES leave the index. A damaged log is one located
     line and left out, a log cut short is indexed up to its cut with a warning (both exit 3;
     --strict: exit 1 before anything is written)."""
-    from queries.build import build_index, find_logs
     from silog.log_reader import LogError
+    from silog.queries.build import build_index, find_logs
 
     try:
         total = len(find_logs(sources))
@@ -167,8 +167,8 @@ def query(
     "intent='yielding' AND lon_action='decelerate'". Exit code 1 when nothing matches, 2 for a
     bad expression or SQL, an unknown --run, or no index at --index, 5 when the query ran past
     --timeout."""
-    from queries.engine import IndexQuery, QueryError, QueryResult, QueryTimeoutError
-    from queries.presets import load_presets
+    from silog.queries.engine import IndexQuery, QueryError, QueryResult, QueryTimeoutError
+    from silog.queries.presets import load_presets
     from silog.windows import write_windows
 
     presets = load_presets()

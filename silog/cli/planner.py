@@ -43,7 +43,7 @@ def device_option(command: Any) -> Any:
 
 
 def load_clip_arrays(paths: list[Path], cache_dir: Path, image_size: tuple[int, int]) -> Any:
-    from planner.dataset import DatasetError, load_clips
+    from silog.planner.dataset import DatasetError, load_clips
 
     with progress_bar() as bar:
         task = bar.add_task("load clips", total=len(paths), rate="")
@@ -61,7 +61,7 @@ def select_clips(clips: Any, query: str | None, index_dir: Path, windows: Path |
     """Restrict ``clips`` to an index query's clips or to a windows file's time ranges."""
     import numpy as np
 
-    from planner.dataset import clips_in_windows
+    from silog.planner.dataset import clips_in_windows
 
     if query is not None:
         names = frames_matching(query, index_dir)
@@ -151,11 +151,11 @@ def train(
     """
     from dataclasses import replace
 
-    from planner.checkpoint import CheckpointError
-    from planner.config import ConfigError, default_device
-    from planner.config import preset as lookup_preset
-    from planner.train import Distributed
-    from planner.train import train as train_planner
+    from silog.planner.checkpoint import CheckpointError
+    from silog.planner.config import ConfigError, default_device
+    from silog.planner.config import preset as lookup_preset
+    from silog.planner.train import Distributed
+    from silog.planner.train import train as train_planner
 
     try:
         chosen = lookup_preset(preset)
@@ -311,10 +311,10 @@ def distill(
     as_json: bool,
 ) -> None:
     """Distil the teacher's two-pass CFG into a one-pass intent embedder (all else frozen)."""
-    from planner.checkpoint import CheckpointError, load_checkpoint
-    from planner.config import default_device
-    from planner.distill import DistillConfig
-    from planner.distill import distill as run_distill
+    from silog.planner.checkpoint import CheckpointError, load_checkpoint
+    from silog.planner.config import default_device
+    from silog.planner.distill import DistillConfig
+    from silog.planner.distill import distill as run_distill
 
     device = device or default_device()
     try:
@@ -397,10 +397,10 @@ def open_plan_run(
 ) -> tuple[Any, Any, Any, str]:
     """The checkpoint, plan settings and run provenance of a plan run (silog plan and
     replay --plan), validated up front: a bad checkpoint, run name or intent fails here."""
-    from planner.checkpoint import CheckpointError, load_checkpoint
-    from planner.config import default_device, to_json
-    from planner.inference import PlanSettings
-    from planner.plan_log import PlanLogError, PlanRunInfo
+    from silog.planner.checkpoint import CheckpointError, load_checkpoint
+    from silog.planner.config import default_device, to_json
+    from silog.planner.inference import PlanSettings
+    from silog.planner.plan_log import PlanLogError, PlanRunInfo
     from silog.topics import InvalidRunName
 
     device = device or default_device()
@@ -490,9 +490,9 @@ def plan(
     as_json: bool,
 ) -> None:
     """Run the planner over each log's clips in order and write new logs with /plan/RUN/*."""
-    from planner.inference import StreamingPlanner
-    from planner.plan_log import PlanLogError, write_plan_log
     from silog.log_reader import LogError
+    from silog.planner.inference import StreamingPlanner
+    from silog.planner.plan_log import PlanLogError, write_plan_log
 
     loaded, settings, info, device = open_plan_run(
         checkpoint,

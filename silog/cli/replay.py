@@ -488,7 +488,7 @@ def _with_clip_topics(topic_filter: Any) -> Any:
     """The read filter of a planning replay: the user's topics plus what a clip is made of."""
     from dataclasses import replace
 
-    from planner.dataset import CLIP_TOPICS
+    from silog.planner.dataset import CLIP_TOPICS
 
     return replace(topic_filter, always=frozenset(CLIP_TOPICS))
 
@@ -503,9 +503,9 @@ def _planning_sink(
     logs: list[Path],
     topic_filter: Any,
 ) -> Any:
-    from planner.inference import StreamingPlanner
-    from planner.live import PlanningSink
     from silog.cli.planner import open_plan_run
+    from silog.planner.inference import StreamingPlanner
+    from silog.planner.live import PlanningSink
 
     loaded, settings, info, device = open_plan_run(
         checkpoint,

@@ -178,7 +178,7 @@ def _runs_of(summary: LogSummary) -> list[str]:
 def _log_clips(
     path: Path, summary: LogSummary, runs: list[str], decoder: SchemaDecoder
 ) -> list[EvalClip]:
-    from queries.extract import log_key
+    from silog.queries.extract import log_key
 
     wanted = [topics.LABEL_CLIP, topics.WOD_RATED]
     for run in runs:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from converters.wod.frame import CameraCalibration, CameraName
+from silog.converters.wod.frame import CameraCalibration, CameraName
 
 FRONT_HFOV_DEG = 47.2
 GLOBAL_SHUTTER = 5  # the renderer draws an instant, so no rolling-shutter skew

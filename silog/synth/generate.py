@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from converters.wod.codec import encode_frame
-from converters.wod.frame import CameraImage, TrajectoryStates, WodFrame, frame_name
-from converters.wod.splits import SPLITS, shard_name
 from silog.annotate.clips import CLIP_PERIOD_FRAMES
 from silog.annotate.meta_actions import WINDOW_STEPS, label_meta_actions
 from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
+from silog.converters.wod.codec import encode_frame
+from silog.converters.wod.frame import CameraImage, TrajectoryStates, WodFrame, frame_name
+from silog.converters.wod.splits import SPLITS, shard_name
 from silog.synth.annotations import chain_of_thought, cot_text, vqa
 from silog.synth.cameras import MIN_IMAGE_SIDE, camera_rig
 from silog.synth.deck import DEFAULT_COUNTERFACTUAL_SHARE, Card, scenario_deck, split_cards

@@ -15,7 +15,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from converters.wod.tfrecord import encode_record
+from silog.converters.wod.tfrecord import encode_record
 
 
 @contextlib.contextmanager

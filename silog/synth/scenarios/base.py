@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from converters.wod.frame import RouteIntent
+from silog.converters.wod.frame import RouteIntent
 from silog.synth.kinematics import (
     Plan,
     Timeline,

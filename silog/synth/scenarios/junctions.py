@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from converters.wod.frame import RouteIntent
+from silog.converters.wod.frame import RouteIntent
 from silog.synth.kinematics import (
     Plan,
     Timeline,
