@@ -22,12 +22,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from silog import topics  # noqa: E402
 from silog.annotate.intents import contradiction  # noqa: E402
 from silog.annotate.meta_actions import KinematicFacts, MetaActions  # noqa: E402
-from silog.annotate.taxonomy import INTENTS  # noqa: E402
 from silog.converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.log_reader import iter_raw_messages  # noqa: E402
+from silog.logformat import topics  # noqa: E402
+from silog.logformat.taxonomy import INTENTS  # noqa: E402
 from silog.schema_decoder import SchemaDecoder  # noqa: E402
 from silog.synth import SynthConfig, generate_wod_split  # noqa: E402
 

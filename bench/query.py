@@ -43,12 +43,12 @@ sys.path.insert(0, str(ROOT))
 
 from _cache import cached_folder  # noqa: E402
 
-from silog import topics  # noqa: E402
 from silog.annotate.choice import AnnotatorChoice  # noqa: E402
-from silog.annotate.taxonomy import INTENTS, LATERAL_ACTIONS, LONGITUDINAL_ACTIONS  # noqa: E402
 from silog.cli.index import CLIP_TABLE_COLUMNS, TABLE_ROWS  # noqa: E402
 from silog.converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.log_reader import iter_raw_messages  # noqa: E402
+from silog.logformat import topics  # noqa: E402
+from silog.logformat.taxonomy import INTENTS, LATERAL_ACTIONS, LONGITUDINAL_ACTIONS  # noqa: E402
 from silog.queries.build import build_database, build_index  # noqa: E402
 from silog.queries.engine import IndexQuery  # noqa: E402
 from silog.queries.presets import load_presets  # noqa: E402

@@ -43,7 +43,7 @@ from _cache import cached_folder  # noqa: E402
 
 from silog.converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.log_reader import read_summary  # noqa: E402
-from silog.log_writer import LogWriter  # noqa: E402
+from silog.logformat.log_writer import LogWriter  # noqa: E402
 from silog.replay.chunk_records import NATIVE  # noqa: E402
 from silog.replay.clock import SPIN_NS, UNPACED, ReplayClock  # noqa: E402
 from silog.replay.player import ReplayOptions, realtime_interpreter, replay  # noqa: E402

@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from silog.annotate.taxonomy import INTENT_INDEX
+from silog.logformat.taxonomy import INTENT_INDEX
 
 # A parse failure means we do not know what the reasoning decided, so the fallback must not
 # invent a manoeuvre: lane_keeping continues the current lane at a steady speed, whereas a

@@ -10,7 +10,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from silog.annotate.taxonomy import INTENTS
+from silog.logformat.taxonomy import INTENTS
 
 # What the action block may read of the chain of thought: everything; all but the intent span;
 # all but the Plan step (which spells the maneuver out, so the span alone is not the only leak);

@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 from mcap.records import Channel, Message, Schema
 
-from silog import topics
-from silog.annotate.clips import FRONT_CAMERAS
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
-from silog.converters.wod.frame import split_frame_name
 from silog.log_reader import LogError, iter_raw_messages, read_summary
+from silog.logformat import topics
+from silog.logformat.clips import FRONT_CAMERAS
+from silog.logformat.frames import split_frame_name
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
 from silog.planner import image_cache
 from silog.planner.image_cache import ImageDecodeError
 from silog.schema_decoder import SchemaDecoder

@@ -13,13 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from silog.annotate.taxonomy import INTENTS
 from silog.eval.baselines import BASELINES
 from silog.eval.counterfactual import CounterfactualClip, pair_accuracy
 from silog.eval.displacement import displacement_metrics
 from silog.eval.diversity import sweep_diversity
 from silog.eval.faithfulness import faithfulness, labeler_ceiling
 from silog.eval.no_camera import NoCameraBaseline
+from silog.logformat.taxonomy import INTENTS
 from silog.planner.checkpoint import Checkpoint
 from silog.planner.dataset import ClipArrays
 from silog.planner.inference import PlanSettings, StreamingPlanner

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
 from silog.planner.batching import clip_inputs, inputs_to
 from silog.planner.bridge import IntentParse, ParseStats, parse_intent
 from silog.planner.checkpoint import Checkpoint

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from mcap.records import Channel, Message, Schema
 
-from silog.messages import schema_text, serialize
+from silog.logformat.messages import schema_text, serialize
 from silog.planner.dataset import CLIP_TOPICS, clip_from_messages
 from silog.planner.inference import StreamingPlanner
 from silog.planner.plan_log import PlanRunInfo, plan_messages

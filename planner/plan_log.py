@@ -19,15 +19,16 @@ from typing import Any
 
 import numpy as np
 
-from silog import __version__, topics
-from silog import ros_builders as ros
+from silog import __version__
 from silog.annotate.cot import INTENT_SPAN
-from silog.annotate.taxonomy import INTENTS
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
-from silog.log_writer import LogWriter
-from silog.messages import message_class
+from silog.logformat import ros_builders as ros
+from silog.logformat import topics
+from silog.logformat.log_writer import LogWriter
+from silog.logformat.messages import message_class
+from silog.logformat.taxonomy import INTENTS
+from silog.logformat.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
 from silog.planner.results import ClipPlan
-from silog.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
 
 HORIZON = 20  # points of a planned trajectory: t = 0.25 ... 5 s at 4 Hz
 STEP_NS = int(1e9 / STATE_RATE_HZ)

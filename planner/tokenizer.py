@@ -27,7 +27,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from silog.annotate.taxonomy import INTENTS
+from silog.logformat.taxonomy import INTENTS
 
 
 class TokenizerError(Exception):

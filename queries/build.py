@@ -31,9 +31,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from silog.log_reader import LogError, read_summary
+from silog.logformat.topics import validate_run_name
 from silog.queries.extract import extract_log, log_key
 from silog.queries.tables import TABLES
-from silog.topics import validate_run_name
 
 MANIFEST = "manifest.json"
 DATABASE = "index.duckdb"

@@ -12,9 +12,9 @@ from typing import Any
 
 import pyarrow as pa
 
-from silog import topics
-from silog.annotate.clips import CLIP_PERIOD_FRAMES
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
+from silog.logformat import topics
+from silog.logformat.clips import CLIP_PERIOD_FRAMES
 from silog.logs.decoding import decode_or_raise
 from silog.queries.tables import CLIPS, LOGS, WINDOW_FUTURE_S, WINDOW_PAST_S
 from silog.schema_decoder import SchemaDecoder

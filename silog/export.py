@@ -21,7 +21,7 @@ from pathlib import Path
 from mcap.records import Channel, Message, Schema
 
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
-from silog.log_writer import LogWriter
+from silog.logformat.log_writer import LogWriter
 from silog.windows import Window, merge_overlapping
 
 

@@ -7,13 +7,13 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
-from silog import topics
 from silog.log_reader import (
     LogSummary,
     channel_time_ranges,
     iter_raw_messages,
     read_summary,
 )
+from silog.logformat import topics
 from silog.logs.decoding import decode_or_raise
 from silog.schema_decoder import SchemaDecoder
 

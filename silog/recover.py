@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
-from silog.log_writer import LogWriter
+from silog.logformat.log_writer import LogWriter
 
 
 class RecoverTargetError(ValueError):

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from silog.annotate.taxonomy import INTENT_INDEX
+from silog.logformat.taxonomy import INTENT_INDEX
 from silog.planner.plan_log import PlanRunInfo
 from silog.planner.results import ClipPlan
 

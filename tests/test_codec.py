@@ -9,7 +9,9 @@ from silog.converters.wod.codec import (
     encode_frame,
     peek_frame_name,
 )
-from silog.converters.wod.frame import CameraName, TrajectoryStates, split_frame_name
+from silog.converters.wod.frame import CameraName
+from silog.logformat.frames import split_frame_name
+from silog.logformat.trajectory import TrajectoryStates
 from tests.wod_builders import straight_frame
 
 SEQ = "8e737334b520fdd0c04e36f463b2d211"

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
-from silog.converters.wod.frame import CameraName, TrajectoryStates, WodFrame
+from silog.converters.wod.frame import CameraName, WodFrame
 from silog.converters.wod.issues import IssueKind, StrictModeError
 from silog.converters.wod.to_mcap import OPTICAL_IN_WAYMO_CAMERA
 from silog.log_reader import is_complete_mcap
+from silog.logformat.trajectory import TrajectoryStates
 from tests.readback import read_log, read_metadata
 from tests.wod_builders import CAMERAS, sequence_frames, write_shards
 

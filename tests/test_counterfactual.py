@@ -21,7 +21,6 @@ from PIL import Image
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 import silog.synth.generate as generate
-from silog import topics
 from silog.annotate.imported import LabelFileError, load_label_file
 from silog.annotate.intents import contradiction
 from silog.annotate.meta_actions import label_meta_actions
@@ -30,7 +29,8 @@ from silog.converters.wod.codec import decode_frame
 from silog.converters.wod.frame import CameraName, WodFrame
 from silog.converters.wod.tfrecord import iter_payloads
 from silog.log_reader import iter_raw_messages, read_summary
-from silog.log_writer import LogWriter
+from silog.logformat import topics
+from silog.logformat.log_writer import LogWriter
 from silog.queries.build import build_index
 from silog.queries.engine import IndexQuery
 from silog.schema_decoder import SchemaDecoder

@@ -14,13 +14,13 @@ import pytest
 from click.testing import CliRunner, Result
 from PIL import Image
 
-from silog import topics
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.cli import main
 from silog.eval import diff as diff_module
 from silog.eval.baselines import constant_velocity
 from silog.log_reader import iter_raw_messages
-from silog.log_writer import LogWriter
+from silog.logformat import topics
+from silog.logformat.log_writer import LogWriter
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
 from silog.planner.plan_log import write_plan_log
 from silog.planner.results import ClipPlan
 from tests.cli_helpers import unwrapped

@@ -24,8 +24,6 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from silog import topics
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.cli import main
 from silog.eval.baselines import constant_velocity
 from silog.eval.collect import collect
@@ -33,7 +31,9 @@ from silog.eval.displacement import ade, fde
 from silog.eval.faithfulness import admits
 from silog.eval.rfs import frame_rfs, leaderboard_aggregate, top_rated_ade
 from silog.log_reader import iter_raw_messages
-from silog.log_writer import LogWriter
+from silog.logformat import topics
+from silog.logformat.log_writer import LogWriter
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
 from silog.planner.plan_log import plan_messages, write_plan_log
 from silog.planner.results import ClipPlan
 from tests.cli_helpers import unwrapped

@@ -27,11 +27,11 @@ import pytest
 from click.testing import CliRunner
 from rosbags.typesys import Stores, get_typestore
 
-from silog import topics
 from silog.cli import main
 from silog.eval.baselines import constant_velocity
 from silog.log_reader import iter_raw_messages
-from silog.log_writer import LogWriter
+from silog.logformat import topics
+from silog.logformat.log_writer import LogWriter
 from silog.planner.plan_log import write_plan_log
 from silog.planner.results import ClipPlan
 from silog.schema_decoder import types_from_schema_text

@@ -9,7 +9,6 @@ import json
 import numpy as np
 import pytest
 
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.eval.baselines import FUTURE_T, constant_turn_rate, constant_velocity
 from silog.eval.displacement import ade
 from silog.eval.no_camera import (
@@ -19,6 +18,7 @@ from silog.eval.no_camera import (
     features,
     route_index,
 )
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
 
 PAST_T = np.arange(-15, 1) / 4.0
 ROUTE_INTENT = {

@@ -6,7 +6,7 @@ import pytest
 
 from silog.annotate.intents import COMPATIBLE, contradiction, rule_intent, validate_intent
 from silog.annotate.meta_actions import KinematicFacts, MetaActions, label_meta_actions
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS, LATERAL_ACTIONS, LONGITUDINAL_ACTIONS
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS, LATERAL_ACTIONS, LONGITUDINAL_ACTIONS
 
 FACTS = KinematicFacts(8.0, 8.0, 8.0, 24.0, 0.0, 0.0, 24.0, None)
 

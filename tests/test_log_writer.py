@@ -7,7 +7,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from silog.log_writer import LogWriter
+from silog.logformat.log_writer import LogWriter
 
 
 def test_copies_keep_their_encodings_and_a_missing_schema(tmp_path: Path) -> None:

@@ -14,7 +14,7 @@ from silog.annotate.meta_actions import (
     lateral_action,
     longitudinal_action,
 )
-from silog.annotate.taxonomy import LATERAL_ACTIONS, LONGITUDINAL_ACTIONS
+from silog.logformat.taxonomy import LATERAL_ACTIONS, LONGITUDINAL_ACTIONS
 
 EPS = 1e-6
 BASE = KinematicFacts(

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from silog.converters.wod.frame import TrajectoryStates
 from silog.converters.wod.odometry import OdometryIntegrator, Pose2D, relative_motion
+from silog.logformat.trajectory import TrajectoryStates
 
 
 def _past_in_ego_frame(pose_at, t: float) -> TrajectoryStates:

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from silog import __version__, topics
-from silog.annotate.taxonomy import INTENTS
+from silog import __version__
 from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
-from silog.log_writer import partial_path
+from silog.logformat import topics
+from silog.logformat.log_writer import partial_path
+from silog.logformat.taxonomy import INTENTS
 from silog.planner.plan_log import (
     PlanOrderError,
     PlanRunExistsError,

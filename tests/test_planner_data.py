@@ -18,7 +18,7 @@ from silog.annotate.relabel import relabel_log
 from silog.converters.wod.convert import ConvertOptions, convert_wod
 from silog.converters.wod.frame import CameraName
 from silog.log_reader import iter_raw_messages
-from silog.log_writer import LogWriter
+from silog.logformat.log_writer import LogWriter
 from silog.planner import image_cache
 from silog.planner.dataset import (
     FRONT_CAMERAS,

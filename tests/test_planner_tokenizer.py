@@ -5,12 +5,13 @@ import re
 import numpy as np
 import pytest
 
-from silog.annotate.clips import ClipInput
 from silog.annotate.cot import ChainOfThought
 from silog.annotate.intents import rule_intent
 from silog.annotate.meta_actions import label_meta_actions
 from silog.annotate.rules import RulesAnnotator
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
+from silog.logformat.clips import ClipInput
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
+from silog.logformat.trajectory import TrajectoryStates
 from silog.planner.bridge import DEFAULT_INTENT, IntentParse, ParseStats, parse_intent
 from silog.planner.tokenizer import (
     SPECIAL_TOKENS,
@@ -20,7 +21,6 @@ from silog.planner.tokenizer import (
 )
 from silog.synth.annotations import chain_of_thought, cot_text, vqa
 from silog.synth.facts import SceneFacts, Thing
-from silog.trajectory import TrajectoryStates
 
 
 # ------------------------------------------------------------------------------- corpus

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import torch
 
-from silog import topics
 from silog.log_reader import iter_raw_messages
+from silog.logformat import topics
 from silog.planner.batching import observation_window
 from silog.planner.checkpoint import MANIFEST, WEIGHTS, CheckpointError, load_checkpoint
 from silog.planner.config import PRESETS

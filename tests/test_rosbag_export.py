@@ -23,8 +23,6 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from ruamel.yaml import YAML
 
 import silog.converters.rosbag.export as rosbag_export
-from silog import topics
-from silog.annotate.taxonomy import INTENTS
 from silog.cli import main
 from silog.converters.rosbag.export import (
     BagExistsError,
@@ -33,6 +31,8 @@ from silog.converters.rosbag.export import (
     export_rosbag2,
 )
 from silog.log_reader import LogError, iter_raw_messages, read_summary
+from silog.logformat import topics
+from silog.logformat.taxonomy import INTENTS
 from silog.schema_decoder import SchemaDecoder
 
 LATCHED = {topics.TF_STATIC} | {

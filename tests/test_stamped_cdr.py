@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from silog.converters.wod.frame import CameraName
-from silog.converters.wod.to_mcap import camera_info, ego_marker
-from silog.messages import message_class, serialize
-from silog.ros_builders import header
-from silog.stamped_cdr import TrailingBytesTemplate, restamp
+from silog.converters.wod.to_mcap import camera_info
+from silog.logformat.frame_writer import ego_marker
+from silog.logformat.messages import message_class, serialize
+from silog.logformat.ros_builders import header
+from silog.logformat.stamped_cdr import TrailingBytesTemplate, restamp
 from tests.wod_builders import calibration
 
 TIMES = [0, 1, 999_999_999, 1_000_000_000, 8_500_000_000, 1_734_000_000_123_456_789]

@@ -14,10 +14,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner, Result
 
-from silog import topics
 from silog.annotate.choice import AnnotatorChoice
 from silog.annotate.relabel import relabel_log
-from silog.annotate.taxonomy import INTENTS
 from silog.cli import main
 from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.converters.wod.submission import (
@@ -29,6 +27,8 @@ from silog.converters.wod.submission import (
     read_submission,
 )
 from silog.log_reader import iter_raw_messages, read_summary
+from silog.logformat import topics
+from silog.logformat.taxonomy import INTENTS
 from silog.planner.plan_log import PlanRunInfo, write_plan_log
 from silog.planner.results import ClipPlan
 from silog.schema_decoder import SchemaDecoder

@@ -16,10 +16,11 @@ from PIL import Image
 
 from silog.annotate.intents import contradiction
 from silog.annotate.meta_actions import label_meta_actions
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS, LONG_TAIL_INTENTS
 from silog.converters.wod.codec import decode_frame
-from silog.converters.wod.frame import CameraName, RouteIntent, WodFrame
+from silog.converters.wod.frame import CameraName, WodFrame
 from silog.converters.wod.tfrecord import iter_payloads
+from silog.logformat.frames import RouteIntent
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS, LONG_TAIL_INTENTS
 from silog.synth import SynthConfig, SynthSummary, generate_wod_split
 from silog.synth.cameras import camera_rig
 from silog.synth.kinematics import DT, MAX_STEER_RAD, Timeline

@@ -52,9 +52,9 @@ def test_viewer_libraries_decode_every_message_and_connect_every_frame(
 def test_viewer_check_catches_a_disconnected_frame(tmp_path: Path) -> None:
     """The check itself can fail: a log without /tf_static leaves camera frames dangling."""
     node = _require_node()
-    from silog.log_writer import LogWriter
-    from silog.messages import message_class
-    from silog.ros_builders import header
+    from silog.logformat.log_writer import LogWriter
+    from silog.logformat.messages import message_class
+    from silog.logformat.ros_builders import header
 
     path = tmp_path / "dangling.mcap"
     with LogWriter(path) as log:

@@ -17,11 +17,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from silog.annotate.clips import ClipInput
 from silog.annotate.intents import rule_intent
 from silog.annotate.label import label_clips
 from silog.annotate.meta_actions import label_meta_actions
-from silog.annotate.taxonomy import INTENTS
 from silog.annotate.vlm import (
     FRAME_HEADER,
     InvalidAnswer,
@@ -32,7 +30,9 @@ from silog.annotate.vlm import (
     parse_answer,
     stitch_front3,
 )
-from silog.trajectory import TrajectoryStates
+from silog.logformat.clips import ClipInput
+from silog.logformat.taxonomy import INTENTS
+from silog.logformat.trajectory import TrajectoryStates
 
 # --- a scripted chat-completions server ----------------------------------------------------
 

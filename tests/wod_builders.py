@@ -10,17 +10,11 @@ import numpy as np
 from PIL import Image
 
 from silog.converters.wod.codec import encode_frame
-from silog.converters.wod.frame import (
-    CameraCalibration,
-    CameraImage,
-    CameraName,
-    RouteIntent,
-    TrajectoryStates,
-    WodFrame,
-    frame_name,
-)
+from silog.converters.wod.frame import CameraCalibration, CameraImage, CameraName, WodFrame
 from silog.converters.wod.splits import shard_name
 from silog.converters.wod.tfrecord import encode_record
+from silog.logformat.frames import RouteIntent, frame_name
+from silog.logformat.trajectory import TrajectoryStates
 
 CAMERAS = [c for c in CameraName if c is not CameraName.UNKNOWN]
 

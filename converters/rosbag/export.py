@@ -39,8 +39,9 @@ from rosbags.rosbag2 import (
 )
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
-from silog import __version__, topics
+from silog import __version__
 from silog.log_reader import LogError, iter_raw_messages, read_summary
+from silog.logformat import topics
 from silog.replay.source import TopicFilter
 
 STORAGES = ("mcap", "sqlite3")

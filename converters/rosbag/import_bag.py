@@ -32,10 +32,8 @@ from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, get_typestore
 
-from silog import __version__, topics
-from silog import ros_builders as ros
+from silog import __version__
 from silog.annotate.choice import AnnotatorChoice
-from silog.annotate.clips import CLIP_PERIOD_FRAMES, FRONT_CAMERAS
 from silog.annotate.writer import ClipLabelWriter
 from silog.converters.rosbag.ego_track import (
     FUTURE_NS,
@@ -65,12 +63,15 @@ from silog.converters.rosbag.ros_messages import (
     image_jpeg,
     parse_route,
 )
-from silog.converters.wod.frame import RouteIntent, frame_name
-from silog.converters.wod.to_mcap import ego_marker
-from silog.log_writer import LogWriter
-from silog.messages import message_class, serialize
-from silog.stamped_cdr import TrailingBytesTemplate, restamp
-from silog.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
+from silog.logformat import ros_builders as ros
+from silog.logformat import topics
+from silog.logformat.clips import CLIP_PERIOD_FRAMES, FRONT_CAMERAS
+from silog.logformat.frame_writer import EgoPose, FrameWriter
+from silog.logformat.frames import RouteIntent, frame_name
+from silog.logformat.log_writer import LogWriter
+from silog.logformat.messages import message_class, serialize
+from silog.logformat.stamped_cdr import TrailingBytesTemplate, restamp
+from silog.logformat.trajectory import TrajectoryStates
 
 CONVERTER = "converters.rosbag"
 # A frame waits this long (in bag receive time) for /tf messages that arrive late, so the log's
@@ -605,7 +606,7 @@ class _LogBuilder:
             name: np.array([t for t, _ in infos], dtype=np.int64)
             for name, infos in self.infos.items()
         }
-        self.marker = serialize(ego_marker(0), topics.TYPES[topics.EGO_MARKER])
+        self.frame_writer = FrameWriter(log)
         route_times = sorted(scan.routes, key=lambda r: r[0])
         self.route_t = np.array([t for t, _ in route_times], dtype=np.int64)
         self.route_v = [r for _, r in route_times]
@@ -729,57 +730,15 @@ class _LogBuilder:
             self._write_static(t)
         states = frame_states(self.track, frame.source_ns, frame.has_future)
         now = states.sample
-        self.log.write(
-            topics.TF,
-            topics.TYPES[topics.TF],
-            t,
-            ros.tf_message(
-                [
-                    ros.transform_stamped(
-                        t,
-                        topics.ODOM_FRAME,
-                        topics.BASE_FRAME,
-                        (now.x, now.y, 0.0),
-                        ros.quaternion_from_yaw(wrap_angle(now.yaw)),
-                    )
-                ]
-            ),
-        )
-        self.log.write(
-            topics.EGO_STATE,
-            topics.TYPES[topics.EGO_STATE],
-            t,
-            ego_state_message(states, t, name, frame.index),
-        )
         route = self._route(frame.source_ns)
-        self.log.write(
-            topics.WOD_ROUTE,
-            topics.TYPES[topics.WOD_ROUTE],
+        if self.frame_writer.write(
             t,
-            message_class(topics.TYPES[topics.WOD_ROUTE])(
-                header=ros.header(t, topics.BASE_FRAME), command=int(route), name=route.name
-            ),
-        )
-        if states.future is not None:
-            future = states.future
-            self.log.write(
-                topics.EGO_FUTURE,
-                topics.TYPES[topics.EGO_FUTURE],
-                t,
-                ego_trajectory(future, t, time_offset=1.0 / STATE_RATE_HZ),
-            )
-            self.log.write(
-                topics.EGO_FUTURE_PATH,
-                topics.TYPES[topics.EGO_FUTURE_PATH],
-                t,
-                ros.path(
-                    t, topics.BASE_FRAME, future.pos_x, future.pos_y, future.pos_z, STATE_STEP_NS
-                ),
-            )
+            EgoPose(now.x, now.y, wrap_angle(now.yaw)),
+            ego_state_message(states, t, name, frame.index),
+            route,
+            states.future,
+        ):
             self.report.frames_with_future += 1
-        self.log.write_raw(
-            topics.EGO_MARKER, topics.TYPES[topics.EGO_MARKER], t, restamp(self.marker, t)
-        )
         if self.labels is not None and frame.is_clip:
             front = {c: images[c] for c in FRONT_CAMERAS if c in images}
             self.labels.add_clip(

@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from silog import ros_builders as ros
-from silog import topics
 from silog.converters.rosbag.ego_track import PAST_STEPS, EgoFrameStates
 from silog.converters.rosbag.errors import BadMessageError, clock_text
-from silog.converters.wod.frame import RouteIntent
-from silog.messages import message_class
-from silog.trajectory import STATE_RATE_HZ, ego_trajectory
+from silog.logformat import ros_builders as ros
+from silog.logformat import topics
+from silog.logformat.frames import RouteIntent
+from silog.logformat.messages import message_class
+from silog.logformat.trajectory import STATE_RATE_HZ, ego_trajectory
 
 # --- frame ids --------------------------------------------------------------------------------
 

@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import BinaryIO
 
 from silog.converters.wod.codec import FrameDecodeError, decode_frame, peek_frame_name
-from silog.converters.wod.frame import split_frame_name
 from silog.converters.wod.issues import InputIssue, IssueKind, StrictModeError
 from silog.converters.wod.tfrecord import (
     CorruptRecordError,
@@ -24,6 +23,7 @@ from silog.converters.wod.tfrecord import (
     iter_headers,
     read_payload,
 )
+from silog.logformat.frames import split_frame_name
 
 _NAME_PREFIX_BYTES = 512
 

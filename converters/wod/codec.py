@@ -15,14 +15,9 @@ from functools import cache
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message, message_factory
 
-from silog.converters.wod.frame import (
-    CameraCalibration,
-    CameraImage,
-    CameraName,
-    RouteIntent,
-    TrajectoryStates,
-    WodFrame,
-)
+from silog.converters.wod.frame import CameraCalibration, CameraImage, CameraName, WodFrame
+from silog.logformat.frames import RouteIntent
+from silog.logformat.trajectory import TrajectoryStates
 
 PACKAGE = "waymo.open_dataset"
 

@@ -20,7 +20,6 @@ from typing import Any
 
 from silog import __version__
 from silog.annotate.choice import AnnotatorChoice
-from silog.annotate.clips import extra_anchors
 from silog.annotate.label import Annotator
 from silog.converters.wod.catalog import RecordLocation, SplitCatalog, catalog_split, find_shards
 from silog.converters.wod.codec import FrameDecodeError, decode_frame
@@ -36,7 +35,8 @@ from silog.converters.wod.splits import split_of_shard
 from silog.converters.wod.tfrecord import TFRecordError, read_payload
 from silog.converters.wod.to_mcap import SequenceLogBuilder
 from silog.log_reader import is_complete_mcap
-from silog.log_writer import LogWriter
+from silog.logformat.clips import extra_anchors
+from silog.logformat.log_writer import LogWriter
 from silog.orphans import exit_with_parent
 from silog.output_lock import hold_workers_lock, output_lock
 

@@ -12,11 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from silog.trajectory import STATE_RATE_HZ, TrajectoryStates
+from silog.logformat.frames import RouteIntent, split_frame_name
+from silog.logformat.trajectory import TrajectoryStates
 
 FRAME_RATE_HZ = 10.0
-
-__all__ = ["STATE_RATE_HZ", "TrajectoryStates"]  # re-exported: part of a frame's vocabulary
 
 
 class CameraName(enum.IntEnum):
@@ -34,15 +33,6 @@ class CameraName(enum.IntEnum):
     def slug(self) -> str:
         """Lower-case name used in topics and frame ids (``front_left``)."""
         return self.name.lower()
-
-
-class RouteIntent(enum.IntEnum):
-    """``EgoIntent.Intent``: the high-level routing command."""
-
-    UNKNOWN = 0
-    GO_STRAIGHT = 1
-    GO_LEFT = 2
-    GO_RIGHT = 3
 
 
 @dataclass(eq=False)
@@ -119,18 +109,3 @@ class WodFrame:
             for t in self.preference_trajectories
             if t.preference_score is not None and t.preference_score >= 0
         ]
-
-
-def split_frame_name(name: str) -> tuple[str, int]:
-    """``"<id>-<index>"`` -> ``(id, index)``, split at the last dash.
-
-    Raises ValueError when there is no dash or the suffix is not an integer.
-    """
-    sequence_id, dash, suffix = name.rpartition("-")
-    if not dash or not sequence_id or not suffix.isdigit():
-        raise ValueError(f"frame name {name!r} is not '<sequence id>-<frame index>'")
-    return sequence_id, int(suffix)
-
-
-def frame_name(sequence_id: str, index: int) -> str:
-    return f"{sequence_id}-{index:03d}"

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from silog.converters.wod.frame import FRAME_RATE_HZ, STATE_RATE_HZ, TrajectoryStates
+from silog.converters.wod.frame import FRAME_RATE_HZ
+from silog.logformat.trajectory import STATE_RATE_HZ, TrajectoryStates
 
 # Below this spread of the shared samples (metres) the ego stood still: rotation is unobservable.
 _MIN_SPREAD_M = 0.05

@@ -27,7 +27,7 @@ import numpy as np
 from google.protobuf import descriptor_pb2, message
 
 from silog.converters.wod.codec import OPT, REP, EnumRow, FieldRow, build_message_classes
-from silog.converters.wod.frame import split_frame_name
+from silog.logformat.frames import split_frame_name
 
 _F = descriptor_pb2.FieldDescriptorProto
 

@@ -1,4 +1,4 @@
-"""One WOD-E2E frame -> the messages of a silog log (topics in :mod:`silog.topics`).
+"""One WOD-E2E frame -> the messages of a silog log (topics in :mod:`silog.logformat.topics`).
 
 Log time is the frame index at 10 Hz (WOD-E2E zeroes every timestamp field), so a frame's time
 also names it. JPEG bytes are forwarded untouched; calibrations are matched to images by camera
@@ -12,38 +12,27 @@ from collections.abc import Callable, Sequence, Set
 
 import numpy as np
 
-from silog import ros_builders as ros
-from silog import topics
-from silog.annotate.clips import FRONT_CAMERAS, is_clip_anchor
 from silog.annotate.label import Annotator
 from silog.annotate.writer import ClipLabelWriter
-from silog.converters.wod.frame import (
-    FRAME_RATE_HZ,
-    STATE_RATE_HZ,
-    CameraCalibration,
-    CameraName,
-    TrajectoryStates,
-    WodFrame,
-)
+from silog.converters.wod.frame import FRAME_RATE_HZ, CameraCalibration, CameraName, WodFrame
 from silog.converters.wod.issues import InputIssue, IssueKind
 from silog.converters.wod.odometry import OdometryIntegrator
-from silog.log_writer import LogWriter
-from silog.messages import message_class, serialize
-from silog.stamped_cdr import TrailingBytesTemplate, restamp
-from silog.trajectory import ego_trajectory
+from silog.logformat import ros_builders as ros
+from silog.logformat import topics
+from silog.logformat.clips import FRONT_CAMERAS, is_clip_anchor
+from silog.logformat.frame_writer import EgoPose, FrameWriter
+from silog.logformat.log_writer import LogWriter
+from silog.logformat.messages import message_class, serialize
+from silog.logformat.stamped_cdr import TrailingBytesTemplate, restamp
+from silog.logformat.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
 
 FRAME_PERIOD_NS = int(1e9 / FRAME_RATE_HZ)
-STATE_STEP_NS = int(1e9 / STATE_RATE_HZ)
 
 # Columns are the ROS optical axes (x right, y down, z forward) in Waymo camera axes
 # (x forward, y left, z up): T_vehicle_optical = T_vehicle_camera @ OPTICAL_IN_WAYMO_CAMERA.
 OPTICAL_IN_WAYMO_CAMERA = np.array(
     [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 )
-
-# A passenger car around the rear-axle origin, for viewers' 3D panels.
-EGO_BOX_CENTER = (1.4, 0.0, 0.8)
-EGO_BOX_SIZE = (4.8, 2.0, 1.6)
 
 
 def frame_time_ns(index: int) -> int:
@@ -62,14 +51,15 @@ class SequenceLogBuilder:
         extra_anchors: Set[int] = frozenset(),
     ) -> None:
         """``extra_anchors``: frame indices that anchor a clip off the 2 Hz grid (the
-        submission frame, see :func:`silog.annotate.clips.extra_anchors`)."""
+        submission frame, see :func:`silog.logformat.clips.extra_anchors`)."""
         self.log = log
         self.extra_anchors = frozenset(extra_anchors)
         self.labels = ClipLabelWriter(log, annotator) if annotator is not None else None
-        # Serialized once, re-stamped per frame (silog.stamped_cdr): the hot path of a split.
+        # Serialized once, re-stamped per frame (silog.logformat.stamped_cdr): the hot path of
+        # a split.
         self._image_templates: dict[str, TrailingBytesTemplate] = {}
         self._camera_infos: dict[CameraName, tuple[CameraCalibration, bytes]] = {}
-        self._marker_cdr = serialize(ego_marker(0), topics.TYPES[topics.EGO_MARKER])
+        self.frame_writer = FrameWriter(log)
         self.cameras = frozenset(cameras)
         self.report = report
         self.odometry = OdometryIntegrator()
@@ -183,63 +173,17 @@ class SequenceLogBuilder:
 
     def _write_ego(self, frame: WodFrame, t: int) -> None:
         pose = self.odometry.update(frame.index, frame.past)
-        self.log.write(
-            topics.TF,
-            topics.TYPES[topics.TF],
-            t,
-            ros.tf_message(
-                [
-                    ros.transform_stamped(
-                        t,
-                        topics.ODOM_FRAME,
-                        topics.BASE_FRAME,
-                        (pose.x, pose.y, 0.0),
-                        ros.quaternion_from_yaw(pose.yaw),
-                    )
-                ]
-            ),
-        )
-        self.log.write(topics.EGO_STATE, topics.TYPES[topics.EGO_STATE], t, ego_state(frame, t))
-        route = message_class(topics.TYPES[topics.WOD_ROUTE])
-        self.log.write(
-            topics.WOD_ROUTE,
-            topics.TYPES[topics.WOD_ROUTE],
-            t,
-            route(
-                header=ros.header(t, topics.BASE_FRAME),
-                command=int(frame.intent),
-                name=frame.intent.name,
-            ),
-        )
-        if len(frame.future):
-            self.log.write(
-                topics.EGO_FUTURE,
-                topics.TYPES[topics.EGO_FUTURE],
-                t,
-                ego_trajectory(frame.future, t, time_offset=1.0 / STATE_RATE_HZ),
-            )
-            self.log.write(
-                topics.EGO_FUTURE_PATH,
-                topics.TYPES[topics.EGO_FUTURE_PATH],
-                t,
-                ros.path(
-                    t,
-                    topics.BASE_FRAME,
-                    frame.future.pos_x,
-                    frame.future.pos_y,
-                    frame.future.pos_z,
-                    STATE_STEP_NS,
-                ),
-            )
         rated = frame.rated_trajectories
-        if rated:
-            self.log.write(
-                topics.WOD_RATED, topics.TYPES[topics.WOD_RATED], t, rated_trajectories(rated, t)
-            )
-            self.rated_frames += 1
-        self.log.write_raw(
-            topics.EGO_MARKER, topics.TYPES[topics.EGO_MARKER], t, restamp(self._marker_cdr, t)
+        self.frame_writer.write(
+            t,
+            EgoPose(pose.x, pose.y, pose.yaw),
+            ego_state(frame, t),
+            frame.intent,
+            frame.future,
+            rated,
         )
+        if rated:
+            self.rated_frames += 1
 
 
 def camera_info(calibration: CameraCalibration, t: int, frame_id: str) -> object:
@@ -301,50 +245,3 @@ def _yaw_rate(past: TrajectoryStates) -> float:
         math.cos(math.atan2(dy[1], dx[1]) - math.atan2(dy[0], dx[0])),
     )
     return turn * STATE_RATE_HZ
-
-
-def rated_trajectories(rated: list[TrajectoryStates], t: int) -> object:
-    rated_type = message_class("silog_msgs/msg/RatedTrajectory")
-    return message_class(topics.TYPES[topics.WOD_RATED])(
-        header=ros.header(t, topics.BASE_FRAME),
-        trajectories=[
-            rated_type(
-                score=float(r.preference_score),
-                time_step=1.0 / STATE_RATE_HZ,
-                pos_x=r.pos_x,
-                pos_y=r.pos_y,
-                pos_z=r.pos_z,
-            )
-            for r in rated
-        ],
-    )
-
-
-def ego_marker(t: int) -> object:
-    marker = message_class(topics.TYPES[topics.EGO_MARKER])
-    color = message_class("std_msgs/msg/ColorRGBA")
-    return marker(
-        header=ros.header(t, topics.BASE_FRAME),
-        ns="ego",
-        id=0,
-        type=marker.CUBE,
-        action=marker.ADD,
-        pose=ros.pose(*EGO_BOX_CENTER, 0.0),
-        scale=ros.vector3(*EGO_BOX_SIZE),
-        color=color(r=0.1, g=0.45, b=0.9, a=0.8),
-        lifetime=message_class("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
-        frame_locked=True,
-        points=[],
-        colors=[],
-        texture_resource="",
-        texture=message_class("sensor_msgs/msg/CompressedImage")(
-            header=ros.header(0, ""), format="", data=np.zeros(0, dtype=np.uint8)
-        ),
-        uv_coordinates=[],
-        text="",
-        mesh_resource="",
-        mesh_file=message_class("visualization_msgs/msg/MeshFile")(
-            filename="", data=np.zeros(0, dtype=np.uint8)
-        ),
-        mesh_use_embedded_materials=False,
-    )

@@ -14,7 +14,7 @@ from silog.annotate.imported import (
 from silog.annotate.label import Annotator
 from silog.annotate.rules import RulesAnnotator
 from silog.annotate.vlm import VlmAnnotator, VlmConfig
-from silog.converters.wod.frame import split_frame_name
+from silog.logformat.frames import split_frame_name
 
 ANNOTATOR_NAMES = ("rules", "import", "vlm", "none")
 

@@ -16,13 +16,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from silog.annotate.clips import ClipInput
 from silog.annotate.cot import EMPTY_COT, ChainOfThought
 from silog.annotate.intents import RuleIntent
 from silog.annotate.meta_actions import MetaActions
 from silog.annotate.proposal import VQA_CATEGORIES, Counterfactual, Proposal, VqaPair
-from silog.annotate.taxonomy import INTENT_INDEX
-from silog.converters.wod.frame import split_frame_name
+from silog.logformat.clips import ClipInput
+from silog.logformat.frames import split_frame_name
+from silog.logformat.taxonomy import INTENT_INDEX
 
 if TYPE_CHECKING:
     from silog.annotate.label import Annotator

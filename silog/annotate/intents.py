@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from silog.annotate.meta_actions import MetaActions
-from silog.annotate.taxonomy import INTENTS
+from silog.logformat.taxonomy import INTENTS
 
 MOVING = frozenset({"stopping", "starting", "accelerate", "decelerate", "maintain_speed"})
 FORWARD_LATERAL = frozenset({"steer_left", "steer_right", "nudge_left", "nudge_right", "maintain"})

@@ -6,12 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-from silog.annotate.clips import ClipInput
 from silog.annotate.cot import EMPTY_COT, ChainOfThought
 from silog.annotate.intents import RuleIntent, rule_intent, validate_intent
 from silog.annotate.meta_actions import MetaActions, label_meta_actions
 from silog.annotate.proposal import Counterfactual, Proposal, VqaPair
-from silog.annotate.taxonomy import INTENT_INDEX
+from silog.logformat.clips import ClipInput
+from silog.logformat.taxonomy import INTENT_INDEX
 
 
 class Annotator(Protocol):

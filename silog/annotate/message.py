@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 
-from silog import ros_builders as ros
-from silog import topics
 from silog.annotate.label import ClipLabel
 from silog.annotate.meta_actions import KinematicFacts
-from silog.annotate.taxonomy import INTENT_INDEX
-from silog.messages import message_class
-from silog.trajectory import STATE_RATE_HZ, ego_trajectory
+from silog.logformat import ros_builders as ros
+from silog.logformat import topics
+from silog.logformat.messages import message_class
+from silog.logformat.taxonomy import INTENT_INDEX
+from silog.logformat.trajectory import STATE_RATE_HZ, ego_trajectory
 
 CLIP_LABEL_TYPE = "silog_msgs/msg/ClipLabel"
 NO_FACTS = KinematicFacts(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, None)  # clips without a future

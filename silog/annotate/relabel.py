@@ -14,16 +14,16 @@ from typing import Any
 
 from mcap.records import Channel, Message, Schema
 
-from silog import topics
-from silog.annotate.clips import FRONT_CAMERAS, extra_anchors, is_clip_anchor
 from silog.annotate.label import Annotator
 from silog.annotate.writer import ClipLabelWriter
-from silog.converters.wod.frame import split_frame_name
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
-from silog.log_writer import LogWriter
+from silog.logformat import topics
+from silog.logformat.clips import FRONT_CAMERAS, extra_anchors, is_clip_anchor
+from silog.logformat.frames import split_frame_name
+from silog.logformat.log_writer import LogWriter
+from silog.logformat.trajectory import TrajectoryStates, states_from_message
 from silog.logs.decoding import decode_or_raise
 from silog.schema_decoder import SchemaDecoder
-from silog.trajectory import TrajectoryStates, states_from_message
 
 _FRONT_IMAGE_TOPICS = {topics.camera_image_topic(c): c for c in FRONT_CAMERAS}
 

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from silog.annotate.clips import ClipInput
 from silog.annotate.cot import ChainOfThought
 from silog.annotate.intents import RuleIntent
 from silog.annotate.meta_actions import MetaActions
 from silog.annotate.proposal import Proposal
+from silog.logformat.clips import ClipInput
 
 PLANS: dict[str, str] = {
     "cruising": "Hold the lane and the current speed.",

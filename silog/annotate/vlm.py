@@ -40,13 +40,13 @@ from typing import Any
 
 from PIL import Image
 
-from silog.annotate.clips import FRONT_CAMERAS, ClipInput
 from silog.annotate.cot import ChainOfThought
 from silog.annotate.intents import RuleIntent
 from silog.annotate.meta_actions import MetaActions
 from silog.annotate.proposal import VQA_CATEGORIES, Proposal, VqaPair
 from silog.annotate.rules import RulesAnnotator
-from silog.annotate.taxonomy import INTENT_GROUPS, INTENT_INDEX, INTENTS
+from silog.logformat.clips import FRONT_CAMERAS, ClipInput
+from silog.logformat.taxonomy import INTENT_GROUPS, INTENT_INDEX, INTENTS
 
 log = logging.getLogger(__name__)
 

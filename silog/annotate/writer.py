@@ -5,12 +5,12 @@ from __future__ import annotations
 
 from collections import Counter
 
-from silog import topics
-from silog.annotate.clips import ClipInput, ClipSequencer
 from silog.annotate.label import Annotator, label_clips
 from silog.annotate.message import clip_label_message
-from silog.log_writer import LogWriter
-from silog.trajectory import TrajectoryStates
+from silog.logformat import topics
+from silog.logformat.clips import ClipInput, ClipSequencer
+from silog.logformat.log_writer import LogWriter
+from silog.logformat.trajectory import TrajectoryStates
 
 
 class ClipLabelWriter:

@@ -147,9 +147,9 @@ def _fit_no_camera(
 ) -> tuple[NoCameraBaseline, dict[str, Any]]:
     """The no-camera baseline fitted on the training logs' usable clips, and what to report
     about the fit; a warning when evaluated sequences were trained on (an in-sample row)."""
-    from silog.annotate.taxonomy import INTENTS
     from silog.eval.collect import EvalInputError, training_clips
     from silog.eval.evaluate import fit_no_camera
+    from silog.logformat.taxonomy import INTENTS
 
     with progress_bar() as bar:
         task = bar.add_task("read training logs", total=len(training), rate="")

@@ -319,9 +319,9 @@ def wod_submission(
         SubmissionMetadata,
         SubmissionMetadataError,
     )
+    from silog.converters.wod.submission_export import SubmissionInputError, export_wod_submission
     from silog.log_reader import LogError
-    from silog.submission import SubmissionInputError, export_wod_submission
-    from silog.topics import InvalidRunName
+    from silog.logformat.topics import InvalidRunName
 
     metadata = SubmissionMetadata(
         account_name=account_name,

@@ -397,11 +397,11 @@ def open_plan_run(
 ) -> tuple[Any, Any, Any, str]:
     """The checkpoint, plan settings and run provenance of a plan run (silog plan and
     replay --plan), validated up front: a bad checkpoint, run name or intent fails here."""
+    from silog.logformat.topics import InvalidRunName
     from silog.planner.checkpoint import CheckpointError, load_checkpoint
     from silog.planner.config import default_device, to_json
     from silog.planner.inference import PlanSettings
     from silog.planner.plan_log import PlanLogError, PlanRunInfo
-    from silog.topics import InvalidRunName
 
     device = device or default_device()
     try:

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from silog import topics
-from silog.annotate.taxonomy import INTENT_INDEX
 from silog.log_reader import LogError, LogSummary, iter_raw_messages, read_summary
+from silog.logformat import topics
+from silog.logformat.taxonomy import INTENT_INDEX
 from silog.schema_decoder import SchemaDecoder
 
 HORIZON = 20

@@ -23,15 +23,16 @@ from typing import Any
 
 import numpy as np
 
-from silog import __version__, topics
-from silog import ros_builders as ros
-from silog.annotate.taxonomy import INTENT_INDEX
+from silog import __version__
 from silog.eval.collect import EvalClip, EvalInputError, RunPlan, collect
 from silog.eval.displacement import ade, fde
 from silog.log_reader import LogError, LogSummary, iter_raw_messages, read_summary
-from silog.log_writer import LogWriter
-from silog.messages import message_class
-from silog.trajectory import STATE_RATE_HZ
+from silog.logformat import ros_builders as ros
+from silog.logformat import topics
+from silog.logformat.log_writer import LogWriter
+from silog.logformat.messages import message_class
+from silog.logformat.taxonomy import INTENT_INDEX
+from silog.logformat.trajectory import STATE_RATE_HZ
 
 METRICS: tuple[str, ...] = ("ade3", "ade5", "fde5", "rfs")
 METRIC_LABELS: dict[str, str] = {"ade3": "ADE@3s", "ade5": "ADE@5s", "fde5": "FDE@5s", "rfs": "RFS"}

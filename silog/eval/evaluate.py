@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.eval.baselines import BASELINES
 from silog.eval.collect import EvalClip, EvalInputError, RunPlan
 from silog.eval.counterfactual import NO_INTENT, CounterfactualClip, pair_accuracy
@@ -28,6 +27,7 @@ from silog.eval.diversity import pairwise_endpoint_distance
 from silog.eval.faithfulness import faithfulness, labeler_ceiling
 from silog.eval.no_camera import NoCameraBaseline, route_index
 from silog.eval.rfs import frame_rfs, leaderboard_aggregate, top_rated_ade
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
 
 GROUPINGS: dict[str, Callable[[EvalClip], str]] = {
     "intent": lambda c: c.intent or "(none)",

@@ -25,7 +25,7 @@ import numpy as np
 
 from silog.annotate.intents import COMPATIBLE
 from silog.annotate.meta_actions import label_meta_actions
-from silog.annotate.taxonomy import INTENTS
+from silog.logformat.taxonomy import INTENTS
 
 Label = tuple[str, str]  # (longitudinal, lateral)
 Record = tuple[str, np.ndarray, np.ndarray]  # (intent name, past (16, >= 2), plan (20, 2))

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from silog.annotate.taxonomy import INTENTS
 from silog.eval.baselines import FUTURE_POINTS, constant_velocity, turn_rate
+from silog.logformat.taxonomy import INTENTS
 
 ROUTES: tuple[str, ...] = ("UNKNOWN", "GO_STRAIGHT", "GO_LEFT", "GO_RIGHT")  # RouteCommand.msg
 PAST_STEPS = 16

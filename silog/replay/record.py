@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from silog.log_writer import LogWriter
+from silog.logformat.log_writer import LogWriter
 
 LATCHED_GRACE_S = 0.5
 

@@ -28,11 +28,11 @@ from typing import Any
 import zenoh
 from mcap.records import Schema
 
-from silog.messages import message_class, schema_text, serialize
+from silog.logformat.messages import message_class, schema_text, serialize
+from silog.logformat.ros_builders import stamp
 from silog.replay.clock import ReplayClock, as_number, parse_rate, rate_label
 from silog.replay.player import Send
 from silog.replay.source import LogMessage
-from silog.ros_builders import stamp
 
 LATCHED_SUFFIXES = ("/tf_static", "/camera_info")
 CLOCK_TOPIC = "/clock"

@@ -17,12 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from silog.annotate.clips import CLIP_PERIOD_FRAMES
 from silog.annotate.meta_actions import WINDOW_STEPS, label_meta_actions
-from silog.annotate.taxonomy import INTENT_INDEX, INTENTS
 from silog.converters.wod.codec import encode_frame
-from silog.converters.wod.frame import CameraImage, TrajectoryStates, WodFrame, frame_name
+from silog.converters.wod.frame import CameraImage, WodFrame
 from silog.converters.wod.splits import SPLITS, shard_name
+from silog.logformat.clips import CLIP_PERIOD_FRAMES
+from silog.logformat.frames import frame_name
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
+from silog.logformat.trajectory import TrajectoryStates
 from silog.synth.annotations import chain_of_thought, cot_text, vqa
 from silog.synth.cameras import MIN_IMAGE_SIDE, camera_rig
 from silog.synth.deck import DEFAULT_COUNTERFACTUAL_SHARE, Card, scenario_deck, split_cards

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import BinaryIO
 
-from silog.converters.wod.frame import frame_name
+from silog.logformat.frames import frame_name
 from silog.synth.shards import atomic_writer, write_atomic
 
 

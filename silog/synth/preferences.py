@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from silog.converters.wod.frame import TrajectoryStates
+from silog.logformat.trajectory import TrajectoryStates
 
 PLACEHOLDER_SCORE = -1.0
 RATED_COUNT = 3

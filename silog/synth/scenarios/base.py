@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from silog.converters.wod.frame import RouteIntent
+from silog.logformat.frames import RouteIntent
 from silog.synth.kinematics import (
     Plan,
     Timeline,

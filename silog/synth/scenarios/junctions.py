@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from silog.converters.wod.frame import RouteIntent
+from silog.logformat.frames import RouteIntent
 from silog.synth.kinematics import (
     Plan,
     Timeline,

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Set
 from dataclasses import dataclass, field
 
-from silog.trajectory import TrajectoryStates
+from silog.logformat.trajectory import TrajectoryStates
 
 CLIP_PERIOD_FRAMES = 5  # 10 Hz -> 2 Hz
 FRONT_CAMERAS = ("front_left", "front", "front_right")  # left to right, as stitched

@@ -7,10 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from silog import ros_builders as ros
-from silog.messages import message_class
+from silog.logformat import ros_builders as ros
+from silog.logformat.messages import message_class
 
 STATE_RATE_HZ = 4.0
+STATE_STEP_NS = int(1e9 / STATE_RATE_HZ)
 EGO_TRAJECTORY_TYPE = "silog_msgs/msg/EgoTrajectory"
 
 

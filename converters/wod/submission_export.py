@@ -17,8 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from silog import topics
-from silog.converters.wod.frame import frame_name, split_frame_name
 from silog.converters.wod.submission import (
     DEFAULT_NAME,
     FramePrediction,
@@ -32,6 +30,8 @@ from silog.converters.wod.submission import (
     write_submission,
 )
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
+from silog.logformat import topics
+from silog.logformat.frames import frame_name, split_frame_name
 from silog.schema_decoder import SchemaDecoder
 
 FROM_LOG_METADATA = "log metadata (wod.submission_frame_name)"

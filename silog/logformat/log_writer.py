@@ -14,7 +14,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
 
 from silog import __version__
-from silog.messages import schema_text, serialize
+from silog.logformat.messages import schema_text, serialize
 
 COMPRESSIONS = {
     "none": CompressionType.NONE,

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from silog.messages import message_class
+from silog.logformat.messages import message_class
 
 
 def stamp(t_ns: int) -> object:
