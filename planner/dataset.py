@@ -26,6 +26,7 @@ from silog.logformat import topics
 from silog.logformat.clips import FRONT_CAMERAS
 from silog.logformat.frames import split_frame_name
 from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
+from silog.logformat.trajectory import FUTURE_STEPS, PAST_STEPS
 from silog.planner import image_cache
 from silog.planner.image_cache import ImageDecodeError
 from silog.schema_decoder import SchemaDecoder
@@ -42,8 +43,6 @@ __all__ = [
 ]
 
 ROUTES = ("UNKNOWN", "GO_STRAIGHT", "GO_LEFT", "GO_RIGHT")  # index = WOD RouteCommand code
-PAST_STEPS = 16
-FUTURE_STEPS = 20
 PAST_FIELDS = ("pos_x", "pos_y", "vel_x", "vel_y", "accel_x", "accel_y")
 
 _ROUTE_INDEX = {name: index for index, name in enumerate(ROUTES)}

@@ -27,10 +27,9 @@ from silog.logformat import topics
 from silog.logformat.log_writer import LogWriter
 from silog.logformat.messages import message_class
 from silog.logformat.taxonomy import INTENTS
-from silog.logformat.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
+from silog.logformat.trajectory import FUTURE_STEPS, STATE_RATE_HZ, TrajectoryStates, ego_trajectory
 from silog.planner.results import ClipPlan
 
-HORIZON = 20  # points of a planned trajectory: t = 0.25 ... 5 s at 4 Hz
 STEP_NS = int(1e9 / STATE_RATE_HZ)
 METADATA_PREFIX = "plan/"
 
@@ -110,7 +109,7 @@ def run_metadata(info: PlanRunInfo) -> dict[str, str]:
 def plan_messages(plan: ClipPlan, info: PlanRunInfo) -> list[tuple[str, str, object]]:
     """(topic, typename, message) of one clip's plan: trajectory, path, reasoning and, when the
     planner swept the intents, the sweep. All stamped at the anchor time, in base_link."""
-    trajectory = _points(plan.trajectory, (HORIZON, 2), "trajectory", plan)
+    trajectory = _points(plan.trajectory, (FUTURE_STEPS, 2), "trajectory", plan)
     _check_intents(plan)
     t = plan.log_time_ns
     decoded = INTENTS[plan.decoded_intent_index]
@@ -152,7 +151,7 @@ def plan_messages(plan: ClipPlan, info: PlanRunInfo) -> list[tuple[str, str, obj
         (topics.plan_reasoning_topic(info.run), topics.PLAN_REASONING_TYPE, reasoning),
     ]
     if plan.sweep is not None:
-        sweep = _points(plan.sweep, (len(INTENTS), HORIZON, 2), "sweep", plan)
+        sweep = _points(plan.sweep, (len(INTENTS), FUTURE_STEPS, 2), "sweep", plan)
         message = message_class(topics.PLAN_SWEEP_TYPE)(
             header=ros.header(t, topics.BASE_FRAME),
             run=info.run,

@@ -26,10 +26,3 @@ def load_presets() -> dict[str, Preset]:
             name = entry.name.removesuffix(".sql")
             presets[name] = Preset(name, description, expression)
     return presets
-
-
-def preset(name: str) -> Preset:
-    presets = load_presets()
-    if name not in presets:
-        raise KeyError(f"no preset {name!r}; presets: {', '.join(presets)}")
-    return presets[name]

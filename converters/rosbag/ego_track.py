@@ -11,10 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from silog.logformat.trajectory import STATE_RATE_HZ, STATE_STEP_NS, TrajectoryStates
+from silog.logformat.trajectory import (
+    FUTURE_STEPS,
+    PAST_STEPS,
+    STATE_RATE_HZ,
+    STATE_STEP_NS,
+    TrajectoryStates,
+)
 
-PAST_STEPS = 16  # t = -3.75 ... 0 s, as in WOD-E2E
-FUTURE_STEPS = 20  # t = 0.25 ... 5 s
 PAST_NS = (PAST_STEPS - 1) * STATE_STEP_NS
 FUTURE_NS = FUTURE_STEPS * STATE_STEP_NS
 # The local polynomial fit that derives positions, velocities and accelerations: samples within

@@ -28,10 +28,10 @@ from google.protobuf import descriptor_pb2, message
 
 from silog.converters.wod.codec import OPT, REP, EnumRow, FieldRow, build_message_classes
 from silog.logformat.frames import split_frame_name
+from silog.logformat.trajectory import FUTURE_STEPS
 
 _F = descriptor_pb2.FieldDescriptorProto
 
-HORIZON = 20  # waypoints per prediction: t = 0.25 ... 5 s at 4 Hz, origin not included
 DEFAULT_NAME = "mysubmission"
 
 SUBMISSION_FIELD_TABLES: dict[str, list[FieldRow]] = {
@@ -160,16 +160,6 @@ class FramePrediction:
         object.__setattr__(self, "pos_x", np.ascontiguousarray(self.pos_x, dtype=np.float32))
         object.__setattr__(self, "pos_y", np.ascontiguousarray(self.pos_y, dtype=np.float32))
 
-    @classmethod
-    def from_points(cls, frame_name: str, points: np.ndarray) -> FramePrediction:
-        """From an (N, 2) array of (x, y) waypoints."""
-        points = np.asarray(points)
-        if points.ndim != 2 or points.shape[1] != 2:
-            raise PredictionValueError(
-                f"frame {frame_name}: points have shape {points.shape}, expected ({HORIZON}, 2)"
-            )
-        return cls(frame_name, points[:, 0], points[:, 1])
-
     def same_as(self, other: FramePrediction) -> bool:
         """Same frame and bit-identical float32 waypoints."""
         return (
@@ -204,9 +194,9 @@ def check_prediction(prediction: FramePrediction) -> None:
     except ValueError as exc:
         raise PredictionValueError(str(exc)) from None
     for axis, values in (("pos_x", prediction.pos_x), ("pos_y", prediction.pos_y)):
-        if values.shape != (HORIZON,):
+        if values.shape != (FUTURE_STEPS,):
             raise PredictionValueError(
-                f"frame {name}: {axis} has {values.size} values, expected {HORIZON}"
+                f"frame {name}: {axis} has {values.size} values, expected {FUTURE_STEPS}"
             )
         if not np.isfinite(values).all():
             bad = int(np.flatnonzero(~np.isfinite(values))[0])

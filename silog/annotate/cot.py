@@ -23,9 +23,3 @@ class ChainOfThought:
 
 
 EMPTY_COT = ChainOfThought("", "", "", "")
-
-
-def parse_intent_span(text: str) -> str | None:
-    """The intent name of the last ``<INTENT>...</INTENT>`` span, or None."""
-    spans = INTENT_SPAN.findall(text)
-    return spans[-1] if spans else None

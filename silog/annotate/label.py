@@ -56,10 +56,6 @@ def label_clips(clips: list[ClipInput], annotator: Annotator) -> list[ClipLabel]
     ]
 
 
-def label_clip(clip: ClipInput, annotator: Annotator) -> ClipLabel:
-    return label_clips([clip], annotator)[0]
-
-
 def _kinematics(clip: ClipInput) -> tuple[MetaActions | None, RuleIntent | None]:
     if not clip.has_future:
         return None, None

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from silog.logformat.trajectory import STATE_RATE_HZ
+
 SPEED_STOP = 0.3  # m/s: below it the vehicle is stationary
 LON_SPEED_RATIO = 0.15  # fractional speed-delta threshold
 LON_MIN_DELTA = 0.5  # m/s: absolute speed-delta floor
@@ -39,7 +41,6 @@ SUSTAINED_YAW_RATIO = 0.8  # fraction of steps sharing the yaw sign
 SUSTAINED_YAW_MEAN = 1.0  # degrees per step
 
 WINDOW_S = 3.0
-STATE_RATE_HZ = 4.0
 WINDOW_STEPS = int(WINDOW_S * STATE_RATE_HZ)  # 12
 MIN_HEADING_STEP_M = 0.02  # below this a step's direction is noise
 

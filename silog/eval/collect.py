@@ -19,9 +19,8 @@ import numpy as np
 from silog.log_reader import LogError, LogSummary, iter_raw_messages, read_summary
 from silog.logformat import topics
 from silog.logformat.taxonomy import INTENT_INDEX
+from silog.logformat.trajectory import FUTURE_STEPS
 from silog.schema_decoder import SchemaDecoder
-
-HORIZON = 20
 
 
 class EvalInputError(Exception):
@@ -72,10 +71,6 @@ class EvalClip:
     def trusted_intent_index(self) -> int:
         """The label's taxonomy index when it is trusted, else -1."""
         return INTENT_INDEX.get(self.intent, -1) if self.intent_trusted else -1
-
-
-def runs_in_log(path: Path) -> list[str]:
-    return _runs_of(read_summary(path))
 
 
 def collect(
@@ -251,7 +246,7 @@ def _run_plan(path: Path, run: str, frame_name: str, found: dict[str, dict[str, 
         raise EvalInputError(f"{path}: run {run!r} has no plan for clip {frame_name}")
     plan = parts["trajectory"]
     trajectory = _xy(plan.trajectory)
-    if trajectory.shape != (HORIZON, 2) or not np.isfinite(trajectory).all():
+    if trajectory.shape != (FUTURE_STEPS, 2) or not np.isfinite(trajectory).all():
         raise EvalInputError(f"{path}: run {run!r}, clip {frame_name}: malformed trajectory")
     sweep = None
     if "intent_sweep" in parts:
@@ -278,10 +273,10 @@ def _sweep(path: Path, run: str, frame_name: str, message: Any) -> np.ndarray:
     where = f"{path}: run {run!r}, clip {frame_name}: intent sweep"
     if sorted(names) != sorted(INTENT_INDEX) or len(message.trajectories) != len(names):
         raise EvalInputError(f"{where} does not hold one trajectory for each of the 20 intents")
-    sweep = np.zeros((len(INTENT_INDEX), HORIZON, 2))
+    sweep = np.zeros((len(INTENT_INDEX), FUTURE_STEPS, 2))
     for name, item in zip(names, message.trajectories, strict=True):
         points = _xy(item)
-        if points.shape != (HORIZON, 2) or not np.isfinite(points).all():
+        if points.shape != (FUTURE_STEPS, 2) or not np.isfinite(points).all():
             raise EvalInputError(f"{where}: malformed trajectory for {name}")
         sweep[INTENT_INDEX[name]] = points
     return sweep

@@ -31,9 +31,9 @@ import numpy as np
 
 from silog.eval.baselines import FUTURE_POINTS, constant_velocity, turn_rate
 from silog.logformat.taxonomy import INTENTS
+from silog.logformat.trajectory import PAST_STEPS
 
 ROUTES: tuple[str, ...] = ("UNKNOWN", "GO_STRAIGHT", "GO_LEFT", "GO_RIGHT")  # RouteCommand.msg
-PAST_STEPS = 16
 PAST_COLUMNS = ("x", "y", "vx", "vy", "ax", "ay")
 MIN_SAMPLES = 5  # the held-out fold needs at least one sample, the fit a few more
 HOLDOUT_EVERY = 5  # every 5th sample (or group) is held out: a 20 % validation fold

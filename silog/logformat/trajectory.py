@@ -12,6 +12,10 @@ from silog.logformat.messages import message_class
 
 STATE_RATE_HZ = 4.0
 STATE_STEP_NS = int(1e9 / STATE_RATE_HZ)
+# WOD-E2E's states per frame: the past at t = -3.75 ... 0 s, the logged future (and every
+# planned or predicted trajectory) at t = 0.25 ... 5 s, origin not included.
+PAST_STEPS = 16
+FUTURE_STEPS = 20
 EGO_TRAJECTORY_TYPE = "silog_msgs/msg/EgoTrajectory"
 
 

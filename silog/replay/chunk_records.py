@@ -8,10 +8,11 @@ import mmap
 import struct
 from typing import Any
 
-_RECORD_HEAD = struct.Struct("<BQ")
+from silog.logs.records import RECORD_HEAD
+
 _MESSAGE_OPCODE = 0x05
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # a message record's whole head, read at once
-_MESSAGE_FIELDS = _MESSAGE_RECORD.size - _RECORD_HEAD.size
+_MESSAGE_FIELDS = _MESSAGE_RECORD.size - RECORD_HEAD.size
 _new_tuple = tuple.__new__  # cls(...) without a NamedTuple's keyword handling, per message
 
 
@@ -35,7 +36,7 @@ def parse_message_records_in_python(
     saying what is wrong with a damaged chunk; what was appended before stays."""
     append = pending.append
     unpack_head = _MESSAGE_RECORD.unpack_from
-    record_head = _RECORD_HEAD.size
+    record_head = RECORD_HEAD.size
     data_at = _MESSAGE_RECORD.size
     last_time = -1
     in_order = True
@@ -47,7 +48,7 @@ def parse_message_records_in_python(
             )
         except struct.error:  # a short record at the very end, which is no message
             try:
-                opcode, length = _RECORD_HEAD.unpack_from(records, position)
+                opcode, length = RECORD_HEAD.unpack_from(records, position)
             except struct.error:
                 raise ValueError("ends inside a record header") from None
         start = position

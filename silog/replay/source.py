@@ -22,6 +22,7 @@ from isal.isal_zlib import crc32
 from mcap.records import Channel, Message, Schema
 
 from silog.log_reader import LogError, LogSummary, read_summary
+from silog.logs.records import RECORD_HEAD
 from silog.replay.chunk_records import parse_message_records
 
 
@@ -285,7 +286,6 @@ class _ChunkBodies:
 
 
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
-_RECORD_HEAD = struct.Struct("<BQ")
 _RECORDS_LENGTH = struct.Struct("<Q")
 
 
@@ -321,8 +321,8 @@ def _load_chunk(
             )
         except ValueError as exc:
             raise LogError(f"the records at byte {index.chunk_start_offset} {exc}") from None
-    body_at = index.chunk_start_offset + _RECORD_HEAD.size
-    body_length = index.chunk_length - _RECORD_HEAD.size
+    body_at = index.chunk_start_offset + RECORD_HEAD.size
+    body_length = index.chunk_length - RECORD_HEAD.size
     buffer, base = bodies.read(body_at, body_length)
     _, _, size, crc, name_length = _CHUNK_HEAD.unpack_from(buffer, base)
     compression = bytes(buffer[base + _CHUNK_HEAD.size : base + _CHUNK_HEAD.size + name_length])

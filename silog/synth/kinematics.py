@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from silog.logformat.trajectory import FUTURE_STEPS, PAST_STEPS
 from silog.synth.paths import Path
 
 DT = 0.025  # s
@@ -19,8 +20,6 @@ STEPS_PER_FRAME = 4  # 10 Hz frames
 STEPS_PER_STATE = 10  # 4 Hz trajectory states
 LEAD_IN_S = 4.0  # simulated before the first frame, for the past states
 TAIL_S = 5.5  # simulated after the last frame: future (5 s) and rated trajectories (5.25 s)
-PAST_STEPS = 16
-FUTURE_STEPS = 20
 RATED_STEPS = 21
 
 WHEELBASE_M = 2.9
