@@ -57,6 +57,11 @@ class DatasetError(Exception):
     """A log that cannot feed the planner; the message names the file and the reason."""
 
 
+class LogReadError(DatasetError):
+    """A log the reading layer could not read (damaged, unreadable): a caller that skips bad
+    logs (``load_clips(on_damaged=...)``) skips these, not logs that merely hold no clips."""
+
+
 @dataclass(frozen=True)
 class ClipArrays:
     """Every clip of a set of logs, ordered by (log order given, clip_index)."""
@@ -155,12 +160,16 @@ def load_clips(
     image_size: tuple[int, int],
     *,
     progress: Progress | None = None,
+    on_damaged: Callable[[str], None] | None = None,
+    check_crc: bool = True,
 ) -> ClipArrays:
     """Every clip of ``logs`` with its front images at ``image_size`` = (height, width).
 
     A log's first load decodes its clip images into ``cache_dir``; later loads of the same
     unchanged file map the cache. ``progress(done, total)`` is called with 0 first, then after
-    each log.
+    each log. With ``on_damaged``, a log that cannot be read is handed to it (its located
+    error) and left out, as the CLI's other commands skip bad logs; without it, it is raised.
+    ``check_crc`` off skips the logs' checksums (--no-crc-check).
     """
     size = _image_size(image_size)
     paths = tuple(Path(p) for p in logs)
@@ -177,10 +186,20 @@ def load_clips(
     parts: list[tuple[dict[str, Any], np.ndarray, _LogColumns]] = []
     if progress is not None:
         progress(0, len(paths))
+    read: list[Path] = []
     for done, path in enumerate(paths, start=1):
-        parts.append(_load_log(path, Path(cache_dir), size, decoder))
+        try:
+            parts.append(_load_log(path, Path(cache_dir), size, decoder, check_crc))
+            read.append(path)
+        except LogReadError as exc:
+            if on_damaged is None:
+                raise
+            on_damaged(str(exc))
         if progress is not None:
             progress(done, len(paths))
+    if not parts:
+        raise DatasetError(f"no readable log among {', '.join(map(str, paths))}")
+    paths = tuple(read)
     if len(parts) == 1:
         images = parts[0][1]
     else:
@@ -412,14 +431,18 @@ class _Clip:
 
 
 def _load_log(
-    path: Path, cache_dir: Path, size: tuple[int, int], decoder: SchemaDecoder
+    path: Path,
+    cache_dir: Path,
+    size: tuple[int, int],
+    decoder: SchemaDecoder,
+    check_crc: bool = True,
 ) -> tuple[dict[str, Any], np.ndarray, _LogColumns]:
     if not path.is_file():
         raise DatasetError(f"{path}: no such log file")
     entry = image_cache.log_entry(cache_dir, path, size)
     cached = _cached(entry)
     if cached is None:
-        images, columns = _read_log(path, size, decoder)
+        images, columns = _read_log(path, size, decoder, check_crc)
         image_cache.write_entry(entry, images, columns.to_json())
         cached = _cached(entry)
         if cached is None:
@@ -439,12 +462,12 @@ def _cached(entry: image_cache.CacheEntry) -> tuple[np.ndarray, _LogColumns] | N
 
 
 def _read_log(
-    path: Path, size: tuple[int, int], decoder: SchemaDecoder
+    path: Path, size: tuple[int, int], decoder: SchemaDecoder, check_crc: bool = True
 ) -> tuple[np.ndarray, _LogColumns]:
     try:
-        summary = read_summary(path)
+        summary = read_summary(path, check_crc=check_crc)
     except LogError as exc:
-        raise DatasetError(str(exc)) from exc
+        raise LogReadError(str(exc)) from exc
     counts = summary.statistics.channel_message_counts
     if not any(
         c.topic == topics.LABEL_CLIP and counts.get(cid, 0) for cid, c in summary.channels.items()
@@ -455,7 +478,9 @@ def _read_log(
     clips: list[_Clip] = []
     group: list[tuple[Schema | None, Channel, Message]] = []
     try:
-        for schema, channel, message in iter_raw_messages(path, topics=_TOPICS):
+        for schema, channel, message in iter_raw_messages(
+            summary, topics=_TOPICS, check_crc=check_crc
+        ):
             # All messages of a frame share its log time; keep one frame's worth at a time.
             if group and message.log_time != group[0][2].log_time:
                 _add_clip(path, group, size, decoder, clips)
@@ -464,7 +489,7 @@ def _read_log(
         if group:
             _add_clip(path, group, size, decoder, clips)
     except LogError as exc:
-        raise DatasetError(str(exc)) from exc
+        raise LogReadError(str(exc)) from exc
     clips.sort(key=lambda c: c.clip_index)
     for before, after in itertools.pairwise(clips):
         if before.clip_index == after.clip_index:

@@ -171,18 +171,24 @@ def is_reasonless(cot_text: str) -> bool:
 
 
 def write_plan_log(
-    source: Path, target: Path, plans: Iterable[ClipPlan], info: PlanRunInfo
+    source: Path,
+    target: Path,
+    plans: Iterable[ClipPlan],
+    info: PlanRunInfo,
+    *,
+    check_crc: bool = True,
 ) -> PlanLogResult:
     """``source`` copied to ``target`` with the plan run ``info.run`` added.
 
     ``plans`` is consumed lazily, one plan ahead of the copy, so a planner can produce them
     as it goes; they must come in strictly increasing anchor time. Plan messages follow the
     source's messages of the same log time. Any error, including one raised by ``plans``,
-    leaves no file under ``target``.
+    leaves no file under ``target``. A source cut short is copied up to its cut (the caller
+    warns); ``check_crc`` off skips its checksums.
     """
     source, target = Path(source), Path(target)
     _check_not_source(source, target)
-    summary = read_summary(source)
+    summary = read_summary(source, check_crc=check_crc)
     _check_run_is_new(summary, info.run)
     record = run_metadata(info)  # config errors surface before anything is written
     copied = 0
@@ -190,7 +196,7 @@ def write_plan_log(
     ordered = _in_time_order(plans)
     with LogWriter(target) as log:
         pending = next(ordered, None)
-        for schema, channel, message in iter_raw_messages(source):
+        for schema, channel, message in iter_raw_messages(summary, check_crc=check_crc):
             while pending is not None and pending.log_time_ns < message.log_time:
                 _write_plan(log, pending, info)
                 written += 1

@@ -10,7 +10,7 @@ over the logs plans it. Logs are only read.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -171,7 +171,9 @@ class CollectedPlans:
     logs_without_run: list[str]
 
 
-def collect_predictions(summaries: list[LogSummary], run: str, wanted: set[str]) -> CollectedPlans:
+def collect_predictions(
+    summaries: list[LogSummary], run: str, wanted: set[str], *, check_crc: bool = True
+) -> CollectedPlans:
     """The run's trajectories at the ``wanted`` frames. The same frame planned in two logs
     (a log given twice, or two copies) must have the same waypoints."""
     topic = topics.plan_trajectory_topic(run)
@@ -184,7 +186,9 @@ def collect_predictions(summaries: list[LogSummary], run: str, wanted: set[str])
         if not any(c.topic == topic for c in summary.channels.values()):
             without_run.append(str(log))
             continue
-        for schema, _channel, message in iter_raw_messages(log, topics=[topic]):
+        for schema, _channel, message in iter_raw_messages(
+            summary, topics=[topic], check_crc=check_crc
+        ):
             if schema is None:
                 continue
             planned = decoder.decode(schema.name, schema.data.decode(), message.data)
@@ -220,8 +224,14 @@ def export_wod_submission(
     name: str = DEFAULT_NAME,
     shards: int = 1,
     allow_missing: bool = False,
+    on_cut_short: Callable[[str], None] | None = None,
+    check_crc: bool = True,
 ) -> SubmissionExport:
     """Write the submission of ``run`` and read it back.
+
+    A log cut short is read up to its cut and its warning handed to ``on_cut_short`` (which
+    may stop the run); a damaged log raises LogError: a submission missing a log's frames
+    would be wrong, so it is not skipped. ``check_crc`` off skips the logs' checksums.
 
     Raises :class:`SubmissionMetadataError` and :class:`SubmissionInputError` (usage errors)
     before reading any plan, :class:`MissingPredictionsError` when requested frames have no
@@ -232,7 +242,10 @@ def export_wod_submission(
     if missing_fields:
         raise SubmissionMetadataError(missing_fields)
     logs = find_logs(sources)
-    summaries = [read_summary(log) for log in logs]
+    summaries = [read_summary(log, check_crc=check_crc) for log in logs]
+    for summary in summaries:
+        if summary.warning is not None and on_cut_short is not None:
+            on_cut_short(summary.warning)
     if frames_file is not None:
         requested = read_frames_file(frames_file)
         frames_source = str(frames_file)
@@ -241,7 +254,7 @@ def export_wod_submission(
         frames_source = FROM_LOG_METADATA
     if not requested:
         raise SubmissionInputError(f"{frames_source} requests no frames")
-    collected = collect_predictions(summaries, run, set(requested))
+    collected = collect_predictions(summaries, run, set(requested), check_crc=check_crc)
     missing = [f for f in requested if f not in collected.predictions]
     if missing and not allow_missing:
         if len(collected.logs_without_run) == len(logs):

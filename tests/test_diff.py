@@ -203,6 +203,8 @@ def test_json_keys_are_stable(data: Data) -> None:
         "per_clip",
         "gate",
         "outputs",
+        "skipped_logs",  # logs left out (damaged) and read only in part (cut short)
+        "partial_logs",
     }
     assert set(report["groups"]) == {"intent", "lon_action", "lat_action", "route"}
     assert set(report["metrics"]) == {"ade3", "ade5", "fde5", "rfs"}

@@ -21,6 +21,7 @@ from silog.cli.common import (
     out,
     progress_bar,
 )
+from silog.cli.logs import LogProblems, log_reading_options, read_logs
 
 if TYPE_CHECKING:
     from silog.eval.diff import ClipDiff, DiffSummary, Gate, GateCheck, GroupSummary, PairedClip
@@ -73,6 +74,7 @@ EXIT_REGRESSION = 4
     type=click.Path(dir_okay=False, path_type=Path),
     help="Write the diff as an MCAP log for viewers (/diff/a/path, /diff/b/path, /diff/clip).",
 )
+@log_reading_options
 @click.option("--json", "as_json", is_flag=True, help="Print everything as JSON.")
 def diff(
     logs: tuple[Path, ...],
@@ -84,6 +86,8 @@ def diff(
     max_regression: tuple[str, ...],
     report_dir: Path | None,
     out_log: Path | None,
+    strict: bool,
+    no_crc_check: bool,
     as_json: bool,
 ) -> None:
     """Compare two plan runs clip by clip.
@@ -98,14 +102,23 @@ def diff(
     the second form; clips are matched by frame name. Per clip: mean and 5 s endpoint distance
     between the runs, each run's ADE@3s/ADE@5s/FDE@5s against the logged future, RFS on rated
     frames (when silog.eval.rfs is installed), and whether both were conditioned on the same
-    intent. Exit codes: 0 done (gate within limits), 1 failure, 2 usage error, 4 the gate
-    (--tolerance, --max-regression) was violated.
+    intent. Exit codes: 0 done (gate within limits), 1 failure, 2 usage error, 3 a log was
+    cut short (compared up to its cut, with a warning) or, with runs in the same logs, a
+    damaged log skipped (--strict: exit 1 at once), 4 the gate (--tolerance,
+    --max-regression) was violated (4 wins over 3).
     """
     from silog.eval import diff as d
 
     gate = _gate(tolerance, max_regression)
-    paths = log_paths(logs)
-    pair_form = _is_pair_form(logs, paths, run_a, run_b)
+    problems = LogProblems(strict=strict)
+    check_crc = not no_crc_check
+    given = log_paths(logs)
+    # Summaries first, as every command reads logs: cut-short logs warn, unreadable ones skip.
+    readable = read_logs(given, problems, check_crc=check_crc)
+    paths = [p for p in given if p in readable]  # a log against itself stays two logs
+    if problems.skipped and _two_files(logs, given):
+        fail(f"two logs to compare and one is unreadable: {problems.skipped[0]}")
+    pair_form = _is_pair_form(logs, paths, run_a, run_b, check_crc)
     if not pair_form and (run_a is None or run_b is None):
         fail(
             "name both runs with --a and --b (or give two logs of one sequence, one run each)",
@@ -121,10 +134,19 @@ def diff(
                 bar.update(task, completed=done, total=total, rate=f"{done}/{total} logs")
 
             if pair_form:
-                pairs = d.load_log_pair(paths[0], paths[1], run_a, run_b, on_progress)
+                pairs = d.load_log_pair(
+                    paths[0], paths[1], run_a, run_b, on_progress, check_crc=check_crc
+                )
             else:
                 assert run_a is not None and run_b is not None
-                pairs = d.load_same_logs(paths, run_a, run_b, on_progress)
+                pairs = d.load_same_logs(
+                    paths,
+                    run_a,
+                    run_b,
+                    on_progress,
+                    on_damaged=problems.skip,
+                    check_crc=check_crc,
+                )
         frame_rfs = d.load_frame_rfs()
         diffs = d.compare(pairs, frame_rfs)
         summary = d.summarize(
@@ -149,6 +171,7 @@ def diff(
             else None
         )
         document["outputs"] = written
+        document.update(problems.to_json())
         click.echo(json.dumps(document, indent=2, allow_nan=False))
     else:
         _print_summary(summary, by)
@@ -156,6 +179,8 @@ def diff(
         for kind, where in written.items():
             if where is not None:
                 err.print(f"{kind}: {where}", highlight=False)
+    if passed:
+        problems.exit()  # 3 when a log was cut short or skipped
     raise SystemExit(EXIT_OK if passed else EXIT_REGRESSION)
 
 
@@ -174,18 +199,26 @@ def _gate(tolerance: float | None, specs: tuple[str, ...]) -> Gate:
     return Gate(tolerance, limits)
 
 
+def _two_files(sources: tuple[Path, ...], paths: list[Path]) -> bool:
+    return len(sources) == 2 and len(paths) == 2 and not any(s.is_dir() for s in sources)
+
+
 def _is_pair_form(
-    sources: tuple[Path, ...], paths: list[Path], run_a: str | None, run_b: str | None
+    sources: tuple[Path, ...],
+    paths: list[Path],
+    run_a: str | None,
+    run_b: str | None,
+    check_crc: bool = True,
 ) -> bool:
     """Two log files with a run left out, or two logs of one sequence: one run in each."""
     from silog.eval.diff import DiffError, same_sequence
 
-    if len(sources) != 2 or len(paths) != 2 or any(s.is_dir() for s in sources):
+    if not _two_files(sources, paths):
         return False
     if run_a is None or run_b is None:
         return True
     try:
-        return same_sequence(paths[0], paths[1])
+        return same_sequence(paths[0], paths[1], check_crc=check_crc)
     except DiffError as exc:
         fail(str(exc))
 

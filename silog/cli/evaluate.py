@@ -20,6 +20,7 @@ from silog.cli.common import (
     progress_bar,
     window_spans,
 )
+from silog.cli.logs import LogProblems, log_reading_options, read_logs
 
 if TYPE_CHECKING:
     from silog.eval.collect import EvalClip
@@ -66,6 +67,7 @@ SHOWN = (
     help="Training logs (files or directories, repeatable) to fit a learned baseline on that "
     "sees the ego past and route but no camera; shown as the no_camera baseline.",
 )
+@log_reading_options
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def evaluate(
     logs: tuple[Path, ...],
@@ -76,6 +78,8 @@ def evaluate(
     index_dir: Path,
     store: bool,
     no_camera_logs: tuple[Path, ...],
+    strict: bool,
+    no_crc_check: bool,
     as_json: bool,
 ) -> None:
     """Score plan runs (silog plan) against the logged future, the raters and the labels,
@@ -88,14 +92,24 @@ def evaluate(
 
     --no-camera-baseline fits a ridge/softmax baseline on the past and route of other logs'
     clips: what a planner does better than it must come from the cameras. Where the clips hold
-    counterfactual decision clips, every row also gets the pair accuracy."""
+    counterfactual decision clips, every row also gets the pair accuracy.
+
+    A damaged or unreadable log is skipped with a located line (exit 3; --strict: exit 1 at
+    once); a log cut short by a crash is scored up to its cut, with a warning (exit 3)."""
     from silog.eval.collect import EvalInputError, collect
     from silog.eval.evaluate import evaluate_run
 
     if query is not None and windows is not None:
         fail("use --query or --windows, not both", EXIT_USAGE)
-    paths = log_paths(logs)
-    training = log_paths(no_camera_logs) if no_camera_logs else []
+    problems = LogProblems(strict=strict)
+    check_crc = not no_crc_check
+    # Summaries first, as every command reads logs: cut-short logs warn, unreadable ones skip.
+    paths = list(read_logs(log_paths(logs), problems, check_crc=check_crc))
+    training = (
+        list(read_logs(log_paths(no_camera_logs), problems, check_crc=check_crc))
+        if no_camera_logs
+        else []
+    )
     runs = tuple(dict.fromkeys(runs))
     with progress_bar() as bar:
         task = bar.add_task("read logs", total=len(paths), rate="")
@@ -107,11 +121,13 @@ def evaluate(
             bar.update(task, advance=1, rate=f"{read} clips")
 
         try:
-            clips = collect(paths, runs, on_log)
+            clips = collect(paths, runs, on_log, on_damaged=problems.skip, check_crc=check_crc)
         except EvalInputError as exc:
             fail(str(exc))
     clips = _select(clips, query, windows, index_dir)
-    no_camera, fitted = _fit_no_camera(training, clips) if training else (None, None)
+    no_camera, fitted = (
+        _fit_no_camera(training, clips, problems, check_crc) if training else (None, None)
+    )
     reports = {}
     rows_by_run = {}
     for run in runs:
@@ -128,22 +144,28 @@ def evaluate(
         if (index_dir / DATABASE).is_file():
             for run, rows in rows_by_run.items():
                 stored[run] = store_predictions(index_dir, run, _prediction_table(run, rows))
-    result: dict[str, Any] = {"clips": len(clips), "runs": reports, "stored_in_index": stored}
+    result: dict[str, Any] = {
+        "clips": len(clips),
+        "runs": reports,
+        "stored_in_index": stored,
+        **problems.to_json(),
+    }
     if fitted is not None:
         result["no_camera_baseline"] = fitted
     if as_json:
         click.echo(json.dumps(result, indent=1))
-        return
-    _print_reports(reports, by)
-    for run, count in stored.items():
-        err.print(
-            f"{count} clips of run {run!r} stored in {index_dir} "
-            f'(silog query "ade5 > 2" --run {run} --index {index_dir})'
-        )
+    else:
+        _print_reports(reports, by)
+        for run, count in stored.items():
+            err.print(
+                f"{count} clips of run {run!r} stored in {index_dir} "
+                f'(silog query "ade5 > 2" --run {run} --index {index_dir})'
+            )
+    problems.exit()
 
 
 def _fit_no_camera(
-    training: list[Path], clips: list[EvalClip]
+    training: list[Path], clips: list[EvalClip], problems: LogProblems, check_crc: bool
 ) -> tuple[NoCameraBaseline, dict[str, Any]]:
     """The no-camera baseline fitted on the training logs' usable clips, and what to report
     about the fit; a warning when evaluated sequences were trained on (an in-sample row)."""
@@ -161,7 +183,7 @@ def _fit_no_camera(
             bar.update(task, advance=1, rate=f"{usable} usable clips")
 
         try:
-            train = training_clips(training, on_log)
+            train = training_clips(training, on_log, on_damaged=problems.skip, check_crc=check_crc)
         except EvalInputError as exc:
             problem = exc
         else:

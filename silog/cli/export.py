@@ -289,6 +289,7 @@ def _export_windows(
     is_flag=True,
     help="Write the submission even when some requested frames have no prediction.",
 )
+@log_reading_options
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def wod_submission(
     logs: tuple[Path, ...],
@@ -307,13 +308,17 @@ def wod_submission(
     num_model_parameters: str,
     public_model_names: tuple[str, ...],
     allow_missing: bool,
+    strict: bool,
+    no_crc_check: bool,
     as_json: bool,
 ) -> None:
     """Write a WOD-E2E challenge submission from a plan run in LOGS (files or directories):
     one prediction per requested frame, the run's trajectory at that frame, in raw
     E2EDChallengeSubmission shards plus a .tar.gz to upload. Every shard is read back and
     compared with what was meant. Exit 1 when requested frames have no prediction (unless
-    --allow-missing) or the read-back differs, 2 when required metadata is missing."""
+    --allow-missing), a log is damaged or the read-back differs, 2 when required metadata is
+    missing, 3 when a log was cut short (read up to its cut, with a warning; --strict: exit 1
+    before anything is written)."""
     from converters.wod.submission import (
         SubmissionError,
         SubmissionMetadata,
@@ -351,6 +356,7 @@ def wod_submission(
     ):
         if not field:
             err.print(f"[yellow]warning:[/] no {flag}: the leaderboard entry will have none")
+    problems = LogProblems(strict=strict)
     try:
         report = export_wod_submission(
             logs,
@@ -361,6 +367,8 @@ def wod_submission(
             name=name,
             shards=shards,
             allow_missing=allow_missing,
+            on_cut_short=problems.cut_short,
+            check_crc=not no_crc_check,
         )
     except (SubmissionMetadataError, SubmissionInputError, InvalidRunName) as exc:
         fail(str(exc), EXIT_USAGE)
@@ -391,6 +399,7 @@ def wod_submission(
         fail("the files read back differ from the predictions meant to be written")
     if not as_json:
         err.print("read back: every shard and the archive hold exactly these predictions")
+    problems.exit()
 
 
 @export.command("rosbag2")

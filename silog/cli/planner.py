@@ -22,6 +22,7 @@ from silog.cli.common import (
     progress_bar,
     window_spans,
 )
+from silog.cli.logs import LogProblems, log_reading_options, read_logs
 
 DEFAULT_CACHE = Path(os.environ.get("SILOG_CACHE", Path.home() / ".cache" / "silog")) / "planner"
 
@@ -42,7 +43,15 @@ def device_option(command: Any) -> Any:
     )
 
 
-def load_clip_arrays(paths: list[Path], cache_dir: Path, image_size: tuple[int, int]) -> Any:
+def load_clip_arrays(
+    paths: list[Path],
+    cache_dir: Path,
+    image_size: tuple[int, int],
+    problems: LogProblems | None = None,
+    check_crc: bool = True,
+) -> Any:
+    """The clips of ``paths``; with ``problems``, a log that cannot be read is skipped there
+    (exit 3 later, or --strict stops) instead of failing the run."""
     from planner.dataset import DatasetError, load_clips
 
     with progress_bar() as bar:
@@ -52,7 +61,14 @@ def load_clip_arrays(paths: list[Path], cache_dir: Path, image_size: tuple[int, 
             bar.update(task, completed=done, total=total, rate=f"{done}/{total} logs")
 
         try:
-            return load_clips(paths, cache_dir, image_size, progress=on_progress)
+            return load_clips(
+                paths,
+                cache_dir,
+                image_size,
+                progress=on_progress,
+                on_damaged=None if problems is None else problems.skip,
+                check_crc=check_crc,
+            )
         except DatasetError as exc:
             fail(str(exc))
 
@@ -473,6 +489,7 @@ def _finite(value: float | None) -> float | None:
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
 @cache_option
 @device_option
+@log_reading_options
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def plan(
     logs: tuple[Path, ...],
@@ -487,9 +504,14 @@ def plan(
     seed: int,
     cache_dir: Path,
     device: str | None,
+    strict: bool,
+    no_crc_check: bool,
     as_json: bool,
 ) -> None:
-    """Run the planner over each log's clips in order and write new logs with /plan/RUN/*."""
+    """Run the planner over each log's clips in order and write new logs with /plan/RUN/*.
+
+    A damaged or unreadable log is skipped with a located line (exit 3; --strict: exit 1 at
+    once); a log cut short by a crash is planned up to its cut, with a warning (exit 3)."""
     from planner.inference import StreamingPlanner
     from planner.plan_log import PlanLogError, write_plan_log
     from silog.log_reader import LogError
@@ -507,9 +529,14 @@ def plan(
         seed=seed,
     )
     planner = StreamingPlanner(loaded, settings, device)
-    paths = log_paths(logs)
+    problems = LogProblems(strict=strict)
+    check_crc = not no_crc_check
+    # Summaries first, as every command reads logs: cut-short logs warn, unreadable ones skip.
+    paths = list(read_logs(log_paths(logs), problems, check_crc=check_crc))
     out_dir.mkdir(parents=True, exist_ok=True)
-    clips = load_clip_arrays(paths, cache_dir, loaded.model.config.image_size)
+    clips = load_clip_arrays(
+        paths, cache_dir, loaded.model.config.image_size, problems, check_crc=check_crc
+    )
     results = []
     with progress_bar() as bar:
         task = bar.add_task("plan clips", total=len(clips), rate="")
@@ -528,9 +555,15 @@ def plan(
                     yield clip_plan
 
             try:
-                results.append(write_plan_log(path, out_dir / path.name, planned(), info))
-            except (PlanLogError, LogError) as exc:
+                results.append(
+                    write_plan_log(path, out_dir / path.name, planned(), info, check_crc=check_crc)
+                )
+            except LogError as exc:  # damage outside the clip channels: nothing written for it
+                problems.skip(str(exc))
+            except PlanLogError as exc:
                 fail(str(exc))
+    if not results:  # every log damaged past its clips: nothing planned is a failure
+        fail(f"no log planned among {', '.join(map(str, paths))}")
     summary = {
         "run": run_name,
         "checkpoint_sha256": loaded.sha256,
@@ -539,6 +572,7 @@ def plan(
         "parse_failure_rate": planner.parse_stats.rate,
         "distilled": distilled,
         "guidance_scale": settings.guidance_scale,
+        **problems.to_json(),
     }
     if as_json:
         click.echo(json.dumps(summary, indent=2))
@@ -547,3 +581,4 @@ def plan(
             f"{summary['clips']} clips planned into {out_dir} as run {run_name!r}; "
             f"intent parse failures {planner.parse_stats.failures}/{planner.parse_stats.total}"
         )
+    problems.exit()

@@ -28,6 +28,11 @@ class EvalInputError(Exception):
     """Logs or runs that cannot be evaluated (no clips, an unknown run, malformed plans)."""
 
 
+class EvalLogError(EvalInputError):
+    """A log the reading layer could not read (damaged, unreadable); a caller that skips bad
+    logs (``on_damaged``) skips these, not logs that lack a run."""
+
+
 @dataclass(frozen=True)
 class RunPlan:
     trajectory: np.ndarray  # (20, 2) ego frame at the clip
@@ -82,12 +87,17 @@ def collect(
     logs: Sequence[Path],
     runs: Sequence[str],
     on_log: Callable[[Path, int], None] | None = None,
+    *,
+    on_damaged: Callable[[str], None] | None = None,
+    check_crc: bool = True,
 ) -> list[EvalClip]:
     """Every clip of ``logs`` with the plans of ``runs``, which every log with clips must hold.
 
     Logs without ``/label/clip`` messages add nothing (an error only when no log has a clip).
     Every log's runs are checked from its summary before any is read, so an unknown run fails
-    at once, naming the runs present. ``on_log(path, clips)`` is called after each log.
+    at once, naming the runs present. ``on_log(path, clips)`` is called after each log. With
+    ``on_damaged``, a log that cannot be read is handed to it (its located error) and left
+    out; without it, EvalLogError. ``check_crc`` off skips the logs' checksums.
     """
     paths = [Path(p) for p in logs]
     runs = list(dict.fromkeys(runs))
@@ -96,7 +106,7 @@ def collect(
             topics.validate_run_name(run)
         except topics.InvalidRunName as exc:
             raise EvalInputError(str(exc)) from exc
-    summaries = _summaries(paths)
+    summaries = _summaries(paths, on_damaged, check_crc)
     labelled = [(path, summary) for path, summary in summaries if _clip_count(summary)]
     if not labelled:
         raise EvalInputError("no /label/clip messages in these logs: nothing to evaluate")
@@ -115,7 +125,11 @@ def collect(
     decoder = SchemaDecoder()
     clips: list[EvalClip] = []
     for path, summary in summaries:
-        found = _log_clips(path, summary, runs, decoder) if path in present else []
+        found = (
+            _skipping(on_damaged, _log_clips, path, summary, runs, decoder, check_crc)
+            if path in present
+            else []
+        )
         clips.extend(found)
         if on_log is not None:
             on_log(path, len(found))
@@ -123,7 +137,11 @@ def collect(
 
 
 def training_clips(
-    logs: Sequence[Path], on_log: Callable[[Path, int], None] | None = None
+    logs: Sequence[Path],
+    on_log: Callable[[Path, int], None] | None = None,
+    *,
+    on_damaged: Callable[[str], None] | None = None,
+    check_crc: bool = True,
 ) -> list[EvalClip]:
     """The clips of ``logs`` a learned baseline can be fitted on: those with a logged future
     and a trusted intent label (a rules pseudo-label would teach the rules back).
@@ -136,8 +154,12 @@ def training_clips(
     decoder = SchemaDecoder()
     usable: list[EvalClip] = []
     total = 0
-    for path, summary in _summaries(paths):
-        found = _log_clips(path, summary, [], decoder) if _clip_count(summary) else []
+    for path, summary in _summaries(paths, on_damaged, check_crc):
+        found = (
+            _skipping(on_damaged, _log_clips, path, summary, [], decoder, check_crc)
+            if _clip_count(summary)
+            else []
+        )
         total += len(found)
         kept = [c for c in found if c.future is not None and c.trusted_intent_index >= 0]
         usable.extend(kept)
@@ -151,14 +173,35 @@ def training_clips(
     return usable
 
 
-def _summaries(paths: Sequence[Path]) -> list[tuple[Path, LogSummary]]:
+def _summaries(
+    paths: Sequence[Path], on_damaged: Callable[[str], None] | None, check_crc: bool
+) -> list[tuple[Path, LogSummary]]:
     summaries = []
     for path in paths:
         try:
-            summaries.append((path, read_summary(path)))
+            summaries.append((path, read_summary(path, check_crc=check_crc)))
         except LogError as exc:
-            raise EvalInputError(str(exc)) from exc
+            if on_damaged is None:
+                raise EvalLogError(str(exc)) from exc
+            on_damaged(str(exc))
+    if paths and not summaries:
+        raise EvalLogError(f"no readable log among {', '.join(map(str, paths))}")
     return summaries
+
+
+def _skipping(
+    on_damaged: Callable[[str], None] | None,
+    read: Callable[..., list[EvalClip]],
+    *args: Any,
+) -> list[EvalClip]:
+    """``read(*args)``, or no clips when the log is damaged and ``on_damaged`` takes it."""
+    try:
+        return read(*args)
+    except EvalLogError as exc:
+        if on_damaged is None:
+            raise
+        on_damaged(str(exc))
+        return []
 
 
 def _clip_count(summary: LogSummary) -> int:
@@ -176,7 +219,11 @@ def _runs_of(summary: LogSummary) -> list[str]:
 
 
 def _log_clips(
-    path: Path, summary: LogSummary, runs: list[str], decoder: SchemaDecoder
+    path: Path,
+    summary: LogSummary,
+    runs: list[str],
+    decoder: SchemaDecoder,
+    check_crc: bool = True,
 ) -> list[EvalClip]:
     from queries.extract import log_key
 
@@ -191,7 +238,9 @@ def _log_clips(
     rated: dict[int, Any] = {}
     plans: dict[str, dict[str, dict[str, Any]]] = {run: {} for run in runs}
     try:
-        for schema, channel, message in iter_raw_messages(path, topics=wanted):
+        for schema, channel, message in iter_raw_messages(
+            summary, topics=wanted, check_crc=check_crc
+        ):
             if schema is None:
                 continue
             value = decoder.decode(schema.name, schema.data.decode(), message.data)
@@ -204,7 +253,7 @@ def _log_clips(
                 kind = channel.topic.rsplit("/", 1)[-1]
                 plans[run].setdefault(value.frame_name, {})[kind] = value
     except LogError as exc:
-        raise EvalInputError(str(exc)) from exc
+        raise EvalLogError(str(exc)) from exc
     wod = summary.metadata.get("wod", {})
     key = log_key(path)
     clips = []

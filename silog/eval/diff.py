@@ -97,18 +97,26 @@ class PairedClip:
     b: RunPlan
 
 
-def same_sequence(log_a: Path, log_b: Path) -> bool:
+def same_sequence(log_a: Path, log_b: Path, *, check_crc: bool = True) -> bool:
     """Both logs name the same sequence in their metadata."""
-    first, second = (_summary(p).sequence_id for p in (log_a, log_b))
+    first, second = (_summary(p, check_crc).sequence_id for p in (log_a, log_b))
     return first is not None and first == second
 
 
 def load_same_logs(
-    logs: Sequence[Path], run_a: str, run_b: str, progress: Progress | None = None
+    logs: Sequence[Path],
+    run_a: str,
+    run_b: str,
+    progress: Progress | None = None,
+    *,
+    on_damaged: Callable[[str], None] | None = None,
+    check_crc: bool = True,
 ) -> list[PairedClip]:
-    """Every clip of ``logs`` with the plans of both runs, which every log must hold."""
+    """Every clip of ``logs`` with the plans of both runs, which every log must hold. With
+    ``on_damaged``, a log damaged past its summary is handed to it and adds no clip (the
+    others still compare); without it, DiffError."""
     _check_names(run_a, run_b)
-    summaries = [_summary(Path(p)) for p in logs]
+    summaries = [_summary(Path(p), check_crc) for p in logs]
     labelled = [s for s in summaries if _label_count(s)]
     if not labelled:
         raise NoClipsError(f"no /label/clip messages in {_paths_text(logs)}: nothing to compare")
@@ -122,7 +130,7 @@ def load_same_logs(
             )
     pairs: list[PairedClip] = []
     for done, summary in enumerate(labelled, start=1):
-        for clip in _collect(summary.path, [run_a, run_b]):
+        for clip in _collect(summary.path, [run_a, run_b], check_crc, on_damaged):
             pairs.append(
                 PairedClip(clip, summary.path, run_a, run_b, clip.plans[run_a], clip.plans[run_b])
             )
@@ -137,17 +145,20 @@ def load_log_pair(
     run_a: str | None = None,
     run_b: str | None = None,
     progress: Progress | None = None,
+    *,
+    check_crc: bool = True,
 ) -> list[PairedClip]:
     """Run ``run_a`` of ``log_a`` against ``run_b`` of ``log_b``, clip by clip (matched by frame
     name); a run left out is the single run its log holds."""
     log_a, log_b = Path(log_a), Path(log_b)
-    chosen_a = choose_run(log_a, run_a, "--a")
-    chosen_b = choose_run(log_b, run_b, "--b")
+    chosen_a = choose_run(log_a, run_a, "--a", check_crc=check_crc)
+    chosen_b = choose_run(log_b, run_b, "--b", check_crc=check_crc)
     _check_names(chosen_a, chosen_b)
-    clips_a = _collect(log_a, [chosen_a])
+    # No skipping here: a pair with one side left out has nothing to compare.
+    clips_a = _collect(log_a, [chosen_a], check_crc)
     if progress is not None:
         progress(1, 2)
-    clips_b = _collect(log_b, [chosen_b])
+    clips_b = _collect(log_b, [chosen_b], check_crc)
     if progress is not None:
         progress(2, 2)
     by_name_b = {c.frame_name: c for c in clips_b}
@@ -166,9 +177,9 @@ def load_log_pair(
     ]
 
 
-def choose_run(log: Path, run: str | None, option: str) -> str:
+def choose_run(log: Path, run: str | None, option: str, *, check_crc: bool = True) -> str:
     """``run`` if ``log`` holds it; the log's only run when ``run`` is None."""
-    summary = _summary(log)
+    summary = _summary(log, check_crc)
     present = _runs(summary)
     if run is None:
         if len(present) == 1:
@@ -193,16 +204,23 @@ def _check_names(*runs: str) -> None:
             raise UnknownRunError(str(exc)) from exc
 
 
-def _summary(path: Path) -> LogSummary:
+def _summary(path: Path, check_crc: bool = True) -> LogSummary:
     try:
-        return read_summary(path)
+        return read_summary(path, check_crc=check_crc)
     except LogError as exc:
         raise DiffError(str(exc)) from exc
 
 
-def _collect(path: Path, runs: list[str]) -> list[EvalClip]:
+def _collect(
+    path: Path,
+    runs: list[str],
+    check_crc: bool = True,
+    on_damaged: Callable[[str], None] | None = None,
+) -> list[EvalClip]:
     try:
-        return collect([path], list(dict.fromkeys(runs)))
+        return collect(
+            [path], list(dict.fromkeys(runs)), on_damaged=on_damaged, check_crc=check_crc
+        )
     except EvalInputError as exc:
         raise DiffError(str(exc)) from exc
 
