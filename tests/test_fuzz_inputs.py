@@ -4,7 +4,8 @@ and mapping YAML, each flipped, truncated and spliced at hundreds of positions.
 Each case asserts: no traceback (only the documented typed errors), the documented exit code,
 a located message (file, and offset/line/field), nothing partial under a final name, the input
 left untouched, and every sequence the damage cannot reach byte-identical to a clean run. MCAP
-logs have their own matrix in tests/test_log_reading.py. Every kind stops early when its time
+logs are fuzzed through info, index build and export here, beside their variant matrix in
+tests/test_log_reading.py. Every kind stops early when its time
 budget is spent (a slow machine runs fewer cases, never a longer suite); the seeds make a failure
 reproducible.
 """
@@ -38,12 +39,13 @@ from silog.annotate.imported import LabelFileError, load_label_file
 from silog.cli import main
 from silog.log_reader import is_complete_mcap
 from tests.hostile_builders import tiny_checkpoint, train_state
+from tests.replay_helpers import make_log
 from tests.rosbag_builders import write_mapping
 from tests.wod_builders import sequence_frames, write_shards
 
 SEED = 19
-BUDGET_S = {"shards": 40.0, "checkpoint": 10.0, "labels": 6.0, "mapping": 4.0}
-CASES = {"shards": 160, "checkpoint": 240, "labels": 400, "mapping": 200}
+BUDGET_S = {"shards": 40.0, "checkpoint": 10.0, "labels": 6.0, "mapping": 4.0, "logs": 18.0}
+CASES = {"shards": 160, "checkpoint": 240, "labels": 400, "mapping": 200, "logs": 300}
 
 
 def mutations(data: bytes, cases: int, seed: int) -> Iterator[tuple[str, bytes]]:
@@ -313,3 +315,78 @@ def test_fuzz_mapping_yaml(tmp_path: Path) -> None:
         budget.handled += 1
     budget.report()
     assert budget.handled >= 50
+
+
+# ------------------------------------------------------------------------------------------------
+# MCAP logs
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_log(tmp_path_factory.mktemp("fuzz-log"), 3)
+
+
+def _log_commands(log: Path, work: Path) -> list[tuple[str, list[str], Path | None]]:
+    """The commands each damaged log goes through, with the folder each writes (None: none)."""
+    windows = work / "windows.jsonl"
+    windows.write_text(json.dumps({"log": str(log), "t_start": 0.0, "t_end": 1e6}) + "\n")
+    return [
+        ("info", ["info", str(log), "--json"], None),
+        (
+            "index build",
+            ["index", "build", str(log), "--index", str(work / "index")],
+            work / "index",
+        ),
+        (
+            "export",
+            ["export", "--windows", str(windows), "--out", str(work / "cuts")],
+            work / "cuts",
+        ),
+    ]
+
+
+def test_fuzz_mcap_logs(small_log: Path, tmp_path: Path) -> None:
+    """info, index build and export of a flipped, truncated or spliced log: exit 0 (the damage
+    is in bytes no check covers, e.g. an image's pixels), 1 (the only log unreadable) or 3 (cut
+    short and read up to the cut); never a traceback; the file named with where it is damaged;
+    only complete logs under final names; the log itself untouched."""
+    budget = Budget("logs")
+    runner = CliRunner()
+    exits: dict[int, int] = {}
+    runs: dict[str, int] = {}
+    for case_number, (label, mutated) in enumerate(
+        mutations(small_log.read_bytes(), CASES["logs"], SEED)
+    ):
+        if budget.spent():
+            break
+        work = tmp_path / f"case{case_number}"
+        work.mkdir()
+        log = work / small_log.name
+        log.write_bytes(mutated)
+        before = _sha(log)
+        for command, args, writes in _log_commands(log, work):
+            if command == "index build" and case_number % 3:
+                continue  # DuckDB makes it ~10x the others: every third case, to fit the budget
+            runs[command] = runs.get(command, 0) + 1
+            result = runner.invoke(main, args)
+            where = f"{command}: {label}"
+            assert not result.exception or isinstance(result.exception, SystemExit), (
+                where,
+                result.exception,
+            )
+            assert result.exit_code in (0, 1, 3), (where, result.output)
+            exits[result.exit_code] = exits.get(result.exit_code, 0) + 1
+            flat = " ".join(result.output.split())  # rich wraps long lines
+            if result.exit_code:
+                assert str(log) in flat, (where, result.output)  # located: the file ...
+                assert "byte" in flat or "empty" in flat or "not an MCAP" in flat, (where, flat)
+            if writes is not None and writes.exists():
+                written = [p for p in writes.rglob("*") if p.is_file()]
+                assert not [p for p in written if "partial" in p.name], (where, written)
+                assert all(is_complete_mcap(p) for p in written if p.suffix == ".mcap"), where
+            assert _sha(log) == before, where  # the input is never touched
+        shutil.rmtree(work)
+        budget.handled += 1
+    budget.report()
+    print(f"fuzz logs: runs {runs}, exit codes {dict(sorted(exits.items()))}")
+    assert budget.handled >= 100
