@@ -4,8 +4,8 @@
 A subset of the writer matrix (no statistics, no summary, unchunked, no message or chunk
 indexes, padded records and unknown opcodes by hand), each a re-encoding of one real converted
 log, is planned with an untrained tiny checkpoint (these tests check reading, not planning),
-then evaluated and diffed; a crashed recorder's log goes through plan and eval with a warning
-and exit 3, or stops them with --strict.
+then evaluated and diffed; a crashed recorder's log goes through plan, eval and diff with a
+warning and exit 3, or stops them with --strict.
 """
 
 from __future__ import annotations
@@ -237,6 +237,11 @@ def test_a_crashed_recorder_log_through_plan_and_eval(
     assert f"cut short at byte {planned_cut_at}" in evaluated.stderr
     assert json.loads(evaluated.stdout)["partial_logs"]
     assert _eval([cut], tmp_path / "index", "--strict").exit_code == 1
+    diffed = _cli("diff", cut, "--a", RUN, "--b", RUN, "--json")
+    assert diffed.exit_code == 3, diffed.stderr
+    assert f"cut short at byte {planned_cut_at}" in diffed.stderr
+    assert json.loads(diffed.stdout)["partial_logs"]
+    assert _cli("diff", cut, "--a", RUN, "--b", RUN, "--strict").exit_code == 1
     assert hashlib.sha256(crashed.read_bytes()).hexdigest() == before
 
 

@@ -330,3 +330,24 @@ def test_old_export_invocation_still_cuts_windows(split: Split, tmp_path: Path) 
     assert _export().exit_code == 2
     mixed = _export("--windows", str(windows), "wod-submission", str(log), "--run", RUN)
     assert mixed.exit_code == 2
+
+
+def test_a_cut_short_log_is_submitted_up_to_its_cut_with_a_warning(
+    split: Split, tmp_path: Path
+) -> None:
+    """A planned log whose recorder died before the footer: every frame is still read (exit 3
+    with the warning); --strict stops before anything is written (issue 23)."""
+    logs = tmp_path / "planned"
+    logs.mkdir()
+    for log in split.planned.glob("*.mcap"):
+        (logs / log.name).write_bytes(log.read_bytes())
+    cut = sorted(logs.glob("*.mcap"))[0]
+    cut.write_bytes(cut.read_bytes()[:-1])  # the closing magic lost
+    args = ["wod-submission", str(logs), "--run", RUN, *METADATA_ARGS]
+    done = _export(*args, "--out", str(tmp_path / "a"))
+    assert done.exit_code == 3, done.output
+    assert f"{cut}: cut short at byte" in " ".join(done.stderr.split())
+    assert "read back" in done.stderr
+    strict = _export(*args, "--out", str(tmp_path / "b"), "--strict")
+    assert strict.exit_code == 1 and "cut short" in strict.stderr
+    assert not (tmp_path / "b").exists()
