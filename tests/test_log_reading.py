@@ -16,6 +16,7 @@ import struct
 from pathlib import Path
 
 import pytest
+import yaml
 from click.testing import CliRunner, Result
 from mcap.writer import Writer
 
@@ -146,6 +147,20 @@ def test_info_index_export_annotate_and_replay_read_every_variant(
     played = _cli("replay", *logs, "--rate", "max", "--json")
     assert played.exit_code == 0, played.stderr
     assert json.loads(played.stdout)["messages"] == expected * len(logs)
+
+
+def test_export_rosbag2_reads_the_variants(
+    variants: Path, content: Content, tmp_path: Path
+) -> None:
+    """Every sixteenth combination and the by-hand logs become bags holding every message."""
+    logs = sorted(variants.glob("*.mcap"))
+    some = sorted({*logs[::16], *variants.glob("by-hand_*.mcap")})
+    exported = _cli("export", "rosbag2", *some, "--out", tmp_path / "bags")
+    assert exported.exit_code == 0, exported.stderr
+    for log in some:
+        metadata = yaml.safe_load((tmp_path / "bags" / log.stem / "metadata.yaml").read_text())
+        counted = metadata["rosbag2_bagfile_information"]["message_count"]
+        assert counted == len(content.messages), log.name
 
 
 def _label_channel(content: Content) -> int:
