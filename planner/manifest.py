@@ -29,6 +29,7 @@ from silog.planner.config import COT_VISIBILITY, PRESETS, ModelConfig, SamplingC
 
 FORMAT = "silog-si-planner/1"
 KINDS = ("teacher", "distilled")
+CUSTOM_PRESET = "custom"
 HASH_FIELD = "manifest_sha256"
 
 # Inclusive (low, high) per field; fields not named get the default range of their type.
@@ -134,8 +135,10 @@ def validate_manifest(path: Path, manifest: dict[str, Any]) -> ManifestContent:
     if kind not in KINDS:
         raise ManifestError(path, "kind", f"{kind!r} is not one of {', '.join(KINDS)}")
     preset = _string(path, manifest, "preset", default="")
-    if preset and preset not in PRESETS:
-        raise ManifestError(path, "preset", f"{preset!r} is not one of {', '.join(PRESETS)}")
+    # "custom": a config built in code rather than taken from a preset (planner.train.train).
+    if preset and preset not in (*PRESETS, CUSTOM_PRESET):
+        names = ", ".join((*PRESETS, CUSTOM_PRESET))
+        raise ManifestError(path, "preset", f"{preset!r} is not one of {names}")
     model = config_from_json(path, "model", ModelConfig, manifest.get("model"))
     if model.d_model % model.n_heads:
         raise ManifestError(

@@ -37,7 +37,7 @@ MODEL = ModelConfig(
     fm_cot_visibility="none",  # the text cannot carry the cue to the action tokens
 )
 TRAIN = TrainConfig(
-    epochs=100,
+    epochs=200,
     batch_size=8,
     window_clips=1,
     lr=1e-3,
@@ -46,6 +46,7 @@ TRAIN = TrainConfig(
     val_fraction=0.0,
     val_decode_windows=0,
     grad_norm_every=0,
+    scene_intent_weight=0.0,  # nor the scene-intent head: only vision -> actions is left
 )
 
 
@@ -98,7 +99,7 @@ def test_the_plan_follows_the_counterfactual_cue(
     np.testing.assert_array_equal(clips.past, clips.past[partner])  # only the images differ
 
     torch.manual_seed(0)
-    train(clips, tmp_path / "ckpt", MODEL, TRAIN, preset="test")
+    train(clips, tmp_path / "ckpt", MODEL, TRAIN, preset="custom")
     checkpoint = load_checkpoint(tmp_path / "ckpt")
     model = checkpoint.model.eval()
     uncond = model.config.uncond_index

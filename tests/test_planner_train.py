@@ -92,9 +92,9 @@ def tiny_train(clips: ClipArrays, out: Path, epochs: int, **overrides) -> object
 def test_loss_decreases(clips: ClipArrays, tmp_path: Path) -> None:
     result = tiny_train(clips, tmp_path / "run", 8, val_fraction=0.25)
     first, last = result.epochs[0].train, result.epochs[-1].train
-    # The text head starts near log(vocab) (small init, untied), so 24 steps bring a steady,
-    # not a dramatic, fall.
-    assert last["ar"] < 0.85 * first["ar"], (first, last)
+    # The text head starts near log(vocab) (small init, untied) and the scene summary added
+    # to the text starts as noise, so 24 steps bring a steady, not a dramatic, fall.
+    assert last["ar"] < 0.9 * first["ar"], (first, last)
     assert last["fm"] < first["fm"], (first, last)
     assert result.epochs[-1].val["ar_loss"] < result.epochs[0].val["ar_loss"]
     assert result.train_clips + result.val_clips == len(clips)
