@@ -14,15 +14,27 @@ from silog.planner.model import SIPlanner
 from silog.planner.tokenizer import WordTokenizer
 
 
-def tiny_checkpoint(directory: Path) -> Path:
+def tiny_checkpoint(
+    directory: Path, *, max_text_tokens: int | None = None, denoise_steps: int | None = None
+) -> Path:
+    """An untrained tiny planner; ``max_text_tokens`` / ``denoise_steps`` shorten its planning
+    (untrained, it never decodes <eos>) where a test only reads logs through it."""
     torch.manual_seed(0)
     tokenizer = WordTokenizer.train(["slow down for the pedestrian", "keep the lane"], min_freq=1)
-    config = dataclasses.replace(PRESETS["tiny"].model, vocab_size=tokenizer.vocab_size)
+    model = PRESETS["tiny"].model
+    config = dataclasses.replace(
+        model,
+        vocab_size=tokenizer.vocab_size,
+        max_text_tokens=max_text_tokens or model.max_text_tokens,
+    )
+    sampling = SamplingConfig()
+    if denoise_steps is not None:
+        sampling = dataclasses.replace(sampling, denoise_steps=denoise_steps)
     save_checkpoint(
         directory,
         SIPlanner(config),
         tokenizer,
-        SamplingConfig(),
+        sampling,
         kind="teacher",
         stats={"epochs": 0},
         data_hash="0" * 64,

@@ -17,17 +17,13 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
 from click.testing import CliRunner, Result
 from mcap.writer import Writer
 
 from silog.cli import main
 from silog.log_reader import is_complete_mcap, read_summary
 from silog.logformat import topics
-from silog.planner.checkpoint import save_checkpoint
-from silog.planner.config import PRESETS, SamplingConfig, TrainConfig, to_json
-from silog.planner.model import SIPlanner
-from silog.planner.tokenizer import WordTokenizer
+from tests.hostile_builders import tiny_checkpoint
 from tests.mcap_variants import (
     Content,
     record_boundaries,
@@ -115,24 +111,8 @@ def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """An untrained tiny planner saved by the real writer. Untrained, it never decodes <eos>,
     so its texts are kept short: reading is what is tested, and 192 tokens a clip is most of
     the run time."""
-    torch.manual_seed(0)
-    tokenizer = WordTokenizer.train(["slow down for the pedestrian", "keep the lane"], min_freq=1)
-    config = dataclasses.replace(
-        PRESETS["tiny"].model, vocab_size=tokenizer.vocab_size, max_text_tokens=8
-    )
     directory = tmp_path_factory.mktemp("checkpoint") / "ckpt"
-    save_checkpoint(
-        directory,
-        SIPlanner(config),
-        tokenizer,
-        SamplingConfig(denoise_steps=1),
-        kind="teacher",
-        stats={"epochs": 0},
-        data_hash="0" * 64,
-        train_config=to_json(TrainConfig()),
-        preset="tiny",
-    )
-    return directory
+    return tiny_checkpoint(directory, max_text_tokens=8, denoise_steps=1)
 
 
 @pytest.fixture(scope="module")

@@ -165,20 +165,8 @@ class _BlockWalk:
                         if found and message.log_time < found[-1][0]:
                             in_order = False
                         found.append((message.log_time, order, message))
-                elif opcode == CHANNEL:
-                    channel = parse_channel(body)
-                    if self._summary.channels.get(channel.id) != channel:
-                        raise RecordError(
-                            f"defines channel {channel.id} ({channel.topic}) otherwise than the "
-                            "summary does"
-                        )
-                elif opcode == SCHEMA:
-                    schema = parse_schema(body)
-                    if self._summary.schemas.get(schema.id) != schema:
-                        raise RecordError(
-                            f"defines schema {schema.id} ({schema.name}) otherwise than the "
-                            "summary does"
-                        )
+                elif opcode in (CHANNEL, SCHEMA):
+                    self._check_against_summary(opcode, body)
             except RecordError as exc:
                 at = body_at - RECORD_HEAD.size
                 raise self._damaged(block, base, at, kind_of(opcode), str(exc)) from None
@@ -196,6 +184,19 @@ class _BlockWalk:
             return chunk_records(memoryview(data)[RECORD_HEAD.size :], self._check_crc)[1]
         except RecordError as exc:
             raise DamagedLogError(self._path, offset, "Chunk", str(exc)) from None
+
+    def _check_against_summary(self, opcode: int, body: memoryview | bytes) -> None:
+        """A channel or schema repeated inside a chunk must be the summary's own."""
+        if opcode == CHANNEL:
+            channel = parse_channel(body)
+            defined, what = self._summary.channels.get(channel.id), channel
+            name = f"channel {channel.id} ({channel.topic})"
+        else:
+            schema = parse_schema(body)
+            defined, what = self._summary.schemas.get(schema.id), schema
+            name = f"schema {schema.id} ({schema.name})"
+        if defined != what:
+            raise RecordError(f"defines {name} otherwise than the summary does")
 
     def _damaged(
         self, block: _Block, base: int | None, at: int, kind: str, reason: str
