@@ -445,13 +445,13 @@ def test_channels_that_cannot_be_ros2_topics_are_left_out() -> None:
 def test_domain_from_the_environment_and_bad_options(
     log: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from silog.cli.replay import _ros2_settings
+    from silog.cli.replay_sinks import ros2_settings
 
     monkeypatch.setenv("ROS_DOMAIN_ID", "7")
-    assert _ros2_settings(True, None, None, None, False).domain == 7
-    assert _ros2_settings(True, 3, "/a/b/", "n", False).namespace == "/a/b"
+    assert ros2_settings(True, None, None, None, False).domain == 7
+    assert ros2_settings(True, 3, "/a/b/", "n", False).namespace == "/a/b"
     monkeypatch.delenv("ROS_DOMAIN_ID")
-    assert _ros2_settings(True, None, None, None, False).domain == 0
+    assert ros2_settings(True, None, None, None, False).domain == 0
     for extra, message in (
         (["--ros2", "--ros2-node-name", "bad-name"], "node name"),
         (["--ros2", "--domain", "300"], "between 0 and 232"),

@@ -5,16 +5,15 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 import re
 import sys
 import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
 
+from silog.cli import replay_sinks as sinks
 from silog.cli.common import (
     EXIT_FAILURE,
     EXIT_USAGE,
@@ -28,7 +27,9 @@ from silog.cli.common import (
     zenoh_session,
 )
 from silog.cli.logs import LogProblems, read_logs
-from silog.replay.clock import MAX_RATE, MIN_RATE, UNPACED, parse_rate, rate_label
+from silog.cli.zenoh_keys import checked_key_prefix, receiver_prefix, zenoh_errors
+from silog.replay.clock import MAX_RATE, MIN_RATE, parse_rate, rate_label
+from silog.replay.keyboard import keyboard_controls
 from silog.windows import Window, read_windows
 
 if TYPE_CHECKING:
@@ -219,13 +220,13 @@ def replay(
         fail(str(exc))
     if plan != (checkpoint is not None):
         fail("--plan and --checkpoint go together", EXIT_USAGE)
-    ros2_settings = _ros2_settings(ros2, domain, ros2_namespace, ros2_node_name, best_effort)
+    ros2_settings = sinks.ros2_settings(ros2, domain, ros2_namespace, ros2_node_name, best_effort)
     if ros2_settings is not None:
         if key_prefix:
             fail("--key-prefix does not apply to --ros2: the keys are rmw_zenoh's", EXIT_USAGE)
         publish = "zenoh"
     clock = ReplayClock(rate, paused=paused)
-    read_filter = _with_clip_topics(topic_filter) if plan else topic_filter
+    read_filter = sinks.with_clip_topics(topic_filter) if plan else topic_filter
     options = ReplayOptions(
         rate=rate,
         loop=loop,
@@ -237,61 +238,42 @@ def replay(
     )
     try:  # a range that holds nothing, or a window on a log that is not there, fails up front
         segments = plan_segments(list(logs), options)
-        channels = _channels(list(summaries.values()), topic_filter) if publish == "zenoh" else []
+        channels = (
+            sinks.channels(list(summaries.values()), topic_filter) if publish == "zenoh" else []
+        )
     except ReplayRangeError as exc:
         fail(str(exc), EXIT_USAGE)
     except LogError as exc:
         fail(str(exc))
     prefix = None
     if publish == "zenoh" and ros2_settings is None:
-        prefix = _key_prefix(key_prefix, logs[0], [topic for topic, _, _ in channels])
+        prefix = checked_key_prefix(key_prefix, logs[0], [topic for topic, _, _ in channels])
     # Before the first wait: Ctrl-C ends a subscriber wait, a paused replay and a long gap.
     stop = stop_on_signals(clock.stop)
     clock_period_ns = round(1e9 / clock_hz) if clock_hz else None
     # Every way out closes the publishers and the session: an open session with callback
     # queryables would keep the process from exiting.
     with contextlib.ExitStack() as resources:
-        sink: Any = _NullSink()
+        sink: Any = sinks.NullSink()
+        reported: set[str] = set()
         if publish == "zenoh":
-            session = zenoh_session(zenoh_settings)
-            resources.callback(session.close)
-            with _zenoh_errors("cannot publish on Zenoh"):
-                if ros2_settings is not None:
-                    from silog.replay.ros2_sink import Ros2Sink
-
-                    sink = Ros2Sink(session, ros2_settings, clock_period_ns=clock_period_ns)
-                else:
-                    from silog.replay.zenoh_sink import ZenohSink
-
-                    sink = ZenohSink(
-                        session,
-                        prefix,
-                        clock,
-                        best_effort=best_effort,
-                        start_ns=first_ns,
-                        clock_period_ns=clock_period_ns,
-                    )
-                resources.callback(_close_transport, sink)
-                # Every channel up front, so subscribers (and ROS 2 nodes) see the whole graph
-                # before the first message.
-                for topic, schema, encoding in channels:
-                    sink.declare(topic, schema, encoding)
-            if ros2_settings is not None:
-                reported = set(sink.skipped)
-                _print_ros2_graph(sink, ros2_settings)
-            else:
-                err.print(f"publishing on {prefix}/** (control: {prefix}/@control)")
-            waited = (
-                sink.wait_for_subscribers(wait_subscribers, stop.is_set)
-                if wait_subscribers
-                else True
+            sink, reported = sinks.zenoh_transport(
+                resources,
+                zenoh_settings,
+                ros2_settings,
+                prefix,
+                clock,
+                channels,
+                best_effort=best_effort,
+                start_ns=first_ns,
+                clock_period_ns=clock_period_ns,
+                wait_subscribers=wait_subscribers,
+                stop=stop,
             )
-            if not waited and not stop.is_set():
-                err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
         planning = None
         transport = sink
         if checkpoint is not None:
-            planning = sink = _planning_sink(
+            planning = sink = sinks.planning_sink(
                 sink,
                 checkpoint,
                 run_name,
@@ -319,7 +301,7 @@ def replay(
                 )
 
             try:
-                with _zenoh_errors("publishing failed"), _keyboard_controls(clock):
+                with zenoh_errors("publishing failed"), keyboard_controls(clock):
                     report = run_replay(
                         list(logs),
                         sink,
@@ -331,10 +313,7 @@ def replay(
             except (LogError, ValueError) as exc:
                 fail(f"replay failed: {exc}")
     if ros2_settings is not None:
-        for topic in set(transport.skipped) - reported:  # topics the planner added
-            err.print(f"[yellow]not published {topic}: {transport.skipped[topic]}[/]")
-        if transport.malformed:
-            err.print(f"[yellow]left out {transport.malformed} messages without a CDR header[/]")
+        sinks.print_ros2_leftovers(transport, reported)
     if report.messages == 0 and not stop.is_set():
         err.print(
             "[yellow]warning:[/] no message played: nothing in these logs matches the "
@@ -342,7 +321,7 @@ def replay(
         )
     summary_json = report.to_json()
     if planning is not None:
-        summary_json["plan"] = _plan_summary(planning, run_name)
+        summary_json["plan"] = sinks.plan_summary(planning, run_name)
     if as_json:
         click.echo(json.dumps(summary_json, indent=2))
     else:
@@ -361,245 +340,6 @@ def replay(
                 f"per clip; intent parse failures {plan_json['parse_failures']}"
             )
     problems.exit()
-
-
-LINGER_S = 0.5
-
-
-def _ros2_settings(
-    ros2: bool,
-    domain: int | None,
-    namespace: str | None,
-    node_name: str | None,
-    best_effort: bool,
-) -> Any:
-    """The --ros2 node's settings (None without --ros2); the domain falls back on
-    $ROS_DOMAIN_ID as in ROS 2."""
-    if not ros2:
-        if domain is not None or namespace is not None or node_name is not None:
-            fail("--domain, --ros2-namespace and --ros2-node-name need --ros2", EXIT_USAGE)
-        return None
-    from silog.replay.ros2_keys import Ros2NameError
-    from silog.replay.ros2_sink import DEFAULT_NODE_NAME, Ros2Settings
-
-    if domain is None:
-        text = os.environ.get("ROS_DOMAIN_ID", "").strip()
-        if text and not text.isdigit():
-            fail(f"ROS_DOMAIN_ID={text!r} is not a domain id", EXIT_USAGE)
-        domain = int(text) if text else 0
-    try:
-        return Ros2Settings(
-            domain=domain,
-            namespace=namespace or "/",
-            node_name=node_name or DEFAULT_NODE_NAME,
-            best_effort=best_effort,
-        )
-    except Ros2NameError as exc:
-        fail(str(exc), EXIT_USAGE)
-
-
-def _channels(summaries: list[Any], topic_filter: Any) -> list[tuple[str, Any, str]]:
-    """(topic, schema, message encoding) of every selected channel, a topic's first kept."""
-    channels: dict[str, tuple[str, Any, str]] = {}
-    for summary in summaries:
-        for channel in summary.channels.values():
-            if topic_filter(channel.topic) and channel.topic not in channels:
-                schema = summary.schemas.get(channel.schema_id)
-                channels[channel.topic] = (channel.topic, schema, channel.message_encoding)
-    return list(channels.values())
-
-
-def _key_prefix(key_prefix: str | None, log: Path, topics: list[str]) -> str:
-    """The --key-prefix (default silog/<log name>), checked with every topic's key under it
-    before a session opens: zenoh would refuse a bad one only at its first declaration."""
-    from silog.replay.zenoh_sink import topic_key
-
-    if key_prefix is not None:
-        prefix = key_prefix.strip("/")
-        _check_key(prefix, f"--key-prefix {key_prefix!r}")
-    else:
-        prefix = f"silog/{log.stem}"
-        _check_key(prefix, f"the default key prefix {prefix!r} (from {log.name})", "--key-prefix")
-    for topic in topics:
-        _check_key(topic_key(prefix, topic), f"topic {topic!r}", "--exclude to leave it out")
-    return prefix
-
-
-def _check_key(key: str, what: str, remedy: str | None = None, *, wildcards: bool = False) -> None:
-    """``key`` as a Zenoh key expression (with ``wildcards``) or a plain key; else a usage
-    error naming ``what`` and the ``remedy``."""
-    import zenoh
-
-    from silog.replay.zenoh_config import describe_zenoh_error
-
-    try:
-        zenoh.KeyExpr(key)
-        problem = None if wildcards or "*" not in key else "a key to publish on has no wildcards"
-    except zenoh.ZError as exc:
-        problem = re.sub(r"^Invalid Key Expr `.*?`: ", "", describe_zenoh_error(exc))
-    if problem is not None:
-        hint = f"; pass {remedy}" if remedy else ""
-        fail(f"{what} is not a valid Zenoh key ({problem}){hint}", EXIT_USAGE)
-
-
-def _receiver_prefix(key_expr: str, prefix: str | None) -> str | None:
-    """Check KEY_EXPR and the replay's prefix of `silog record`/`silog echo` before a session
-    opens; the prefix as given (None: the Receiver derives it)."""
-    from silog.replay.record import prefix_of
-
-    _check_key(key_expr, f"KEY_EXPR {key_expr!r}", wildcards=True)
-    effective = (prefix or prefix_of(key_expr)).strip("/")
-    if not effective:
-        fail(f"cannot tell the replay's key prefix from {key_expr!r}: pass --prefix", EXIT_USAGE)
-    _check_key(effective, f"the key prefix {effective!r}", "--prefix")
-    return prefix
-
-
-@contextlib.contextmanager
-def _zenoh_errors(what: str) -> Iterator[None]:
-    """zenoh.ZError (a declaration or query zenoh refuses) as a one-line error."""
-    import zenoh
-
-    from silog.replay.zenoh_config import describe_zenoh_error
-
-    try:
-        yield
-    except zenoh.ZError as exc:
-        fail(f"{what}: {describe_zenoh_error(exc)}")
-
-
-def _close_transport(transport: Any) -> None:
-    time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
-    transport.close()
-
-
-def _print_ros2_graph(sink: Any, settings: Any) -> None:
-    """What a --ros2 replay publishes, and the channels that cannot be ROS 2 topics."""
-    for topic, reason in sink.skipped.items():
-        err.print(f"[yellow]not publishing {topic}: {reason}[/]")
-    node = settings.namespace.rstrip("/") + "/" + settings.node_name
-    err.print(
-        f"publishing {len(sink.topics)} topics as ROS 2 node {node} on domain {settings.domain} "
-        f"(rmw_zenoh keys {settings.domain}/<topic>/<type>/<hash>)"
-    )
-
-
-def _with_clip_topics(topic_filter: Any) -> Any:
-    """The read filter of a planning replay: the user's topics plus what a clip is made of."""
-    from dataclasses import replace
-
-    from silog.planner.dataset import CLIP_TOPICS
-
-    return replace(topic_filter, always=frozenset(CLIP_TOPICS))
-
-
-def _planning_sink(
-    sink: Any,
-    checkpoint: Path,
-    run_name: str,
-    distilled: bool,
-    forced_intent: str | None,
-    device: str | None,
-    logs: list[Path],
-    topic_filter: Any,
-) -> Any:
-    from silog.cli.planner import open_plan_run
-    from silog.planner.inference import StreamingPlanner
-    from silog.planner.live import PlanningSink
-
-    loaded, settings, info, device = open_plan_run(
-        checkpoint,
-        run_name,
-        device,
-        {"live": True},
-        distilled=distilled,
-        forced_intent=forced_intent,
-    )
-    err.print(f"planning live as run {run_name!r} with {loaded.path} ({loaded.sha256[:12]})")
-    return PlanningSink(
-        sink, lambda: StreamingPlanner(loaded, settings, device), info, logs, topic_filter
-    )
-
-
-def _plan_summary(planning: Any, run_name: str) -> dict[str, Any]:
-    plans = planning.plans
-    count = max(len(plans), 1)
-    return {
-        "run": run_name,
-        "clips": len(plans),
-        "parse_failures": sum(not p.parse_ok for p in plans),
-        "cot_ms_mean": round(sum(p.cot_latency_ms for p in plans) / count, 2),
-        "action_ms_mean": round(sum(p.action_latency_ms for p in plans) / count, 2),
-    }
-
-
-class _NullSink:
-    drops_known = True
-
-    def sender(self, item: Any) -> Callable[[Any], bool]:
-        from silog.replay.player import send_nothing
-
-        return send_nothing
-
-
-def _next_rate(rate: float, faster: bool) -> float:
-    """Up doubles the rate and down halves it, within [0.01, MAX_RATE]; down from max goes to
-    MAX_RATE."""
-    if rate == UNPACED:
-        return UNPACED if faster else MAX_RATE
-    return min(max(rate * (2.0 if faster else 0.5), 0.01), MAX_RATE)
-
-
-def _keyboard_controls(clock: Any) -> Any:
-    """Space pauses/resumes, right arrow steps, up/down double/halve the rate (on a tty)."""
-    import threading
-
-    if not sys.stdin.isatty():
-        return contextlib.nullcontext()
-
-    @contextlib.contextmanager
-    def controls() -> Any:
-        import select
-        import termios
-        import tty
-
-        fd = sys.stdin.fileno()
-        saved = termios.tcgetattr(fd)
-        done = threading.Event()
-
-        def read_keys() -> None:
-            buffer = ""
-            while not done.is_set():
-                if not select.select([fd], [], [], 0.1)[0]:
-                    continue
-                buffer += os.read(fd, 8).decode(errors="ignore")
-                while buffer:
-                    if buffer.startswith(" "):
-                        clock.toggle()
-                        buffer = buffer[1:]
-                    elif buffer.startswith("\x1b[C"):
-                        clock.step()
-                        buffer = buffer[3:]
-                    elif buffer.startswith(("\x1b[A", "\x1b[B")):
-                        faster = buffer.startswith("\x1b[A")
-                        clock.set_rate(_next_rate(clock.status().rate, faster))
-                        buffer = buffer[3:]
-                    elif buffer.startswith("\x1b") and len(buffer) < 3:
-                        break
-                    else:
-                        buffer = buffer[1:]
-
-        tty.setcbreak(fd)
-        thread = threading.Thread(target=read_keys, daemon=True)
-        thread.start()
-        try:
-            yield
-        finally:
-            done.set()
-            thread.join()
-            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-
-    return controls()
 
 
 @main.command()
@@ -626,11 +366,11 @@ def record(
     Ctrl-C finishes the file."""
     from silog.replay.record import record as run_record
 
-    prefix = _receiver_prefix(key_expr, prefix)
+    prefix = receiver_prefix(key_expr, prefix)
     if not out.parent.is_dir():
         fail(f"--out {out}: there is no folder {out.parent}", EXIT_USAGE)
     stop = stop_on_signals()
-    with contextlib.ExitStack() as resources, _zenoh_errors(f"cannot record {key_expr}"):
+    with contextlib.ExitStack() as resources, zenoh_errors(f"cannot record {key_expr}"):
         session = zenoh_session(zenoh_settings)
         resources.callback(session.close)
         try:
@@ -668,9 +408,9 @@ def echo(
     from silog.replay.record import Receiver, describe, fetch_schemas
     from silog.schema_decoder import SchemaDecoder
 
-    prefix = _receiver_prefix(key_expr, prefix)
+    prefix = receiver_prefix(key_expr, prefix)
     stop = stop_on_signals()
-    with contextlib.ExitStack() as resources, _zenoh_errors(f"cannot echo {key_expr}"):
+    with contextlib.ExitStack() as resources, zenoh_errors(f"cannot echo {key_expr}"):
         session = zenoh_session(zenoh_settings)
         resources.callback(session.close)
         receiver = Receiver(session, key_expr, prefix=prefix)
@@ -716,15 +456,8 @@ def zenoh_doctor(
 ) -> None:
     """Print the session settings replay, record and echo would use (read back from the
     config they would open), and run a pub/sub self-check on loopback."""
-    import threading
-
-    from silog.replay.zenoh_config import (
-        ZenohConfigError,
-        ZenohSettings,
-        build_config,
-        free_loopback_port,
-        read_back,
-    )
+    from silog.replay.zenoh_config import ZenohConfigError, build_config, read_back
+    from silog.replay.zenoh_self_check import self_check
 
     try:
         config = build_config(zenoh_settings)  # refused as replay would refuse it, nothing opened
@@ -736,36 +469,17 @@ def zenoh_doctor(
         "config_file": str(config_file) if config_file else None,
         "allow_network": zenoh_settings.allow_network,
     }
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    got = threading.Event()
-    key = "silog/doctor/self-check"
-    with contextlib.ExitStack() as resources, _zenoh_errors("self-check"):
-        shared_memory = zenoh_settings.shared_memory
-        publisher_session = zenoh_session(
-            ZenohSettings(listen=[endpoint], shared_memory=shared_memory)
-        )
-        resources.callback(publisher_session.close)
-        subscriber_session = zenoh_session(
-            ZenohSettings(connect=[endpoint], shared_memory=shared_memory)
-        )
-        resources.callback(subscriber_session.close)
-        subscriber = subscriber_session.declare_subscriber(key, lambda _sample: got.set())
-        resources.callback(subscriber.undeclare)
-        started = time.monotonic()
-        while not got.is_set() and time.monotonic() - started < 5.0:
-            publisher_session.put(key, b"ping")
-            got.wait(0.05)
-        latency = time.monotonic() - started
-    result = {
-        "effective": effective,
-        "self_check": {"endpoint": endpoint, "ok": got.is_set(), "seconds": round(latency, 3)},
-    }
+    with zenoh_errors("self-check"):
+        check = self_check(zenoh_session, shared_memory=zenoh_settings.shared_memory)
+    result = {"effective": effective, "self_check": check.to_json()}
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
         for name, value in result["effective"].items():
             out.print(f"{name}: {value}", highlight=False)
-        state = "ok" if got.is_set() else "FAILED"
-        out.print(f"self-check on {endpoint}: {state} ({latency:.3f} s)", highlight=False)
-    if not got.is_set():
+        state = "ok" if check.ok else "FAILED"
+        out.print(
+            f"self-check on {check.endpoint}: {state} ({check.seconds:.3f} s)", highlight=False
+        )
+    if not check.ok:
         sys.exit(EXIT_FAILURE)

@@ -1,0 +1,210 @@
+"""Where `silog replay` sends its messages: nowhere (only scheduled), a Zenoh publisher per
+topic, a ROS 2 node on rmw_zenoh keys, and the live planner in front of any of them."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from silog.cli.common import EXIT_USAGE, err, fail, zenoh_session
+from silog.cli.zenoh_keys import zenoh_errors
+
+if TYPE_CHECKING:
+    from silog.replay.clock import ReplayClock
+    from silog.replay.ros2_sink import Ros2Settings
+    from silog.replay.source import TopicFilter
+    from silog.replay.zenoh_config import ZenohSettings
+
+# (topic, schema, message encoding) of a channel to publish.
+Channel = tuple[str, Any, str]
+
+LINGER_S = 0.5
+
+
+class NullSink:
+    """Sends nothing: the replay only keeps its schedule."""
+
+    drops_known = True
+
+    def sender(self, item: Any) -> Callable[[Any], bool]:
+        from silog.replay.player import send_nothing
+
+        return send_nothing
+
+
+def ros2_settings(
+    ros2: bool,
+    domain: int | None,
+    namespace: str | None,
+    node_name: str | None,
+    best_effort: bool,
+) -> Ros2Settings | None:
+    """The --ros2 node's settings (None without --ros2); the domain falls back on
+    $ROS_DOMAIN_ID as in ROS 2."""
+    if not ros2:
+        if domain is not None or namespace is not None or node_name is not None:
+            fail("--domain, --ros2-namespace and --ros2-node-name need --ros2", EXIT_USAGE)
+        return None
+    from silog.replay.ros2_keys import Ros2NameError
+    from silog.replay.ros2_sink import DEFAULT_NODE_NAME, Ros2Settings
+
+    if domain is None:
+        text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        if text and not text.isdigit():
+            fail(f"ROS_DOMAIN_ID={text!r} is not a domain id", EXIT_USAGE)
+        domain = int(text) if text else 0
+    try:
+        return Ros2Settings(
+            domain=domain,
+            namespace=namespace or "/",
+            node_name=node_name or DEFAULT_NODE_NAME,
+            best_effort=best_effort,
+        )
+    except Ros2NameError as exc:
+        fail(str(exc), EXIT_USAGE)
+
+
+def channels(summaries: list[Any], topic_filter: TopicFilter) -> list[Channel]:
+    """(topic, schema, message encoding) of every selected channel, a topic's first kept."""
+    found: dict[str, Channel] = {}
+    for summary in summaries:
+        for channel in summary.channels.values():
+            if topic_filter(channel.topic) and channel.topic not in found:
+                schema = summary.schemas.get(channel.schema_id)
+                found[channel.topic] = (channel.topic, schema, channel.message_encoding)
+    return list(found.values())
+
+
+def zenoh_transport(
+    resources: contextlib.ExitStack,
+    zenoh_settings: ZenohSettings,
+    ros2: Ros2Settings | None,
+    prefix: str | None,
+    clock: ReplayClock,
+    declared: list[Channel],
+    *,
+    best_effort: bool,
+    start_ns: int,
+    clock_period_ns: int | None,
+    wait_subscribers: float,
+    stop: threading.Event,
+) -> tuple[Any, set[str]]:
+    """The Zenoh sink (a ROS 2 node with ``ros2``, else publishers under ``prefix``) with every
+    channel declared up front, once the subscribers are there or ``wait_subscribers`` is over;
+    it and its session close with ``resources``. Also the topics it already said it leaves
+    out."""
+    session = zenoh_session(zenoh_settings)
+    resources.callback(session.close)
+    sink: Any
+    with zenoh_errors("cannot publish on Zenoh"):
+        if ros2 is not None:
+            from silog.replay.ros2_sink import Ros2Sink
+
+            sink = Ros2Sink(session, ros2, clock_period_ns=clock_period_ns)
+        else:
+            from silog.replay.zenoh_sink import ZenohSink
+
+            sink = ZenohSink(
+                session,
+                prefix,
+                clock,
+                best_effort=best_effort,
+                start_ns=start_ns,
+                clock_period_ns=clock_period_ns,
+            )
+        resources.callback(close_transport, sink)
+        # Every channel up front, so subscribers (and ROS 2 nodes) see the whole graph before
+        # the first message.
+        for topic, schema, encoding in declared:
+            sink.declare(topic, schema, encoding)
+    reported: set[str] = set()
+    if ros2 is not None:
+        reported = set(sink.skipped)
+        print_ros2_graph(sink, ros2)
+    else:
+        err.print(f"publishing on {prefix}/** (control: {prefix}/@control)")
+    waited = sink.wait_for_subscribers(wait_subscribers, stop.is_set) if wait_subscribers else True
+    if not waited and not stop.is_set():
+        err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
+    return sink, reported
+
+
+def close_transport(transport: Any) -> None:
+    time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
+    transport.close()
+
+
+def print_ros2_graph(sink: Any, settings: Ros2Settings) -> None:
+    """What a --ros2 replay publishes, and the channels that cannot be ROS 2 topics."""
+    for topic, reason in sink.skipped.items():
+        err.print(f"[yellow]not publishing {topic}: {reason}[/]")
+    node = settings.namespace.rstrip("/") + "/" + settings.node_name
+    err.print(
+        f"publishing {len(sink.topics)} topics as ROS 2 node {node} on domain {settings.domain} "
+        f"(rmw_zenoh keys {settings.domain}/<topic>/<type>/<hash>)"
+    )
+
+
+def print_ros2_leftovers(transport: Any, reported: set[str]) -> None:
+    """After a --ros2 replay: the topics the planner added that could not be published, and the
+    messages left out for want of a CDR header."""
+    for topic in set(transport.skipped) - reported:
+        err.print(f"[yellow]not published {topic}: {transport.skipped[topic]}[/]")
+    if transport.malformed:
+        err.print(f"[yellow]left out {transport.malformed} messages without a CDR header[/]")
+
+
+def with_clip_topics(topic_filter: TopicFilter) -> TopicFilter:
+    """The read filter of a planning replay: the user's topics plus what a clip is made of."""
+    from dataclasses import replace
+
+    from silog.planner.dataset import CLIP_TOPICS
+
+    return replace(topic_filter, always=frozenset(CLIP_TOPICS))
+
+
+def planning_sink(
+    sink: Any,
+    checkpoint: Path,
+    run_name: str,
+    distilled: bool,
+    forced_intent: str | None,
+    device: str | None,
+    logs: list[Path],
+    topic_filter: TopicFilter,
+) -> Any:
+    """The live planner in front of ``sink``: it plans every 2 Hz clip as run ``run_name`` and
+    passes the messages of ``topic_filter``'s topics on to ``sink``."""
+    from silog.cli.planner import open_plan_run
+    from silog.planner.inference import StreamingPlanner
+    from silog.planner.live import PlanningSink
+
+    loaded, settings, info, device = open_plan_run(
+        checkpoint,
+        run_name,
+        device,
+        {"live": True},
+        distilled=distilled,
+        forced_intent=forced_intent,
+    )
+    err.print(f"planning live as run {run_name!r} with {loaded.path} ({loaded.sha256[:12]})")
+    return PlanningSink(
+        sink, lambda: StreamingPlanner(loaded, settings, device), info, logs, topic_filter
+    )
+
+
+def plan_summary(planning: Any, run_name: str) -> dict[str, Any]:
+    plans = planning.plans
+    count = max(len(plans), 1)
+    return {
+        "run": run_name,
+        "clips": len(plans),
+        "parse_failures": sum(not p.parse_ok for p in plans),
+        "cot_ms_mean": round(sum(p.cot_latency_ms for p in plans) / count, 2),
+        "action_ms_mean": round(sum(p.action_latency_ms for p in plans) / count, 2),
+    }
