@@ -1,0 +1,75 @@
+"""What an import tells its caller: the report of a finished import, the input it left out, and
+the progress callbacks of its two passes."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ImportIssue:
+    """Input left out of an otherwise finished log (exit code 3)."""
+
+    kind: str  # frame_without_clock_image, missing_image, ego_gap
+    topic: str
+    message: str
+    time_s: float | None = None  # log time
+    frame: str | None = None
+
+    def __str__(self) -> str:
+        where = self.topic if self.time_s is None else f"{self.topic} @ {self.time_s:.3f} s"
+        frame = f" (frame {self.frame})" if self.frame else ""
+        return f"{self.kind}: {where}{frame}: {self.message}"
+
+    def to_json(self) -> dict[str, object]:
+        return asdict(self)
+
+
+@dataclass
+class ImportReport:
+    bag: str
+    bag_format: str
+    log: str = ""
+    sequence_id: str = ""
+    frames: int = 0
+    frames_with_future: int = 0
+    frames_without_past: int = 0  # left out: less than 3.75 s of ego motion before them
+    clips: int = 0
+    images: int = 0
+    images_encoded: int = 0  # raw sensor_msgs/Image (or non-JPEG) turned into JPEG
+    tf_messages: int = 0  # copied from the bag's /tf
+    output_bytes: int = 0
+    seconds: float = 0.0
+    label_counts: dict[str, int] = field(default_factory=dict)
+    issues: list[ImportIssue] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        counts: dict[str, int] = {}
+        for issue in self.issues:
+            counts[issue.kind] = counts.get(issue.kind, 0) + 1
+        return {
+            "bag": self.bag,
+            "bag_format": self.bag_format,
+            "log": self.log,
+            "sequence_id": self.sequence_id,
+            "frames": self.frames,
+            "frames_with_future": self.frames_with_future,
+            "frames_without_past": self.frames_without_past,
+            "clips": self.clips,
+            "images": self.images,
+            "images_encoded": self.images_encoded,
+            "tf_messages": self.tf_messages,
+            "output_bytes": self.output_bytes,
+            "seconds": round(self.seconds, 3),
+            "label_counts": dict(sorted(self.label_counts.items())),
+            "issue_counts": dict(sorted(counts.items())),
+            "issues": [i.to_json() for i in self.issues],
+        }
+
+
+class ImportProgress:
+    """Callbacks the CLI turns into progress bars: one pass to scan, one to write."""
+
+    def pass_started(self, name: str, messages: int) -> None: ...
+    def messages_done(self, count: int) -> None: ...
