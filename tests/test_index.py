@@ -12,10 +12,10 @@ from mcap.reader import make_reader
 
 from silog.annotate.choice import AnnotatorChoice
 from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
-from silog.export import export_windows
 from silog.queries.build import build_index
 from silog.queries.engine import IndexQuery, QueryError
 from silog.queries.presets import load_presets
+from silog.window_cuts import export_windows
 from silog.windows import Window, WindowFileError, merge_overlapping, read_windows
 from tests.readback import read_metadata
 from tests.wod_builders import sequence_frames, write_shards

@@ -30,7 +30,7 @@ FLOORS: tuple[frozenset[str], ...] = tuple(
         {"silog.schema_decoder", "silog.output_lock", "silog.orphans", "silog.windows"},
         {"silog.logs"},
         {"silog.log_reader"},
-        {"silog.recover", "silog.info", "silog.export"},
+        {"silog.recover", "silog.info", "silog.window_cuts"},
         {"silog.annotate", "silog.replay"},
         {"silog.queries"},
         {"silog.eval"},

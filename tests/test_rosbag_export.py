@@ -22,9 +22,9 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from ruamel.yaml import YAML
 
-import silog.converters.rosbag.export as rosbag_export
+import silog.converters.rosbag.to_rosbag2 as to_rosbag2
 from silog.cli import main
-from silog.converters.rosbag.export import (
+from silog.converters.rosbag.to_rosbag2 import (
     BagExistsError,
     Rosbag2Options,
     RosbagExportError,
@@ -388,7 +388,7 @@ def test_a_failure_while_writing_leaves_nothing_behind(
                 raise LogError(f"{path}: chunk decompression failed")
             yield item
 
-    monkeypatch.setattr(rosbag_export, "iter_raw_messages", failing)
+    monkeypatch.setattr(to_rosbag2, "iter_raw_messages", failing)
     for storage in ("mcap", "sqlite3"):
         with pytest.raises(RosbagExportError, match="chunk decompression failed"):
             export_rosbag2(

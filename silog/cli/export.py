@@ -189,8 +189,8 @@ def _export_windows(
     strict: bool = False,
     no_crc_check: bool = False,
 ) -> None:
-    from silog.export import SkippedWindow, export_windows
     from silog.log_reader import LogError
+    from silog.window_cuts import SkippedWindow, export_windows
     from silog.windows import WindowFileError, read_windows
 
     skipped: list[SkippedWindow] = []
@@ -453,7 +453,7 @@ def rosbag2(
     when complete. Exit 1 when an output exists or a log is not a complete, exportable MCAP."""
     import re
 
-    from silog.converters.rosbag.export import (
+    from silog.converters.rosbag.to_rosbag2 import (
         BagExistsError,
         Rosbag2Options,
         RosbagExportError,
