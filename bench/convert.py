@@ -5,7 +5,7 @@ plain copy of the same shards in the same run.
 
 Prints throughput (MB/s of shard bytes) for a copy, for conversion with 1 and 2 workers, their
 ratios, and peak RSS of the conversion for a split and for one twice its size.
-Targets (issue 2): >= 0.5x copy throughput on one worker, near-linear scaling with --workers,
+Targets: >= 0.5x copy throughput on one worker, near-linear scaling with --workers,
 peak RSS under 1 GiB and independent of the split's size.
 """
 

@@ -11,7 +11,7 @@ the default preset (timed: train_minutes), distils it, and evaluates on the held
 the planner, its student, the planner with its images replaced (black frames; another log's
 frames), a learned no-camera baseline (ridge + softmax on ego history and route, fitted on the
 planner's own training clips), constant velocity and constant turn rate. Everything is cached
-under bench_out/planner/. Targets are from the planner issue and printed beside each figure.
+under bench_out/planner/. The planner's targets (TARGETS) are printed beside each figure.
 """
 
 from __future__ import annotations
@@ -191,7 +191,7 @@ def training_throughput(clips: ClipArrays, steps: int, preset_name: str) -> dict
 
 
 def headline(quality: dict, latency_figures: dict, train_minutes: float | None) -> dict:
-    """The issue's keys, each a float (None where the data has nothing to measure)."""
+    """The figures TARGETS checks, each a float (None where the data has nothing to measure)."""
     displacement, pairs = quality["displacement"], quality["pairs"]
     ablations = quality.get("image_ablations", {})
     ablated = [

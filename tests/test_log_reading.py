@@ -280,7 +280,7 @@ def test_a_crashed_recorder_log_is_recovered(tmp_path: Path, content: Content) -
     assert hashlib.sha256(crashed.read_bytes()).hexdigest() == before
 
 
-# --- issue 19's damaged logs: one located line each, no traceback, nothing written ---------
+# --- damaged logs: one located line each, no traceback, nothing written --------------------
 
 
 def _flip(log: Path, out: Path, at: int, value: int | None = None) -> Path:

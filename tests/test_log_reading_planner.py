@@ -1,5 +1,5 @@
-"""`silog plan`, `silog eval` and `silog diff` read every valid MCAP and recover logs cut short
-(issue 23), as info, index, export, annotate and replay do (tests/test_log_reading.py).
+"""`silog plan`, `silog eval` and `silog diff` read every valid MCAP and recover logs cut short,
+as info, index, export, annotate and replay do (tests/test_log_reading.py).
 
 A subset of the writer matrix (no statistics, no summary, unchunked, no message or chunk
 indexes, padded records and unknown opcodes by hand), each a re-encoding of one real converted

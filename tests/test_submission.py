@@ -336,7 +336,7 @@ def test_a_cut_short_log_is_submitted_up_to_its_cut_with_a_warning(
     split: Split, tmp_path: Path
 ) -> None:
     """A planned log whose recorder died before the footer: every frame is still read (exit 3
-    with the warning); --strict stops before anything is written (issue 23)."""
+    with the warning); --strict stops before anything is written."""
     logs = tmp_path / "planned"
     logs.mkdir()
     for log in split.planned.glob("*.mcap"):

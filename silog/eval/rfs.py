@@ -1,7 +1,7 @@
 """WOD-E2E Rater Feedback Score (RFS), trust-region rates and the leaderboard tie-breaker ADE.
 
-Written from the algorithm in shared/reference/wod_e2e_format.md §5 (the official
-``rater_feedback_utils.get_rater_feedback_score``), not from its code. Everything runs in
+Written from the published description of the algorithm of WOD-E2E's official
+``rater_feedback_utils.get_rater_feedback_score``, not from its code. Everything runs in
 float64: the official code computes in its inputs' dtype, and float32 proto values would put
 ~1e-7 noise into a score whose trust-region test is an inclusive ``<= 1``.
 
@@ -75,8 +75,8 @@ DEFAULT_CONFIG = RfsConfig()
 
 
 def is_rated_frame(labels: Sequence[float] | np.ndarray) -> bool:
-    """The tutorial's rule (§3): at least one preference trajectory and the first is not a -1
-    placeholder."""
+    """WOD-E2E's rule for a rated frame: at least one preference trajectory, and the first is
+    not a -1 placeholder."""
     values = np.asarray(labels, dtype=np.float64).reshape(-1)
     return values.size > 0 and bool(values[0] != INVALID_LABEL)
 

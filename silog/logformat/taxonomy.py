@@ -47,7 +47,7 @@ INTENT_GROUPS: dict[str, tuple[str, ...]] = {
     "special_low_speed": ("parking", "reversing"),
 }
 
-# Rare in real driving; called out by the issue and the paper as the long tail.
+# Rare in real driving: the long tail, as the SI paper calls it.
 LONG_TAIL_INTENTS: frozenset[str] = frozenset(
     {"u_turn", "reversing", "parking", "yielding", "avoiding_obstacle", "overtaking", "merging"}
 )
