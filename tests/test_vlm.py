@@ -20,16 +20,12 @@ from PIL import Image
 from silog.annotate.intents import rule_intent
 from silog.annotate.label import label_clips
 from silog.annotate.meta_actions import label_meta_actions
-from silog.annotate.vlm import (
-    FRAME_HEADER,
-    InvalidAnswer,
-    VlmAnnotator,
-    VlmConfig,
-    VlmError,
-    build_prompt,
-    parse_answer,
-    stitch_front3,
-)
+from silog.annotate.vlm import VlmAnnotator
+from silog.annotate.vlm_answer import InvalidAnswer, parse_answer
+from silog.annotate.vlm_client import FRAME_HEADER
+from silog.annotate.vlm_config import VlmConfig, VlmError
+from silog.annotate.vlm_images import stitch_front3
+from silog.annotate.vlm_prompt import build_prompt
 from silog.logformat.clips import ClipInput
 from silog.logformat.taxonomy import INTENTS
 from silog.logformat.trajectory import TrajectoryStates
@@ -72,7 +68,7 @@ GOOD = Reply(answer("lane_keeping"))
 @dataclass
 class Recorded:
     frame: str | None
-    headers: dict[str, str]
+    headers: dict[str, str]  # names in lower case: HTTP header names are case-insensitive
     payload: dict[str, Any]
 
 
@@ -112,7 +108,9 @@ def handler_for(server: ScriptedServer) -> type[BaseHTTPRequestHandler]:
         def do_POST(self) -> None:
             body = self.rfile.read(int(self.headers.get("Content-Length", "0")))
             recorded = Recorded(
-                self.headers.get(FRAME_HEADER), dict(self.headers.items()), json.loads(body)
+                self.headers.get(FRAME_HEADER),
+                {k.lower(): v for k, v in self.headers.items()},
+                json.loads(body),
             )
             reply = server.take(recorded)
             try:
@@ -271,7 +269,7 @@ def test_request_payload_and_a_good_answer(server: ScriptedServer) -> None:
     payload = recorded.payload
     assert payload["model"] == "test-vlm" and payload["temperature"] == 0.0
     assert payload["response_format"] == {"type": "json_object"}
-    assert "Authorization" not in recorded.headers  # no key configured
+    assert "authorization" not in recorded.headers  # no key configured
     assert recorded.frame == clip.frame_name
     text, images = user_parts(recorded)
     facts = actions.facts
@@ -298,7 +296,7 @@ def test_authorization_header_only_with_a_key(server: ScriptedServer, tmp_path: 
     cfg = config(server, api_key="sk-secret-123", cache_dir=tmp_path)
     clip, actions, rule = item(make_clip(0))
     VlmAnnotator(cfg).annotate(clip, actions, rule)
-    assert server.requests[-1].headers["Authorization"] == "Bearer sk-secret-123"
+    assert server.requests[-1].headers["authorization"] == "Bearer sk-secret-123"
     assert "sk-secret" not in repr(cfg)
     assert all("sk-secret" not in p.read_text() for p in tmp_path.iterdir())
 
@@ -353,6 +351,23 @@ def test_a_reply_always_too_slow_falls_back(server: ScriptedServer) -> None:
     assert proposal.source == "rules" and proposal.intent == rule.intent
     ((frame, error),) = annotator.stats()["errors"]
     assert frame == clip.frame_name and "timed out" in error
+
+
+def test_a_server_that_is_down_falls_back() -> None:
+    import socket
+
+    with socket.socket() as probe:  # a loopback port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    clip, actions, rule = item(make_clip(0))
+    cfg = VlmConfig(base_url=f"http://127.0.0.1:{port}/v1", model="m", retries=1, timeout_s=2.0)
+    annotator = VlmAnnotator(cfg)
+    proposal = annotator.annotate(clip, actions, rule)
+    assert proposal.source == "rules" and proposal.intent == rule.intent
+    stats = annotator.stats()
+    assert stats["requests"] == 2 and stats["retries"] == 1 and stats["failures"] == 1
+    ((_, error),) = stats["errors"]
+    assert error.startswith("2 tries failed, last: APIConnectionError") and "refused" in error
 
 
 def test_concurrency_limit_and_input_order(server: ScriptedServer) -> None:

@@ -13,7 +13,8 @@ from silog.annotate.imported import (
 )
 from silog.annotate.label import Annotator
 from silog.annotate.rules import RulesAnnotator
-from silog.annotate.vlm import VlmAnnotator, VlmConfig
+from silog.annotate.vlm import VlmAnnotator
+from silog.annotate.vlm_config import VlmConfig
 from silog.logformat.frames import split_frame_name
 
 ANNOTATOR_NAMES = ("rules", "import", "vlm", "none")

@@ -191,7 +191,7 @@ def vlm_options(command: Any) -> Any:
 
 def annotator_choice(name: str, labels: Path | None, vlm: dict[str, Any]) -> Any:
     from silog.annotate.choice import AnnotatorChoice
-    from silog.annotate.vlm import VlmConfig
+    from silog.annotate.vlm_config import VlmConfig
 
     try:
         config = None
