@@ -61,10 +61,11 @@ def test_install_adds_only_silog(tmp_path: Path) -> None:
     assert (package / "converters" / "rosbag" / "import_bag.py").is_file()
     assert sorted(path.name for path in (package / "queries").glob("*.sql"))
     assert sorted(path.name for path in (package / "msg").glob("*.msg"))
+    assert (package / "eval" / "templates" / "report.html").is_file()
 
     # The installed copy imports on its own, its data files included.
     check = (
-        "import silog, silog.planner.config, silog.converters.wod.frame;"
+        "import silog, silog.planner.config, silog.converters.wod.frame, silog.eval.report;"
         "from silog.queries.presets import load_presets;"
         f"assert silog.__file__.startswith({str(package)!r}), silog.__file__;"
         "assert load_presets()"

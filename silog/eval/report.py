@@ -8,7 +8,6 @@ complete or not at all: everything is written into a temporary sibling, then ren
 
 from __future__ import annotations
 
-import html
 import os
 import re
 import shutil
@@ -17,6 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import jinja2
 import numpy as np
 
 from silog.eval.diff import (
@@ -26,7 +26,6 @@ from silog.eval.diff import (
     ClipDiff,
     DiffSummary,
     GateCheck,
-    MetricDelta,
     PairedClip,
 )
 
@@ -170,68 +169,42 @@ def _scores(scores: np.ndarray | None, count: int) -> list[float]:
 # ---------------------------------------------------------------------------------------------
 # HTML
 
-_STYLE = """
-body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
-table { border-collapse: collapse; margin: 0.5em 0 1.5em; }
-th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
-th:first-child, td:first-child { text-align: left; }
-th { background: #f3f3f3; }
-td.diag { background: #e8f4e8; }
-td.off { background: #fbe9e9; }
-.pass { color: #1a7f37; } .fail { color: #cf222e; font-weight: bold; }
-figure { display: inline-block; margin: 0.5em; vertical-align: top; }
-figcaption { font-size: 0.85em; max-width: 640px; }
-"""
+# The report's template, shipped beside this module (package data); autoescaped, so every run
+# name, intent and path from the logs reaches the page as text.
+_TEMPLATES = jinja2.Environment(
+    loader=jinja2.PackageLoader("silog.eval", "templates"),
+    autoescape=True,
+    trim_blocks=True,
+    lstrip_blocks=True,
+    keep_trailing_newline=True,
+    undefined=jinja2.StrictUndefined,
+)
+_TEMPLATES.filters["basename"] = lambda path: Path(path).name
 
 
 def render_html(summary: DiffSummary, images: Sequence[str], gate: Sequence[GateCheck] = ()) -> str:
-    e = html.escape
-    parts = [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        f"<title>silog diff: {e(summary.a.run)} vs {e(summary.b.run)}</title>",
-        f"<style>{_STYLE}</style></head><body>",
-        f"<h1>silog diff: a = {e(summary.a.run)}, b = {e(summary.b.run)}</h1>",
-        "<p>Deltas are b &minus; a. Distances in metres.</p>",
-        _overview(summary),
-    ]
-    if gate:
-        parts += ["<h2>Regression gate</h2>", _gate_table(gate)]
-    parts += [
-        "<h2>Metrics</h2>",
-        _metrics_table({"all clips": (summary.clips, summary.metrics)}),
-        "<h2>Intent disagreement matrix</h2>",
-        "<p>Rows: the intent run a was conditioned on; columns: run b.</p>",
-        _matrix_table(summary),
-    ]
-    for by in GROUPINGS:
-        groups = summary.groups[by]
-        parts += [
-            f"<h2>By {e(by)}</h2>",
-            _metrics_table(
-                {key: (g.clips, g.metrics) for key, g in groups.items()},
-                distances={key: g.mean_distance for key, g in groups.items()},
-                heading=by,
-            ),
-        ]
-    parts += [f"<h2>The {len(summary.worst)} clips furthest apart</h2>", _worst_table(summary)]
-    parts.append(
-        "<p>Bird's-eye views in the clip's ego frame: +x forward up the page, +y (left) to the "
-        "left, equal scale on both axes.</p>"
-    )
-    for diff, name in zip(summary.worst, images, strict=True):
-        parts.append(
-            f'<figure><img src="{e(name)}" alt="{e(diff.frame_name)}" width="640">'
-            f"<figcaption>{e(Path(diff.log).name)} {e(diff.frame_name)}: "
-            f"{diff.mean_distance:.3f} m apart"
-            "</figcaption></figure>"
+    groupings = [
+        (
+            by,
+            [(key, g.clips, g.metrics) for key, g in summary.groups[by].items()],
+            {key: g.mean_distance for key, g in summary.groups[by].items()},
         )
-    parts.append("</body></html>")
-    return "\n".join(parts) + "\n"
+        for by in GROUPINGS
+    ]
+    return _TEMPLATES.get_template("report.html").render(
+        summary=summary,
+        overview=_overview(summary),
+        gate=gate,
+        metrics=METRICS,
+        metric_labels=METRIC_LABELS,
+        matrix_rows=list(zip(summary.matrix.intents, summary.matrix.counts, strict=True)),
+        groupings=groupings,
+        figures=list(zip(summary.worst, images, strict=True)),
+    )
 
 
-def _overview(summary: DiffSummary) -> str:
-    rows = [
+def _overview(summary: DiffSummary) -> list[tuple[str, str]]:
+    return [
         ("run a", f"{summary.a.run} ({summary.a.checkpoint_hash or 'no checkpoint hash'})"),
         ("run b", f"{summary.b.run} ({summary.b.checkpoint_hash or 'no checkpoint hash'})"),
         ("clips", f"{summary.clips} in {summary.logs} logs"),
@@ -243,80 +216,3 @@ def _overview(summary: DiffSummary) -> str:
             f"{summary.intent_agree}/{summary.clips} ({100 * summary.intent_agreement:.1f} %)",
         ),
     ]
-    body = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in rows)
-    return f"<table>{body}</table>"
-
-
-def _gate_table(gate: Sequence[GateCheck]) -> str:
-    rows = "".join(
-        f"<tr><td>{html.escape(c.name)}</td><td>{c.value:.4f}</td><td>{c.limit:g}</td>"
-        f'<td class="{"pass" if c.passed else "fail"}">{"pass" if c.passed else "FAIL"}</td>'
-        f"<td>{html.escape(c.message)}</td></tr>"
-        for c in gate
-    )
-    return (
-        "<table><tr><th>limit</th><th>measured</th><th>allowed</th><th>result</th><th></th></tr>"
-        f"{rows}</table>"
-    )
-
-
-def _number(value: float | None, signed: bool = False) -> str:
-    if value is None:
-        return "&ndash;"
-    return f"{value:+.3f}" if signed else f"{value:.3f}"
-
-
-def _metrics_table(
-    rows: dict[str, tuple[int, dict[str, MetricDelta]]],
-    distances: dict[str, float] | None = None,
-    heading: str = "",
-) -> str:
-    head = f"<th>{html.escape(heading)}</th><th>clips</th>"
-    if distances is not None:
-        head += "<th>mean distance</th>"
-    for metric in METRICS:
-        label = html.escape(METRIC_LABELS[metric])
-        head += f"<th>{label} a</th><th>{label} b</th><th>{label} b&minus;a</th><th>n</th>"
-    body = []
-    for key, (clips, metrics) in rows.items():
-        cells = f"<td>{html.escape(key)}</td><td>{clips}</td>"
-        if distances is not None:
-            cells += f"<td>{distances[key]:.3f}</td>"
-        for metric in METRICS:
-            found = metrics[metric]
-            cells += (
-                f"<td>{_number(found.a)}</td><td>{_number(found.b)}</td>"
-                f"<td>{_number(found.delta, signed=True)}</td><td>{found.clips}</td>"
-            )
-        body.append(f"<tr>{cells}</tr>")
-    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
-
-
-def _matrix_table(summary: DiffSummary) -> str:
-    matrix = summary.matrix
-    e = html.escape
-    head = "<th>a \\ b</th>" + "".join(f"<th>{e(name)}</th>" for name in matrix.intents)
-    body = []
-    for i, (name, row) in enumerate(zip(matrix.intents, matrix.counts, strict=True)):
-        cells = "".join(
-            f'<td class="{"diag" if i == j else "off" if n else ""}">{n}</td>'
-            for j, n in enumerate(row)
-        )
-        body.append(f"<tr><th>{e(name)}</th>{cells}</tr>")
-    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
-
-
-def _worst_table(summary: DiffSummary) -> str:
-    e = html.escape
-    head = (
-        "<tr><th>log</th><th>frame</th><th>label intent</th><th>intent a</th><th>intent b</th>"
-        "<th>mean distance</th><th>endpoint distance</th><th>ADE@5s a</th><th>ADE@5s b</th></tr>"
-    )
-    rows = "".join(
-        f"<tr><td>{e(Path(d.log).name)}</td><td>{e(d.frame_name)}</td><td>{e(d.intent or '-')}</td>"
-        f"<td>{e(d.intent_a)}</td><td>{e(d.intent_b)}</td><td>{d.mean_distance:.3f}</td>"
-        f"<td>{d.endpoint_distance:.3f}</td><td>{_number(d.metrics_a['ade5'])}</td>"
-        f"<td>{_number(d.metrics_b['ade5'])}</td></tr>"
-        for d in summary.worst
-    )
-    return f"<table>{head}{rows}</table>"
