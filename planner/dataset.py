@@ -27,6 +27,7 @@ from silog.logformat.clips import FRONT_CAMERAS
 from silog.logformat.frames import split_frame_name
 from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
 from silog.logformat.trajectory import FUTURE_STEPS, PAST_STEPS
+from silog.logs.decoding import decode_or_raise
 from silog.planner import image_cache
 from silog.planner.image_cache import ImageDecodeError
 from silog.schema_decoder import SchemaDecoder
@@ -515,14 +516,14 @@ def _add_clip(
     t = group[0][2].log_time
     if len(labels) > 1:
         raise DatasetError(f"{path}: {len(labels)} {topics.LABEL_CLIP} messages at t={t} ns")
-    label = _decode(path, decoder, *labels[0], what=f"{topics.LABEL_CLIP} at t={t} ns")
+    label = _decode(path, decoder, topics.LABEL_CLIP, *labels[0], at=f"at t={t} ns")
     where = f"{path}: clip {label.clip_index} (frame {label.frame_name}, t={t} ns)"
     images = []
     for topic in _IMAGE_TOPICS:
         found = by_topic.get(topic)
         if not found:
             raise DatasetError(f"{where}: no {topic} message at the clip's log time")
-        image = _decode(path, decoder, *found[0], what=f"{topic} of frame {label.frame_name}")
+        image = _decode(path, decoder, topic, *found[0], at=f"frame {label.frame_name}")
         try:
             images.append(image_cache.decode_image(bytes(image.data), size))
         except ImageDecodeError as exc:
@@ -554,14 +555,19 @@ def _add_clip(
 
 
 def _decode(
-    path: Path, decoder: SchemaDecoder, schema: Schema | None, message: Message, *, what: str
+    path: Path,
+    decoder: SchemaDecoder,
+    topic: str,
+    schema: Schema | None,
+    message: Message,
+    *,
+    at: str,
 ) -> Any:
-    if schema is None:
-        raise DatasetError(f"{path}: {what} has no schema")
+    """A ``topic`` message decoded; one that does not is a DatasetError saying where it is."""
     try:
-        return decoder.decode(schema.name, schema.data.decode(), message.data)
-    except Exception as exc:  # the CDR decoder has no single error type; any failure is bad data
-        raise DatasetError(f"{path}: cannot decode {what}: {exc}") from exc
+        return decode_or_raise(decoder, path, topic, schema, message.data)
+    except LogError as exc:
+        raise DatasetError(f"{exc} ({at})") from None
 
 
 def _past(where: str, past: Any) -> np.ndarray:
@@ -594,7 +600,7 @@ def _pose(
     where: str, path: Path, decoder: SchemaDecoder, found: list[tuple[Schema | None, Message]]
 ) -> tuple[float, float, float]:
     for schema, message in found:
-        tf = _decode(path, decoder, schema, message, what=f"{topics.TF} of {where}")
+        tf = _decode(path, decoder, topics.TF, schema, message, at=where)
         for transform in tf.transforms:
             if (transform.header.frame_id, transform.child_frame_id) == (
                 topics.ODOM_FRAME,

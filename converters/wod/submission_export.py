@@ -32,6 +32,7 @@ from silog.converters.wod.submission import (
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
 from silog.logformat import topics
 from silog.logformat.frames import frame_name, split_frame_name
+from silog.logs.decoding import decode_or_raise
 from silog.schema_decoder import SchemaDecoder
 
 FROM_LOG_METADATA = "log metadata (wod.submission_frame_name)"
@@ -191,7 +192,7 @@ def collect_predictions(
         ):
             if schema is None:
                 continue
-            planned = decoder.decode(schema.name, schema.data.decode(), message.data)
+            planned = decode_or_raise(decoder, summary, topic, schema, message.data)
             name = str(planned.frame_name)
             if name not in wanted:
                 unrequested += 1

@@ -20,6 +20,7 @@ from silog.log_reader import LogError, LogSummary, iter_raw_messages, read_summa
 from silog.logformat import topics
 from silog.logformat.taxonomy import INTENT_INDEX
 from silog.logformat.trajectory import FUTURE_STEPS
+from silog.logs.decoding import decode_or_raise
 from silog.schema_decoder import SchemaDecoder
 
 
@@ -238,7 +239,7 @@ def _log_clips(
         ):
             if schema is None:
                 continue
-            value = decoder.decode(schema.name, schema.data.decode(), message.data)
+            value = decode_or_raise(decoder, summary, channel.topic, schema, message.data)
             if channel.topic == topics.LABEL_CLIP:
                 labels.append((message.log_time, value))
             elif channel.topic == topics.WOD_RATED:
