@@ -111,7 +111,7 @@ class ChatClient:
                 temperature=self.config.temperature,
                 messages=[
                     {"role": "system", "content": SYSTEM_PROMPT},
-                    {"role": "user", "content": parts},  # type: ignore[typeddict-item]
+                    {"role": "user", "content": parts},
                 ],
                 response_format={"type": "json_object"} if self.config.json_mode else openai.omit,
                 extra_headers=headers,

@@ -20,7 +20,7 @@ class VlmConfig:
     base_url: str
     model: str
     api_key: str = field(default="", repr=False)  # never printed, logged or cached
-    timeout_s: float = 60.0  # per socket operation (connect, each read), as httpx applies it
+    timeout_s: float = 60.0  # per socket operation (connect, each read, each write)
     retries: int = 3
     concurrency: int = 4
     cache_dir: Path | None = None
