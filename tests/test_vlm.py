@@ -353,6 +353,19 @@ def test_a_reply_always_too_slow_falls_back(server: ScriptedServer) -> None:
     assert frame == clip.frame_name and "timed out" in error
 
 
+def test_failed_requests_and_bad_answers_share_one_budget(server: ScriptedServer) -> None:
+    clip, actions, rule = item(make_clip(0))
+    overloaded = Reply(status=503, raw=b"busy")
+    server.scripts = {clip.frame_name: [overloaded, Reply(answer("flying")), overloaded, GOOD]}
+    annotator = VlmAnnotator(config(server, retries=2))
+    assert annotator.annotate(clip, actions, rule).source == "rules"
+    assert server.count(clip.frame_name) == 3  # 503, a bad answer, 503: three tries in all
+    stats = annotator.stats()
+    assert stats["requests"] == 3 and stats["retries"] == 2
+    ((_, error),) = stats["errors"]
+    assert error == "3 tries failed, last: HTTP 503: busy"
+
+
 def test_a_server_that_is_down_falls_back() -> None:
     import socket
 
