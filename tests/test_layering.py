@@ -2,7 +2,8 @@
 
 Every part of silog stands on a floor and imports only from floors below it or from itself.
 The log format (``silog.logformat``) is the ground floor; dataset adapters never import each
-other, and the WOD adapter is imported only by the command line and by the generator of
+other (they all stand on the adapter interface, ``silog.converters.interface``, one floor
+down), and the WOD adapter is imported only by the command line and by the generator of
 synthetic WOD-E2E shards (which writes that adapter's format).
 """
 
@@ -34,6 +35,7 @@ FLOORS: tuple[frozenset[str], ...] = tuple(
         {"silog.annotate", "silog.replay"},
         {"silog.queries"},
         {"silog.eval"},
+        {"silog.converters.interface"},
         {"silog.converters"},
         {"silog.planner", "silog.synth"},
         {"silog.cli"},
@@ -41,6 +43,7 @@ FLOORS: tuple[frozenset[str], ...] = tuple(
     )
 )
 ADAPTERS = "silog.converters."
+INTERFACE = "silog.converters.interface"  # what every adapter implements, no adapter itself
 # Who may import an adapter that is not their own: the command line any of them, and the
 # synthetic data generator the WOD adapter (it writes WOD-E2E shards).
 ADAPTER_CLIENTS = {"silog.converters.wod": {"silog.cli", "silog.synth"}}
@@ -80,8 +83,12 @@ def part_of(module: str) -> str:
     return ".".join(parts[:2])
 
 
+def is_adapter(part: str) -> bool:
+    return part.startswith(ADAPTERS) and part != INTERFACE
+
+
 def floor_of(part: str) -> int | None:
-    if part.startswith(ADAPTERS):  # every adapter, a new one too, on the converters' floor
+    if is_adapter(part):  # every adapter, a new one too, on the converters' floor
         part = "silog.converters"
     for level, floor in enumerate(FLOORS):
         if part in floor:
@@ -123,7 +130,7 @@ def violations(modules: Iterable[tuple[str, Path]] | None = None) -> list[str]:
                 continue
             there_floor = floor_of(there)
             clients = ANY_ADAPTER_CLIENTS | ADAPTER_CLIENTS.get(there, set())
-            if there.startswith(ADAPTERS) and here not in clients:
+            if is_adapter(there) and here not in clients:
                 found[where] = f"{where}: {here} imports the adapter {name}"
             elif there_floor is None or there_floor > here_floor:
                 found[where] = f"{where}: {here} imports {name} from a floor above it"
@@ -157,6 +164,8 @@ def test_the_log_format_imports_nothing_of_silog() -> None:
         ("from silog.converters.wod import frame\n", "silog.converters.nuscenes.x", "adapter"),
         ("import silog.cli\n", "silog.converters.nuscenes.x", "above"),
         ("import numpy\n", "silog.newpart.x", "no floor"),
+        ("from silog.converters.wod import frame\n", "silog.converters.interface", "adapter"),
+        ("from silog.converters import interface\n", "silog.annotate.x", "above"),
     ],
 )
 def test_the_walk_catches(tmp_path: Path, source: str, module: str, expected: str) -> None:
@@ -164,3 +173,12 @@ def test_the_walk_catches(tmp_path: Path, source: str, module: str, expected: st
     path.write_text(source)
     found = violations([(module, path)])
     assert len(found) == 1 and expected in found[0], found
+
+
+def test_a_new_adapter_may_stand_on_the_interface(tmp_path: Path) -> None:
+    path = tmp_path / "x.py"
+    path.write_text(
+        "from silog.converters.interface import Frame, write_sequence\n"
+        "from silog.logformat.frames import frame_name\n"
+    )
+    assert violations([("silog.converters.nuscenes.x", path)]) == []

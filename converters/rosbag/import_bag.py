@@ -32,9 +32,15 @@ from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, get_typestore
 
-from silog import __version__
 from silog.annotate.choice import AnnotatorChoice
-from silog.annotate.writer import ClipLabelWriter
+from silog.converters.interface import (
+    CameraImage,
+    ChannelMessage,
+    EgoPose,
+    Frame,
+    SequenceMetadata,
+    write_sequence,
+)
 from silog.converters.rosbag.ego_track import (
     FUTURE_NS,
     FUTURE_STEPS,
@@ -59,19 +65,14 @@ from silog.converters.rosbag.ros_messages import (
     TfRenamer,
     bare_frame_id,
     camera_info,
-    ego_state_message,
     image_jpeg,
     parse_route,
 )
 from silog.logformat import ros_builders as ros
 from silog.logformat import topics
-from silog.logformat.clips import CLIP_PERIOD_FRAMES, FRONT_CAMERAS
-from silog.logformat.frame_writer import EgoPose, FrameWriter
+from silog.logformat.clips import CLIP_PERIOD_FRAMES
 from silog.logformat.frames import RouteIntent, frame_name
-from silog.logformat.log_writer import LogWriter
-from silog.logformat.messages import message_class, serialize
-from silog.logformat.stamped_cdr import TrailingBytesTemplate, restamp
-from silog.logformat.trajectory import TrajectoryStates
+from silog.logformat.messages import serialize
 
 CONVERTER = "converters.rosbag"
 # A frame waits this long (in bag receive time) for /tf messages that arrive late, so the log's
@@ -564,60 +565,47 @@ def _nearest(
 # --- pass 2: writing ---------------------------------------------------------------------------
 
 
-class _LogBuilder:
+class _BagSequence:
+    """The frames of one bag, as the rosbag adapter's
+    :class:`~silog.converters.interface.SequenceSource`: the second pass reads the images and
+    /tf and gives out each frame as soon as its images are in, in index order."""
+
     def __init__(
         self,
-        log: LogWriter,
         context: _Context,
         scan: _Scan,
         track: EgoTrack,
         plan: _Plan,
-        sequence_id: str,
-        annotator_name: str,
+        connections: list[Connection],
+        progress: ImportProgress,
         report: ImportReport,
+        mapping_path: Path | None,
     ) -> None:
-        self.log = log
         self.context = context
         self.mapping = context.mapping
         self.scan = scan
         self.track = track
         self.plan = plan
-        self.sequence_id = sequence_id
+        self.sequence_id = report.sequence_id
+        self.connections = connections
+        self.progress = progress
         self.report = report
-        annotator = AnnotatorChoice(annotator_name).for_sequence(sequence_id)
-        self.labels = ClipLabelWriter(log, annotator) if annotator is not None else None
+        self.mapping_path = mapping_path
         ego_frame = self.mapping.ego_frame or scan.ego_child_frame or topics.BASE_FRAME
         self.renamer = TfRenamer(scan.world_frame, ego_frame)
-        self.templates = {
-            c.name: TrailingBytesTemplate(
-                serialize(
-                    message_class(topics.IMAGE_TYPE)(
-                        header=ros.header(0, topics.camera_frame(c.name)),
-                        format="jpeg",
-                        data=np.zeros(0, dtype=np.uint8),
-                    ),
-                    topics.IMAGE_TYPE,
-                )
-            )
-            for c in self.mapping.cameras
-        }
         self.infos = {name: _changes(infos) for name, infos in scan.camera_infos.items()}
         self.info_times = {
             name: np.array([t for t, _ in infos], dtype=np.int64)
             for name, infos in self.infos.items()
         }
-        self.frame_writer = FrameWriter(log)
         route_times = sorted(scan.routes, key=lambda r: r[0])
         self.route_t = np.array([t for t, _ in route_times], dtype=np.int64)
         self.route_v = [r for _, r in route_times]
-        self.first_index: int | None = None
-        self.last_index: int | None = None
+        self._first_frame = True
         self._tf_heap: list[tuple[int, int, object]] = []
         self._tf_sequence = 0
 
-    # The second pass: images and /tf in, frames out in index order.
-
-    def run(self, connections: list[Connection], progress: ImportProgress) -> None:
+    def frames(self) -> Iterator[Frame | ChannelMessage]:
         frames = self.plan.frames
         wanted = {o: (f.index, cam) for f in frames for cam, o in f.images.items()}
         images: dict[int, dict[str, bytes]] = {}
@@ -628,7 +616,7 @@ class _LogBuilder:
         )
         ordinal = -1
         for ordinal, (connection, receive_ns, raw) in enumerate(
-            _messages(self.context.reader, connections, self.context.label)
+            _messages(self.context.reader, self.connections, self.context.label)
         ):
             if ordinal in wanted:
                 index, camera = wanted.pop(ordinal)
@@ -638,11 +626,11 @@ class _LogBuilder:
                 self._queue_tf(connection, receive_ns, raw, window)
             while next_frame < len(frames) and self._ready(frames[next_frame], images, receive_ns):
                 frame = frames[next_frame]
-                self._write_frame(frame, images.pop(frame.index, {}))
+                yield from self._frame(frame, images.pop(frame.index, {}))
                 next_frame += 1
             if ordinal % 256 == 255:
-                progress.messages_done(256)
-        progress.messages_done((ordinal + 1) % 256)
+                self.progress.messages_done(256)
+        self.progress.messages_done((ordinal + 1) % 256)
         for frame in frames[next_frame:]:
             missing = set(frame.images) - set(images.get(frame.index, {}))
             if missing:  # the bag changed between the passes
@@ -650,10 +638,8 @@ class _LogBuilder:
                     f"{self.context.label}: the images of frame {frame.index} "
                     f"({', '.join(sorted(missing))}) were not found again"
                 )
-            self._write_frame(frame, images.pop(frame.index, {}))
-        self._flush_tf(None)
-        if self.labels is not None:
-            self.labels.finish()
+            yield from self._frame(frame, images.pop(frame.index, {}))
+        yield from self._flush_tf(None)
 
     def _ready(self, frame: _Frame, images: dict[int, dict[str, bytes]], receive_ns: int) -> bool:
         if len(images.get(frame.index, {})) < len(frame.images):
@@ -697,63 +683,44 @@ class _LogBuilder:
             heapq.heappush(self._tf_heap, (t, self._tf_sequence, ros.tf_message(copied)))
             self._tf_sequence += 1
 
-    def _flush_tf(self, until: int | None) -> None:
+    def _flush_tf(self, until: int | None) -> Iterator[ChannelMessage]:
         while self._tf_heap and (until is None or self._tf_heap[0][0] <= until):
             t, _, message = heapq.heappop(self._tf_heap)
-            self.log.write(topics.TF, topics.TYPES[topics.TF], t, message)
+            yield ChannelMessage(topics.TF, t, message)
             self.report.tf_messages += 1
 
-    def _write_frame(self, frame: _Frame, images: dict[str, bytes]) -> None:
+    def _frame(self, frame: _Frame, images: dict[str, bytes]) -> Iterator[Frame | ChannelMessage]:
+        """The bag's /tf up to the frame, then the frame."""
         t = self.plan.log_time(frame.source_ns)
-        name = frame_name(self.sequence_id, frame.index)
-        self._flush_tf(t)
-        for camera in self.mapping.cameras:
-            jpeg = images.get(camera.name)
-            if jpeg is None:
-                continue
-            self.log.write_raw(
-                topics.camera_image_topic(camera.name),
-                topics.IMAGE_TYPE,
-                t,
-                self.templates[camera.name].fill(t, jpeg),
+        yield from self._flush_tf(t)
+        cameras = [
+            CameraImage(
+                camera.name,
+                images[camera.name],
+                self._camera_info(camera.name, frame.image_stamps[camera.name]),
             )
-            info = self._camera_info(camera.name, frame.image_stamps[camera.name])
-            if info is not None:
-                self.log.write_raw(
-                    topics.camera_info_topic(camera.name),
-                    topics.CAMERA_INFO_TYPE,
-                    t,
-                    restamp(info, t),
-                )
-            self.report.images += 1
-        if self.first_index is None and (self.mapping.tf or self.mapping.tf_static):
-            self._write_static(t)
+            for camera in self.mapping.cameras
+            if camera.name in images
+        ]
+        static = []
+        if self._first_frame and (self.mapping.tf or self.mapping.tf_static):
+            static = self._static_transforms(t)
+        self._first_frame = False
         states = frame_states(self.track, frame.source_ns, frame.has_future)
         now = states.sample
-        route = self._route(frame.source_ns)
-        if self.frame_writer.write(
-            t,
-            EgoPose(now.x, now.y, wrap_angle(now.yaw)),
-            ego_state_message(states, t, name, frame.index),
-            route,
-            states.future,
-        ):
-            self.report.frames_with_future += 1
-        if self.labels is not None and frame.is_clip:
-            front = {c: images[c] for c in FRONT_CAMERAS if c in images}
-            self.labels.add_clip(
-                t,
-                self.sequence_id,
-                name,
-                frame.index,
-                route.name,
-                states.past,
-                states.future if states.future is not None else TrajectoryStates(),
-                front,
-            )
-        self.first_index = frame.index if self.first_index is None else self.first_index
-        self.last_index = frame.index
-        self.report.frames += 1
+        yield Frame(
+            name=frame_name(self.sequence_id, frame.index),
+            index=frame.index,
+            t=t,
+            pose=EgoPose(now.x, now.y, wrap_angle(now.yaw)),
+            yaw_rate=now.yaw_rate,
+            route=self._route(frame.source_ns),
+            past=states.past,
+            future=states.future,
+            cameras=cameras,
+            static_transforms=static,
+            clip=frame.is_clip,
+        )
 
     def _camera_info(self, camera: str, image_stamp: int) -> bytes | None:
         """The latest camera info at or before the image (else the first one after it)."""
@@ -767,8 +734,8 @@ class _LogBuilder:
         at = int(np.searchsorted(self.route_t, source_ns, side="right")) - 1
         return self.route_v[at] if at >= 0 else RouteIntent.UNKNOWN
 
-    def _write_static(self, t: int) -> None:
-        """All static transforms in one message, so a reader keeping only the latest
+    def _static_transforms(self, t: int) -> list[object]:
+        """All static transforms, for one message, so a reader keeping only the latest
         /tf_static still has every one: the bag's, and each camera's image frame linked to the
         log's ``camera_<name>_optical`` (the same frame, renamed)."""
         transforms = [
@@ -785,10 +752,32 @@ class _LogBuilder:
                         t, self.renamer(source), target, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
                     )
                 )
-        if transforms:
-            self.log.write(
-                topics.TF_STATIC, topics.TYPES[topics.TF_STATIC], t, ros.tf_message(transforms)
-            )
+        return transforms
+
+    def metadata(self) -> SequenceMetadata:
+        mapping = self.mapping
+        return SequenceMetadata(
+            converter=CONVERTER,
+            source={"source_bag": Path(self.report.bag).name},
+            cameras=[c.name for c in mapping.cameras],
+            odometry_breaks=len(self.track.gaps()),
+            records={
+                "rosbag": {
+                    "source_bag": str(Path(self.report.bag).resolve()),
+                    "bag_format": self.report.bag_format,
+                    "mapping": mapping.to_json(),
+                    "mapping_file": str(self.mapping_path or ""),
+                    "frame_rate_hz": repr(mapping.frame_rate_hz),
+                    "clock_camera": mapping.clock_camera,
+                    "stamps": mapping.stamps,
+                    "start_time_ns": str(self.plan.start_ns),
+                    "ego_topic": mapping.ego_topic,
+                    "ego_type": mapping.ego_type,
+                    "world_frame": self.scan.world_frame,
+                    "ego_frame": self.renamer.ego,
+                }
+            },
+        )
 
 
 def _changes(infos: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
@@ -819,6 +808,7 @@ def import_bag(
     as_folder = options.out_is_dir or options.out.is_dir()
     target = options.out / f"{sequence_id}.mcap" if as_folder else options.out
     report = ImportReport(bag=str(bag), bag_format=bag_format, sequence_id=sequence_id)
+    annotator = AnnotatorChoice(options.annotator).for_sequence(sequence_id)
     with _open_bag(paths, label) as reader:
         context = _Context(reader, mapping, label)
         connections = _mapped_connections(reader, mapping, label)
@@ -835,63 +825,19 @@ def import_bag(
         report.issues.extend(plan.issues)
         target.parent.mkdir(parents=True, exist_ok=True)
         progress.pass_started("write log", total)
-        with LogWriter(target, compression=options.compression) as log:
-            builder = _LogBuilder(
-                log, context, scan, track, plan, sequence_id, options.annotator, report
-            )
-            builder.run(connections, progress)
-            metadata = _metadata(options, bag, bag_format, sequence_id, scan, track, plan, builder)
-            for name, data in metadata.items():
-                log.add_metadata(name, data)
-    if builder.labels is not None:
-        report.clips = builder.labels.clip_count
-        report.label_counts = dict(builder.labels.counts)
+        sequence = _BagSequence(
+            context, scan, track, plan, connections, progress, report, options.mapping_path
+        )
+        written = write_sequence(
+            sequence, target, annotator=annotator, compression=options.compression
+        )
+    assert written is not None  # _plan_frames raises for a bag without a frame to write
+    report.frames = written.frames
+    report.frames_with_future = written.frames_with_future
+    report.images = written.images
+    report.clips = written.clips
+    report.label_counts = written.label_counts
     report.log = str(target)
     report.output_bytes = target.stat().st_size
     report.seconds = time.monotonic() - started
     return report
-
-
-def _metadata(
-    options: ImportOptions,
-    bag: Path,
-    bag_format: str,
-    sequence_id: str,
-    scan: _Scan,
-    track: EgoTrack,
-    plan: _Plan,
-    builder: _LogBuilder,
-) -> dict[str, dict[str, str]]:
-    mapping = options.mapping
-    metadata = {
-        "silog": {
-            "silog_version": __version__,
-            "log_format": "silog/1",
-            "converter": CONVERTER,
-            "sequence_id": sequence_id,
-            "source_bag": Path(bag).name,
-            "frame_count": str(builder.report.frames),
-            "first_frame_index": str(builder.first_index),
-            "last_frame_index": str(builder.last_index),
-            "rated_frames": "0",
-            "odometry_breaks": str(len(track.gaps())),
-            "cameras": ",".join(c.name for c in mapping.cameras),
-        },
-        "rosbag": {
-            "source_bag": str(Path(bag).resolve()),
-            "bag_format": bag_format,
-            "mapping": mapping.to_json(),
-            "mapping_file": str(options.mapping_path) if options.mapping_path else "",
-            "frame_rate_hz": repr(mapping.frame_rate_hz),
-            "clock_camera": mapping.clock_camera,
-            "stamps": mapping.stamps,
-            "start_time_ns": str(plan.start_ns),
-            "ego_topic": mapping.ego_topic,
-            "ego_type": mapping.ego_type,
-            "world_frame": scan.world_frame,
-            "ego_frame": builder.renamer.ego,
-        },
-    }
-    if builder.labels is not None:
-        metadata["annotation"] = builder.labels.metadata()
-    return metadata

@@ -7,20 +7,17 @@ Each function handles one message and knows nothing of the bag it came from; the
 
 from __future__ import annotations
 
-import math
 from io import BytesIO
 from typing import Any
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from silog.converters.rosbag.ego_track import PAST_STEPS, EgoFrameStates
 from silog.converters.rosbag.errors import BadMessageError, clock_text
 from silog.logformat import ros_builders as ros
 from silog.logformat import topics
 from silog.logformat.frames import RouteIntent
 from silog.logformat.messages import message_class
-from silog.logformat.trajectory import STATE_RATE_HZ, ego_trajectory
 
 # --- frame ids --------------------------------------------------------------------------------
 
@@ -181,21 +178,3 @@ def image_jpeg(message: Any, msgtype: str, where: str, quality: int) -> tuple[by
     out = BytesIO()
     picture.save(out, format="JPEG", quality=quality)
     return out.getvalue(), True
-
-
-# --- the log's ego state ----------------------------------------------------------------------
-
-
-def ego_state_message(states: EgoFrameStates, t: int, name: str, index: int) -> object:
-    """``/ego/state``: speed and forward acceleration at the frame, the yaw rate of the fitted
-    heading, and the 16-step past."""
-    past = states.past
-    return message_class(topics.TYPES[topics.EGO_STATE])(
-        header=ros.header(t, topics.BASE_FRAME),
-        frame_name=name,
-        frame_index=index,
-        speed=float(math.hypot(past.vel_x[-1], past.vel_y[-1])),
-        accel=float(past.accel_x[-1]),
-        yaw_rate=float(states.sample.yaw_rate),
-        past=ego_trajectory(past, t, time_offset=-(PAST_STEPS - 1) / STATE_RATE_HZ),
-    )

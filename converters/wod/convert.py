@@ -12,16 +12,16 @@ import multiprocessing
 import os
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from silog import __version__
 from silog.annotate.choice import AnnotatorChoice
 from silog.annotate.label import Annotator
-from silog.converters.wod.catalog import RecordLocation, SplitCatalog, catalog_split, find_shards
+from silog.converters.interface import Frame, SequenceMetadata, write_sequence
+from silog.converters.wod.catalog import RecordLocation, catalog_split, find_shards
 from silog.converters.wod.codec import FrameDecodeError, decode_frame
 from silog.converters.wod.frame import CameraName
 from silog.converters.wod.issues import InputIssue, IssueKind, StrictModeError, count_by_kind
@@ -33,12 +33,13 @@ from silog.converters.wod.side_files import (
 )
 from silog.converters.wod.splits import split_of_shard
 from silog.converters.wod.tfrecord import TFRecordError, read_payload
-from silog.converters.wod.to_mcap import SequenceLogBuilder
+from silog.converters.wod.to_mcap import FrameBuilder
 from silog.log_reader import is_complete_mcap
 from silog.logformat.clips import extra_anchors
-from silog.logformat.log_writer import LogWriter
 from silog.orphans import exit_with_parent
 from silog.output_lock import hold_workers_lock, output_lock
+
+CONVERTER = "converters.wod"
 
 __all__ = ["SCENARIO_CLUSTERS_FILE", "SUBMISSION_FRAMES_FILE", "ConvertOptions", "convert_wod"]
 
@@ -188,7 +189,7 @@ def _convert_locked(
             records=catalog.sequences[s],
             shards=catalog.shards,
             options=options,
-            metadata=_log_metadata(s, split, catalog, side),
+            wod_metadata=_wod_metadata(s, split, side),
             annotator=options.annotator.for_sequence(s),
         )
         for s in todo
@@ -216,7 +217,7 @@ class _SequenceJob:
     records: list[RecordLocation]
     shards: list[Path]
     options: ConvertOptions
-    metadata: dict[str, dict[str, str]]
+    wod_metadata: dict[str, str]  # the log's "wod" metadata record
     annotator: Annotator | None
 
 
@@ -283,28 +284,58 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
             raise StrictModeError(issue)
         issues.append(issue)
 
-    target = log_path(job.options.out_dir, job.sequence_id)
-    bytes_read = 0
-    streams: dict[int, Any] = {}
-    try:
-        with LogWriter(target, compression=job.options.compression) as log:
-            builder = SequenceLogBuilder(
-                log,
-                job.options.cameras,
-                report,
-                job.annotator,
-                extra_anchors(job.metadata["wod"]),
-            )
+    sequence = _WodSequence(job, report, on_frame)
+    written = write_sequence(
+        sequence,
+        log_path(job.options.out_dir, job.sequence_id),
+        annotator=job.annotator,
+        compression=job.options.compression,
+    )
+    if written is None:
+        return SequenceResult(job.sequence_id, None, 0, 0, sequence.bytes_read, issues)
+    return SequenceResult(
+        job.sequence_id,
+        written.path,
+        written.frames,
+        written.images,
+        sequence.bytes_read,
+        issues,
+        written.label_counts,
+        written.fell_back_to_rules,
+    )
+
+
+class _WodSequence:
+    """One sequence of a split, its records read by offset from the shards: the WOD-E2E
+    adapter's :class:`~silog.converters.interface.SequenceSource`."""
+
+    def __init__(
+        self,
+        job: _SequenceJob,
+        report: Callable[[InputIssue], None],
+        on_frame: Callable[[int, int], None],
+    ) -> None:
+        self.job = job
+        self.sequence_id = job.sequence_id
+        self.report = report
+        self.on_frame = on_frame
+        self.builder = FrameBuilder(job.options.cameras, report, extra_anchors(job.wod_metadata))
+        self.bytes_read = 0
+
+    def frames(self) -> Iterator[Frame]:
+        job = self.job
+        streams: dict[int, Any] = {}
+        try:
             for record in job.records:
                 shard = job.shards[record.shard]
                 stream = streams.get(record.shard)
                 if stream is None:
                     stream = streams[record.shard] = open(shard, "rb")  # noqa: SIM115
-                bytes_read += record.length
+                self.bytes_read += record.length
                 try:
                     frame = decode_frame(read_payload(stream, shard, record.header))
                 except TFRecordError as exc:
-                    report(
+                    self.report(
                         InputIssue(
                             IssueKind.CORRUPT_DATA,
                             str(shard),
@@ -315,55 +346,28 @@ def convert_sequence(job: _SequenceJob, on_frame: Callable[[int, int], None]) ->
                     )
                     continue
                 except FrameDecodeError as exc:
-                    report(InputIssue(IssueKind.NOT_A_FRAME, str(shard), str(exc), record.offset))
+                    self.report(
+                        InputIssue(IssueKind.NOT_A_FRAME, str(shard), str(exc), record.offset)
+                    )
                     continue
-                builder.add_frame(frame, str(shard), record.offset)
-                on_frame(1, record.length)
-            if builder.frames == 0:
-                raise _NothingToWrite
-            builder.finish()
-            for name, data in _final_metadata(job, builder).items():
-                log.add_metadata(name, data)
-    except _NothingToWrite:
-        return SequenceResult(job.sequence_id, None, 0, 0, bytes_read, issues)
-    finally:
-        for stream in streams.values():
-            stream.close()
-    return SequenceResult(
-        job.sequence_id,
-        target,
-        builder.frames,
-        builder.images,
-        bytes_read,
-        issues,
-        dict(builder.labels.counts) if builder.labels is not None else {},
-        builder.labels.fallbacks if builder.labels is not None else 0,
-    )
+                yield self.builder.frame(frame, str(shard), record.offset)
+                self.on_frame(1, record.length)
+        finally:
+            for stream in streams.values():
+                stream.close()
+
+    def metadata(self) -> SequenceMetadata:
+        shards = sorted({self.job.shards[r.shard].name for r in self.job.records})
+        return SequenceMetadata(
+            converter=CONVERTER,
+            source={"source_shards": json.dumps(shards)},
+            cameras=[c.slug for c in sorted(self.job.options.cameras)],
+            odometry_breaks=self.builder.odometry.breaks,
+            records={"wod": dict(self.job.wod_metadata)},
+        )
 
 
-class _NothingToWrite(Exception):
-    pass
-
-
-def _final_metadata(job: _SequenceJob, builder: SequenceLogBuilder) -> dict[str, dict[str, str]]:
-    metadata = {name: dict(values) for name, values in job.metadata.items()}
-    if builder.labels is not None:
-        metadata["annotation"] = builder.labels.metadata()
-    metadata["silog"].update(
-        frame_count=str(builder.frames),
-        first_frame_index=str(builder.first_index),
-        last_frame_index=str(builder.last_index),
-        rated_frames=str(builder.rated_frames),
-        odometry_breaks=str(builder.odometry.breaks),
-        cameras=",".join(c.slug for c in sorted(job.options.cameras)),
-    )
-    return metadata
-
-
-def _log_metadata(
-    sequence_id: str, split: str, catalog: SplitCatalog, side: SideFiles
-) -> dict[str, dict[str, str]]:
-    source_shards = sorted({catalog.shards[r.shard].name for r in catalog.sequences[sequence_id]})
+def _wod_metadata(sequence_id: str, split: str, side: SideFiles) -> dict[str, str]:
     wod = {"sequence_id": sequence_id, "split": split}
     cluster = side.scenario_clusters.get(sequence_id)
     if cluster is not None:
@@ -372,16 +376,7 @@ def _log_metadata(
     if submission_index is not None:
         wod["submission_frame_index"] = str(submission_index)
         wod["submission_frame_name"] = f"{sequence_id}-{submission_index:03d}"
-    return {
-        "silog": {
-            "silog_version": __version__,
-            "log_format": "silog/1",
-            "converter": "converters.wod",
-            "sequence_id": sequence_id,
-            "source_shards": json.dumps(source_shards),
-        },
-        "wod": wod,
-    }
+    return wod
 
 
 def _common_split(shards: list[Path]) -> str:

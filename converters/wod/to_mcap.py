@@ -1,4 +1,4 @@
-"""One WOD-E2E frame -> the messages of a silog log (topics in :mod:`silog.logformat.topics`).
+"""One WOD-E2E frame -> one frame of a silog log (:class:`silog.logformat.frame_writer.Frame`).
 
 Log time is the frame index at 10 Hz (WOD-E2E zeroes every timestamp field), so a frame's time
 also names it. JPEG bytes are forwarded untouched; calibrations are matched to images by camera
@@ -12,19 +12,15 @@ from collections.abc import Callable, Sequence, Set
 
 import numpy as np
 
-from silog.annotate.label import Annotator
-from silog.annotate.writer import ClipLabelWriter
+from silog.converters.interface import CameraImage, EgoPose, Frame
 from silog.converters.wod.frame import FRAME_RATE_HZ, CameraCalibration, CameraName, WodFrame
 from silog.converters.wod.issues import InputIssue, IssueKind
 from silog.converters.wod.odometry import OdometryIntegrator
 from silog.logformat import ros_builders as ros
 from silog.logformat import topics
 from silog.logformat.clips import FRONT_CAMERAS, is_clip_anchor
-from silog.logformat.frame_writer import EgoPose, FrameWriter
-from silog.logformat.log_writer import LogWriter
 from silog.logformat.messages import message_class, serialize
-from silog.logformat.stamped_cdr import TrailingBytesTemplate, restamp
-from silog.logformat.trajectory import STATE_RATE_HZ, TrajectoryStates, ego_trajectory
+from silog.logformat.trajectory import STATE_RATE_HZ, TrajectoryStates
 
 FRAME_PERIOD_NS = int(1e9 / FRAME_RATE_HZ)
 
@@ -39,75 +35,63 @@ def frame_time_ns(index: int) -> int:
     return index * FRAME_PERIOD_NS
 
 
-class SequenceLogBuilder:
-    """Writes the frames of one sequence, in index order, into a :class:`LogWriter`."""
+class FrameBuilder:
+    """Turns the WOD-E2E frames of one sequence, given in index order, into log frames."""
 
     def __init__(
         self,
-        log: LogWriter,
         cameras: Sequence[CameraName],
         report: Callable[[InputIssue], None],
-        annotator: Annotator | None = None,
         extra_anchors: Set[int] = frozenset(),
     ) -> None:
         """``extra_anchors``: frame indices that anchor a clip off the 2 Hz grid (the
         submission frame, see :func:`silog.logformat.clips.extra_anchors`)."""
-        self.log = log
-        self.extra_anchors = frozenset(extra_anchors)
-        self.labels = ClipLabelWriter(log, annotator) if annotator is not None else None
-        # Serialized once, re-stamped per frame (silog.logformat.stamped_cdr): the hot path of
-        # a split.
-        self._image_templates: dict[str, TrailingBytesTemplate] = {}
-        self._camera_infos: dict[CameraName, tuple[CameraCalibration, bytes]] = {}
-        self.frame_writer = FrameWriter(log)
         self.cameras = frozenset(cameras)
         self.report = report
+        self.extra_anchors = frozenset(extra_anchors)
         self.odometry = OdometryIntegrator()
+        # Serialized once per calibration, re-stamped per frame: the hot path of a split.
+        self._camera_infos: dict[CameraName, tuple[CameraCalibration, bytes]] = {}
         self._static_extrinsics: dict[CameraName, np.ndarray] = {}
-        self.frames = 0
-        self.images = 0
-        self.rated_frames = 0
-        self.first_index: int | None = None
-        self.last_index: int | None = None
 
-    def add_frame(self, frame: WodFrame, source: str, offset: int) -> None:
+    def frame(self, frame: WodFrame, source: str, offset: int) -> Frame:
         index = frame.index
         t = frame_time_ns(index)
-        self.first_index = index if self.first_index is None else self.first_index
-        self.last_index = index
-        self._write_cameras(frame, t, source, offset)
-        self._write_ego(frame, t)
+        cameras, static = self._cameras(frame, t, source, offset)
+        pose = self.odometry.update(index, frame.past)
         # A rated frame is a clip too, so a plan exists where the Rater Feedback Score is taken.
-        anchored = is_clip_anchor(index, self.extra_anchors) or bool(frame.rated_trajectories)
-        if self.labels is not None and anchored:
-            self._add_clip(frame, t)
-        self.frames += 1
-
-    def _add_clip(self, frame: WodFrame, t: int) -> None:
-        assert self.labels is not None
-        front = {
-            image.name.slug: image.jpeg
-            for image in frame.images
-            if image.name.slug in FRONT_CAMERAS
-        }
-        self.labels.add_clip(
-            t,
-            frame.sequence_id,
-            frame.name,
-            frame.index,
-            frame.intent.name,
-            frame.past,
-            frame.future,
-            front,
+        clip = is_clip_anchor(index, self.extra_anchors) or bool(frame.rated_trajectories)
+        return Frame(
+            name=frame.name,
+            index=index,
+            t=t,
+            pose=EgoPose(pose.x, pose.y, pose.yaw),
+            yaw_rate=_yaw_rate(frame.past),
+            route=frame.intent,
+            past=frame.past,
+            future=frame.future,
+            rated=frame.rated_trajectories,
+            cameras=cameras,
+            static_transforms=static,
+            clip=clip,
+            # The annotator sees every front camera of the record, whichever the log keeps.
+            label_images={
+                image.name.slug: image.jpeg
+                for image in frame.images
+                if image.name.slug in FRONT_CAMERAS
+            }
+            if clip
+            else None,
         )
 
-    def finish(self) -> None:
-        """Write what is only known at the end of the sequence: the clip labels."""
-        if self.labels is not None:
-            self.labels.finish()
-
-    def _write_cameras(self, frame: WodFrame, t: int, source: str, offset: int) -> None:
-        changed: list[CameraCalibration] = []
+    def _cameras(
+        self, frame: WodFrame, t: int, source: str, offset: int
+    ) -> tuple[list[CameraImage], list[object]]:
+        """The frame's images of the chosen cameras, and every camera's static transform
+        where one of them changed (sent whole: a reader keeping only the latest /tf_static
+        still has every camera)."""
+        images: list[CameraImage] = []
+        changed = False
         for image in frame.images:
             if image.name not in self.cameras:
                 continue
@@ -126,42 +110,19 @@ class SequenceLogBuilder:
             previous = self._static_extrinsics.get(image.name)
             if previous is None or not np.array_equal(previous, calibration.extrinsic):
                 self._static_extrinsics[image.name] = calibration.extrinsic
-                changed.append(calibration)
-            slug = image.name.slug
-            self.log.write_raw(
-                topics.camera_image_topic(slug),
-                topics.IMAGE_TYPE,
-                t,
-                self._image_template(slug).fill(t, image.jpeg),
+                changed = True
+            images.append(
+                CameraImage(image.name.slug, image.jpeg, self._camera_info_cdr(calibration))
             )
-            self.log.write_raw(
-                topics.camera_info_topic(slug),
-                topics.CAMERA_INFO_TYPE,
-                t,
-                restamp(self._camera_info_cdr(calibration), t),
-            )
-            self.images += 1
-        if changed:
-            # Sent whole: a reader keeping only the latest /tf_static still has every camera.
-            all_cameras = [
+        static = (
+            [
                 _static_camera_transform(name, extrinsic, t)
                 for name, extrinsic in sorted(self._static_extrinsics.items())
             ]
-            self.log.write(
-                topics.TF_STATIC, topics.TYPES[topics.TF_STATIC], t, ros.tf_message(all_cameras)
-            )
-
-    def _image_template(self, slug: str) -> TrailingBytesTemplate:
-        template = self._image_templates.get(slug)
-        if template is None:
-            empty = message_class(topics.IMAGE_TYPE)(
-                header=ros.header(0, topics.camera_frame(slug)),
-                format="jpeg",
-                data=np.zeros(0, dtype=np.uint8),
-            )
-            template = TrailingBytesTemplate(serialize(empty, topics.IMAGE_TYPE))
-            self._image_templates[slug] = template
-        return template
+            if changed
+            else []
+        )
+        return images, static
 
     def _camera_info_cdr(self, calibration: CameraCalibration) -> bytes:
         cached = self._camera_infos.get(calibration.name)
@@ -170,20 +131,6 @@ class SequenceLogBuilder:
             cdr = serialize(camera_info(calibration, 0, frame_id), topics.CAMERA_INFO_TYPE)
             cached = self._camera_infos[calibration.name] = (calibration, cdr)
         return cached[1]
-
-    def _write_ego(self, frame: WodFrame, t: int) -> None:
-        pose = self.odometry.update(frame.index, frame.past)
-        rated = frame.rated_trajectories
-        self.frame_writer.write(
-            t,
-            EgoPose(pose.x, pose.y, pose.yaw),
-            ego_state(frame, t),
-            frame.intent,
-            frame.future,
-            rated,
-        )
-        if rated:
-            self.rated_frames += 1
 
 
 def camera_info(calibration: CameraCalibration, t: int, frame_id: str) -> object:
@@ -213,21 +160,6 @@ def _static_camera_transform(name: CameraName, extrinsic: np.ndarray, t: int) ->
         topics.camera_frame(name.slug),
         tuple(float(v) for v in optical[:3, 3]),
         ros.quaternion_from_matrix(optical[:3, :3]),
-    )
-
-
-def ego_state(frame: WodFrame, t: int) -> object:
-    past = frame.past
-    speed = float(math.hypot(past.vel_x[-1], past.vel_y[-1])) if len(past.vel_x) else 0.0
-    accel = float(past.accel_x[-1]) if len(past.accel_x) else 0.0
-    return message_class(topics.TYPES[topics.EGO_STATE])(
-        header=ros.header(t, topics.BASE_FRAME),
-        frame_name=frame.name,
-        frame_index=frame.index,
-        speed=speed,
-        accel=accel,
-        yaw_rate=_yaw_rate(past),
-        past=ego_trajectory(past, t, time_offset=-(len(past) - 1) / STATE_RATE_HZ),
     )
 
 
