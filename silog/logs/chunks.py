@@ -15,7 +15,7 @@ def chunk_records(body: bytes | memoryview, check_crc: bool) -> tuple[ChunkHead,
     data = body[head.records_at : head.records_at + head.records_length]
     if head.compression:
         try:
-            records = _decompress(head.compression, data, head.uncompressed_size)
+            records = decompress(head.compression, data, head.uncompressed_size)
         except Exception as exc:  # zstandard.ZstdError, lz4's RuntimeError
             reason = f"its records do not decompress ({head.compression}: {exc})"
             raise RecordError(reason) from None
@@ -35,7 +35,9 @@ def chunk_records(body: bytes | memoryview, check_crc: bool) -> tuple[ChunkHead,
     return head, records
 
 
-def _decompress(compression: str, data: bytes | memoryview, size: int) -> bytes:
+def decompress(compression: str, data: bytes | memoryview, size: int) -> bytes:
+    """A chunk's records, uncompressed (at most ``size`` bytes of zstd); raises what the codec
+    raises on bad data."""
     if compression == "lz4":
         import lz4.frame
 

@@ -9,8 +9,9 @@ asks.
 
 from __future__ import annotations
 
+import mmap
 import struct
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from mcap.records import (
     Channel,
@@ -65,7 +66,10 @@ KINDS = {
 FOOTER_RECORD_SIZE = RECORD_HEAD.size + 20  # summary start u64, offset start u64, crc u32
 DATA_END_RECORD_SIZE = RECORD_HEAD.size + 4
 MESSAGE_FIELDS = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-CHUNK_FIELDS = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
+# A chunk's fields before its compression name: message start and end time, uncompressed size
+# and crc, the name's length.
+CHUNK_FIELDS = struct.Struct("<QQQII")
+_COMPRESSIONS = {b"": "", b"lz4": "lz4", b"zstd": "zstd"}
 
 
 def kind_of(opcode: int) -> str:
@@ -78,7 +82,7 @@ class Fields:
 
     __slots__ = ("_data", "_position")
 
-    def __init__(self, data: bytes | memoryview, position: int = 0) -> None:
+    def __init__(self, data: bytes | memoryview | mmap.mmap, position: int = 0) -> None:
         self._data = data
         self._position = position
 
@@ -86,7 +90,8 @@ class Fields:
     def position(self) -> int:
         return self._position
 
-    def _unpack(self, fmt: struct.Struct, field: str) -> tuple[int, ...]:
+    def unpack(self, fmt: struct.Struct, field: str) -> tuple[int, ...]:
+        """Fixed-size fields at once; ``field`` names them in the error."""
         try:
             values = fmt.unpack_from(self._data, self._position)
         except struct.error:
@@ -95,13 +100,13 @@ class Fields:
         return values
 
     def u16(self, field: str) -> int:
-        return self._unpack(_U16, field)[0]
+        return self.unpack(_U16, field)[0]
 
     def u32(self, field: str) -> int:
-        return self._unpack(_U32, field)[0]
+        return self.unpack(_U32, field)[0]
 
     def u64(self, field: str) -> int:
-        return self._unpack(_U64, field)[0]
+        return self.unpack(_U64, field)[0]
 
     def raw(self, length: int, field: str) -> bytes:
         end = self._position + length
@@ -135,7 +140,7 @@ class Fields:
         end = self._map_end(field)
         found: dict[int, int] = {}
         while self._position < end:
-            key, value = self._unpack(_U16_U64, field)
+            key, value = self.unpack(_U16_U64, field)
             found[key] = value
         self._check_map_end(end, field)
         return found
@@ -199,9 +204,9 @@ def parse_message(body: bytes | memoryview) -> Message:
     )
 
 
-@dataclass(frozen=True)
-class ChunkHead:
-    """A Chunk record's fields before its records, and where in the body the records lie."""
+class ChunkHead(NamedTuple):
+    """A Chunk record's fields before its records, and where in the body the records lie (a
+    tuple: a frozen dataclass costs more to build than the rest of the parse)."""
 
     message_start_time: int
     message_end_time: int
@@ -212,36 +217,38 @@ class ChunkHead:
     records_length: int
 
 
-def parse_chunk_head(body: bytes | memoryview, body_length: int | None = None) -> ChunkHead:
-    """The head of a Chunk record; ``body`` may be only its first bytes when ``body_length``
-    says how long the whole body is (to check a chunk index's claims without reading it)."""
-    fields = Fields(body)
-    start, end, size, crc = (
-        fields.u64("message start time"),
-        fields.u64("message end time"),
-        fields.u64("uncompressed size"),
-        fields.u32("uncompressed crc"),
+def parse_chunk_head(
+    data: bytes | memoryview | mmap.mmap, body_length: int | None = None, at: int = 0
+) -> ChunkHead:
+    """The head of the Chunk record whose body starts at ``data[at]``; ``data`` may end before
+    the body does when ``body_length`` says how long the whole body is (to check a chunk
+    index's claims without reading it). The replay parses every chunk's head as it plays,
+    straight from a memory map: the fixed fields are read at once."""
+    fields = Fields(data, at)
+    start, end, size, crc, name_length = fields.unpack(
+        CHUNK_FIELDS, "message times, uncompressed size and crc, or compression length"
     )
-    name_length = fields.u32("compression length")
     if name_length > 64:
         raise RecordError(f"its compression name is {name_length} bytes long")
     compression_bytes = fields.raw(name_length, "compression")
-    try:
-        compression = compression_bytes.decode()
-    except UnicodeDecodeError:
-        raise RecordError(f"its compression {compression_bytes!r} is not UTF-8") from None
-    if compression not in ("", "lz4", "zstd"):
-        raise RecordError(f"has an unknown compression {compression!r}")
+    compression = _COMPRESSIONS.get(compression_bytes)
+    if compression is None:
+        try:
+            unknown = compression_bytes.decode()
+        except UnicodeDecodeError:
+            raise RecordError(f"its compression {compression_bytes!r} is not UTF-8") from None
+        raise RecordError(f"has an unknown compression {unknown!r}")
     records_length = fields.u64("records length")
-    total = len(body) if body_length is None else body_length
-    if fields.position + records_length > total:
+    total = len(data) - at if body_length is None else body_length
+    records_at = fields.position - at
+    if records_at + records_length > total:
         raise RecordError(
             f"its records ({records_length} bytes) run "
-            f"{fields.position + records_length - total} bytes past the record"
+            f"{records_at + records_length - total} bytes past the record"
         )
     if start > end:
         raise RecordError(f"its message start time {start} is after its end time {end}")
-    return ChunkHead(start, end, size, crc, compression, fields.position, records_length)
+    return ChunkHead(start, end, size, crc, compression, records_at, records_length)
 
 
 def parse_chunk_index(body: bytes | memoryview) -> ChunkIndex:

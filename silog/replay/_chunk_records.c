@@ -1,7 +1,7 @@
 /* The walk over a chunk's records, in C: the replay's one per-message loop that is not
- * publishing. It does exactly what silog.replay.source.parse_message_records does in Python
- * (that function is the reference, and the fallback where this module was not built); the
- * tests run both over the same logs and damaged chunks.
+ * publishing. It does exactly what silog.replay.chunk_records.parse_message_records_in_python
+ * does in Python (that function is the reference, and the fallback where this module was not
+ * built); the tests run both over the same logs and damaged chunks.
  *
  * parse_message_records(records, position, end, number, order, lo, hi, channels, pending, cls)
  * appends cls(log_time, number, order + k, schema, channel, data, publish_time, sequence) to
@@ -15,6 +15,7 @@
 #include <stdint.h>
 #include <string.h>
 
+/* As silog.logs.records defines them: RECORD_HEAD, MESSAGE_FIELDS and MESSAGE. */
 #define RECORD_HEAD 9         /* opcode u8, length u64 */
 #define MESSAGE_FIELDS 22     /* channel id u16, sequence u32, log time u64, publish time u64 */
 #define MESSAGE_OPCODE 0x05

@@ -1,6 +1,10 @@
 """The walk over a chunk's message records: the replay's one per-message loop besides
 publishing, so it runs in C (``_chunk_records.c``) where the package was built with a
-compiler, and in Python otherwise. The two do the same thing, and the tests run both."""
+compiler, and in Python otherwise. The two do the same thing, and the tests run both.
+
+The Python walk reads records as the reader's parser (:mod:`silog.logs.records`) defines them,
+a record head and a message's fields unpacked at once: one walk that also stops at the first
+damaged record with the C module's message, keeping what it found before."""
 
 from __future__ import annotations
 
@@ -8,11 +12,10 @@ import mmap
 import struct
 from typing import Any
 
-from silog.logs.records import RECORD_HEAD
+from silog.logs.records import MESSAGE, MESSAGE_FIELDS, RECORD_HEAD
 
-_MESSAGE_OPCODE = 0x05
-_MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # a message record's whole head, read at once
-_MESSAGE_FIELDS = _MESSAGE_RECORD.size - RECORD_HEAD.size
+# A message record's whole head, read at once: opcode, length, then the message's fields.
+_MESSAGE_RECORD = struct.Struct(RECORD_HEAD.format + MESSAGE_FIELDS.format.lstrip("<"))
 _new_tuple = tuple.__new__  # cls(...) without a NamedTuple's keyword handling, per message
 
 
@@ -56,9 +59,9 @@ def parse_message_records_in_python(
         if position > end:
             raise ValueError(f"has a record running {position - end} bytes past its end")
         order += 1
-        if opcode != _MESSAGE_OPCODE:
+        if opcode != MESSAGE:
             continue
-        if length < _MESSAGE_FIELDS:
+        if length < MESSAGE_FIELDS.size:
             raise ValueError(
                 f"has a message record of {length} bytes, shorter than a message's fields"
             )

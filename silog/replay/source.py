@@ -10,7 +10,6 @@ from __future__ import annotations
 import heapq
 import mmap
 import re
-import struct
 from bisect import bisect_left
 from collections.abc import Generator, Iterator
 from dataclasses import dataclass
@@ -22,7 +21,9 @@ from isal.isal_zlib import crc32
 from mcap.records import Channel, Message, Schema
 
 from silog.log_reader import LogError, LogSummary, read_summary
-from silog.logs.records import RECORD_HEAD
+from silog.logs.chunks import decompress
+from silog.logs.errors import RecordError
+from silog.logs.records import RECORD_HEAD, parse_chunk_head
 from silog.replay.chunk_records import parse_message_records
 
 
@@ -285,10 +286,6 @@ class _ChunkBodies:
         return self._stream.read(length), 0
 
 
-_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
-_RECORDS_LENGTH = struct.Struct("<Q")
-
-
 def _load_chunk(
     bodies: _ChunkBodies,
     number: int,
@@ -324,18 +321,17 @@ def _load_chunk(
     body_at = index.chunk_start_offset + RECORD_HEAD.size
     body_length = index.chunk_length - RECORD_HEAD.size
     buffer, base = bodies.read(body_at, body_length)
-    _, _, size, crc, name_length = _CHUNK_HEAD.unpack_from(buffer, base)
-    compression = bytes(buffer[base + _CHUNK_HEAD.size : base + _CHUNK_HEAD.size + name_length])
-    records_at = base + _CHUNK_HEAD.size + name_length + 8
-    # The records' own length, not the body's: a newer writer may pad the record after them.
-    (records_length,) = _RECORDS_LENGTH.unpack_from(buffer, records_at - 8)
-    records_end = min(records_at + records_length, base + body_length)
-    if compression:
+    try:
+        head = parse_chunk_head(buffer, body_length, base)
+    except RecordError as exc:
+        raise _corrupt(index, str(exc)) from None
+    records_at = base + head.records_at
+    records_end = records_at + head.records_length
+    size, crc = head.uncompressed_size, head.uncompressed_crc
+    if head.compression:
         try:
-            records = _decompress(compression.decode(), buffer[records_at:records_end], size)
-        except LogError:
-            raise
-        except Exception as exc:  # zstandard.ZstdError, lz4's RuntimeError, a bad name
+            records = decompress(head.compression, buffer[records_at:records_end], size)
+        except Exception as exc:  # zstandard.ZstdError, lz4's RuntimeError
             raise _corrupt(index, f"does not decompress ({exc})") from None
         if len(records) != size:
             raise _corrupt(index, f"decompresses to {len(records)} bytes, not {size}")
@@ -360,15 +356,3 @@ def _load_chunk(
 
 def _corrupt(index: _Block, what: str) -> LogError:
     return LogError(f"the chunk at byte {index.chunk_start_offset} {what}: the log is corrupt")
-
-
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
-    if compression == "zstd":
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    raise LogError(f"unsupported chunk compression {compression!r}")
