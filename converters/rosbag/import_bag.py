@@ -702,10 +702,12 @@ class _BagSequence:
             for camera in self.mapping.cameras
             if camera.name in images
         ]
-        static = []
-        if self._first_frame and (self.mapping.tf or self.mapping.tf_static):
-            static = self._static_transforms(t)
-        self._first_frame = False
+        first, self._first_frame = self._first_frame, False
+        static = (
+            self._static_transforms(t)
+            if first and (self.mapping.tf or self.mapping.tf_static)
+            else []
+        )
         states = frame_states(self.track, frame.source_ns, frame.has_future)
         now = states.sample
         yield Frame(
