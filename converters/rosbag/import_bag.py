@@ -7,7 +7,8 @@ steps, in that frame's ``base_link``.
 
 Two passes over the bag keep memory bounded: the first reads the ego motion, the camera message
 times, camera infos, the route and ``/tf_static``; the second reads the images (and ``/tf``) and
-writes each frame as soon as its images are in. Bad input raises a
+gives out each frame as soon as its images are in, written through the adapter interface
+(:func:`~silog.converters.interface.write_sequence`). Bad input raises a
 :class:`~silog.converters.rosbag.errors.BagImportError` that names the bag, topic and time; the log
 appears under its final name only when complete.
 """
@@ -20,16 +21,18 @@ from pathlib import Path
 
 import numpy as np
 
-from silog import __version__
+from silog.annotate.choice import AnnotatorChoice
+from silog.converters.interface import SequenceMetadata, write_sequence
 from silog.converters.rosbag.bag_reader import BagContext, bag_paths, open_bag
 from silog.converters.rosbag.bag_scan import BagScan, scan_bag
+from silog.converters.rosbag.bag_sequence import BagSequence
 from silog.converters.rosbag.ego_track import EgoTrack
 from silog.converters.rosbag.frame_grid import FramePlan, plan_frames
 from silog.converters.rosbag.import_report import ImportProgress, ImportReport
-from silog.converters.rosbag.log_builder import LogBuilder
 from silog.converters.rosbag.mapping import BagMapping, sanitized_sequence_id
+from silog.converters.rosbag.ros_messages import TfRenamer
 from silog.converters.rosbag.topic_roles import mapped_connections
-from silog.logformat.log_writer import LogWriter
+from silog.logformat import topics
 
 CONVERTER = "converters.rosbag"
 
@@ -61,6 +64,7 @@ def import_bag(
     as_folder = options.out_is_dir or options.out.is_dir()
     target = options.out / f"{sequence_id}.mcap" if as_folder else options.out
     report = ImportReport(bag=str(bag), bag_format=bag_format, sequence_id=sequence_id)
+    annotator = AnnotatorChoice(options.annotator).for_sequence(sequence_id)
     with open_bag(paths, label) as reader:
         context = BagContext(reader, mapping, label)
         connections = mapped_connections(reader, mapping, label)
@@ -75,19 +79,24 @@ def import_bag(
         plan = plan_frames(mapping, scan, track, label, sequence_id)
         report.frames_without_past = plan.without_past
         report.issues.extend(plan.issues)
+        renamer = TfRenamer(
+            scan.world_frame, mapping.ego_frame or scan.ego_child_frame or topics.BASE_FRAME
+        )
+        described = _metadata(options, bag, bag_format, scan, track, plan, renamer)
         target.parent.mkdir(parents=True, exist_ok=True)
         progress.pass_started("write log", total)
-        with LogWriter(target, compression=options.compression) as log:
-            builder = LogBuilder(
-                log, context, scan, track, plan, sequence_id, options.annotator, report
-            )
-            builder.run(connections, progress)
-            metadata = _metadata(options, bag, bag_format, sequence_id, scan, track, plan, builder)
-            for name, data in metadata.items():
-                log.add_metadata(name, data)
-    if builder.labels is not None:
-        report.clips = builder.labels.clip_count
-        report.label_counts = dict(builder.labels.counts)
+        sequence = BagSequence(
+            context, scan, track, plan, renamer, connections, progress, report, described
+        )
+        written = write_sequence(
+            sequence, target, annotator=annotator, compression=options.compression
+        )
+    assert written is not None  # plan_frames raises for a bag without a frame to write
+    report.frames = written.frames
+    report.frames_with_future = written.frames_with_future
+    report.images = written.images
+    report.clips = written.clips
+    report.label_counts = written.label_counts
     report.log = str(target)
     report.output_bytes = target.stat().st_size
     report.seconds = time.monotonic() - started
@@ -98,42 +107,33 @@ def _metadata(
     options: ImportOptions,
     bag: Path,
     bag_format: str,
-    sequence_id: str,
     scan: BagScan,
     track: EgoTrack,
     plan: FramePlan,
-    builder: LogBuilder,
-) -> dict[str, dict[str, str]]:
+    renamer: TfRenamer,
+) -> SequenceMetadata:
+    """What the log's metadata says of the bag: the writer adds its counts to the ``silog``
+    record, and the ``rosbag`` record holds the mapping."""
     mapping = options.mapping
-    metadata = {
-        "silog": {
-            "silog_version": __version__,
-            "log_format": "silog/1",
-            "converter": CONVERTER,
-            "sequence_id": sequence_id,
-            "source_bag": Path(bag).name,
-            "frame_count": str(builder.report.frames),
-            "first_frame_index": str(builder.first_index),
-            "last_frame_index": str(builder.last_index),
-            "rated_frames": "0",
-            "odometry_breaks": str(len(track.gaps())),
-            "cameras": ",".join(c.name for c in mapping.cameras),
+    return SequenceMetadata(
+        converter=CONVERTER,
+        source={"source_bag": Path(bag).name},
+        cameras=[c.name for c in mapping.cameras],
+        odometry_breaks=len(track.gaps()),
+        records={
+            "rosbag": {
+                "source_bag": str(Path(bag).resolve()),
+                "bag_format": bag_format,
+                "mapping": mapping.to_json(),
+                "mapping_file": str(options.mapping_path) if options.mapping_path else "",
+                "frame_rate_hz": repr(mapping.frame_rate_hz),
+                "clock_camera": mapping.clock_camera,
+                "stamps": mapping.stamps,
+                "start_time_ns": str(plan.start_ns),
+                "ego_topic": mapping.ego_topic,
+                "ego_type": mapping.ego_type,
+                "world_frame": scan.world_frame,
+                "ego_frame": renamer.ego,
+            }
         },
-        "rosbag": {
-            "source_bag": str(Path(bag).resolve()),
-            "bag_format": bag_format,
-            "mapping": mapping.to_json(),
-            "mapping_file": str(options.mapping_path) if options.mapping_path else "",
-            "frame_rate_hz": repr(mapping.frame_rate_hz),
-            "clock_camera": mapping.clock_camera,
-            "stamps": mapping.stamps,
-            "start_time_ns": str(plan.start_ns),
-            "ego_topic": mapping.ego_topic,
-            "ego_type": mapping.ego_type,
-            "world_frame": scan.world_frame,
-            "ego_frame": builder.renamer.ego,
-        },
-    }
-    if builder.labels is not None:
-        metadata["annotation"] = builder.labels.metadata()
-    return metadata
+    )
