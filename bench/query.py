@@ -48,7 +48,12 @@ from silog.cli.index import CLIP_TABLE_COLUMNS, TABLE_ROWS  # noqa: E402
 from silog.converters.wod.convert import ConvertOptions, convert_wod  # noqa: E402
 from silog.log_reader import iter_raw_messages  # noqa: E402
 from silog.logformat import topics  # noqa: E402
-from silog.logformat.taxonomy import INTENTS, LATERAL_ACTIONS, LONGITUDINAL_ACTIONS  # noqa: E402
+from silog.logformat.taxonomy import (  # noqa: E402
+    INTENTS,
+    LATERAL_ACTIONS,
+    LONGITUDINAL_ACTIONS,
+    intent_span,
+)
 from silog.queries.build import build_database, build_index  # noqa: E402
 from silog.queries.engine import IndexQuery  # noqa: E402
 from silog.queries.presets import load_presets  # noqa: E402
@@ -216,7 +221,7 @@ def clip_fragment(rng: np.random.Generator, number: int, rows: int) -> tuple[pa.
             f"{f:.1f} m forward and {la:.1f} m to the left, heading change {h:+.0f} deg. Judge: "
             f"Kinematics say {lo} and {lt}: {JUDGE.get(i, 'consistent with ' + i)}. Plan: "
             f"{PLAN.get(i, 'Keep the manoeuvre going and watch the surrounding road users.')} "
-            f"<INTENT>{i}</INTENT>"
+            f"{intent_span(i)}"
         )
         for k, s0, s1, f, la, h, r, lo, lt, i in zip(
             kin.tolist(),

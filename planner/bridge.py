@@ -2,7 +2,8 @@
 
 The SI paper's bridge regex-extracts ``<INTENT>name</INTENT>`` and looks the name up in the
 fixed taxonomy; a missing span or an unknown name falls back to a default class so the flow
-head always gets a well-formed condition. The failure rate is logged as a metric (notes §2.5).
+head always gets a well-formed condition. :class:`ParseStats` counts the fallbacks, and
+``silog plan`` reports their share as ``parse_failure_rate``.
 """
 
 from __future__ import annotations
@@ -10,18 +11,15 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from silog.logformat.taxonomy import INTENT_INDEX
+from silog.logformat.taxonomy import INTENT_INDEX, INTENT_SPAN, INTENT_SPAN_OPEN
 
 # A parse failure means we do not know what the reasoning decided, so the fallback must not
 # invent a manoeuvre: lane_keeping continues the current lane at a steady speed, whereas a
 # lane change, turn or stop (braking included) would act on something the model never said.
 DEFAULT_INTENT = "lane_keeping"
 
-# A span is whatever sits between an opening and the next closing tag, with no tag inside, so
-# "<INTENT>a <INTENT>b</INTENT>" yields "b". Content is checked afterwards so that an empty
-# or malformed span gets its own reason instead of reading as "no span".
-_SPAN = re.compile(r"<intent>([^<]*)</intent>", re.IGNORECASE)
-_OPEN = re.compile(r"<intent>", re.IGNORECASE)
+# The span's content is checked after INTENT_SPAN has found it, so that an empty or malformed
+# span gets its own reason instead of reading as "no span".
 _NAME = re.compile(r"[a-z_]+")
 
 
@@ -40,10 +38,10 @@ def _fallback(reason: str) -> IntentParse:
 def parse_intent(text: str) -> IntentParse:
     """The class of the last ``<INTENT> name </INTENT>`` span (tags in any case, whitespace
     around the name allowed), or the fallback with the reason it was taken."""
-    spans = _SPAN.findall(text)
+    spans = INTENT_SPAN.findall(text)
     if not spans:
         # A decode cut off by the length budget opens the span but never closes it.
-        if _OPEN.search(text):
+        if INTENT_SPAN_OPEN.search(text):
             return _fallback("unterminated intent span")
         return _fallback("no intent span")
     # The last span wins: it is the model's final word if it revised itself.

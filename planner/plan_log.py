@@ -20,13 +20,12 @@ from typing import Any
 import numpy as np
 
 from silog import __version__
-from silog.annotate.cot import INTENT_SPAN
 from silog.log_reader import LogSummary, iter_raw_messages, read_summary
 from silog.logformat import ros_builders as ros
 from silog.logformat import topics
 from silog.logformat.log_writer import LogWriter
 from silog.logformat.messages import message_class
-from silog.logformat.taxonomy import INTENTS
+from silog.logformat.taxonomy import INTENT_SPAN, INTENTS
 from silog.logformat.trajectory import FUTURE_STEPS, STATE_RATE_HZ, TrajectoryStates, ego_trajectory
 from silog.planner.results import ClipPlan
 
@@ -166,7 +165,10 @@ def plan_messages(plan: ClipPlan, info: PlanRunInfo) -> list[tuple[str, str, obj
 
 
 def is_reasonless(cot_text: str) -> bool:
-    """True when the text has no reasoning besides its intent span."""
+    """True when the text has no reasoning besides its intent spans and step headings.
+
+    A span counts whatever the case of its tags or name (see ``INTENT_SPAN``), so a text the
+    bridge reads as an intent alone is reasonless however the model spelt it."""
     return not _COT_HEADINGS.sub("", INTENT_SPAN.sub("", cot_text)).strip()
 
 

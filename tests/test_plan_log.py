@@ -14,6 +14,7 @@ from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
 from silog.logformat import topics
 from silog.logformat.log_writer import partial_path
 from silog.logformat.taxonomy import INTENTS
+from silog.planner.bridge import parse_intent
 from silog.planner.plan_log import (
     PlanOrderError,
     PlanRunExistsError,
@@ -305,6 +306,24 @@ def test_reasonless_cot() -> None:
     assert is_reasonless("") and is_reasonless("<INTENT>cruising</INTENT>")
     assert is_reasonless("Perceive:  Predict:  Judge:  Plan:  <INTENT>cruising</INTENT>")
     assert not is_reasonless("Perceive: a car. <INTENT>cruising</INTENT>")
+
+
+def test_reasonless_cot_reads_spans_as_the_bridge_does() -> None:
+    # A model's odd-cased span is still only its intent: the bridge takes it as the class, so a
+    # plan log does not count it as reasoning. What surrounds it still does.
+    for span in (
+        "<intent>cruising</intent>",
+        "<Intent> CRUISING </intent>",
+        "<INTENT>Cruising</INTENT>",
+    ):
+        assert parse_intent(span).ok and parse_intent(span).name == "cruising"
+        assert is_reasonless(span)
+        assert is_reasonless(f"Perceive: Predict: Judge: Plan: {span}")
+        assert not is_reasonless(f"Perceive: a car. {span}")
+    # A span the bridge reads but cannot use is still a span, not reasoning.
+    assert (
+        is_reasonless("<INTENT>flying</INTENT>") and not parse_intent("<INTENT>flying</INTENT>").ok
+    )
 
 
 def test_viewer_libraries_decode_a_planned_log(tmp_path: Path, source: Path) -> None:

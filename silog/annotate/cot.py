@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
-INTENT_SPAN = re.compile(r"<INTENT>\s*([a-z_]+)\s*</INTENT>")
+from silog.logformat.taxonomy import intent_span
 
 
 @dataclass(frozen=True)
@@ -18,7 +17,7 @@ class ChainOfThought:
     def text(self, intent: str) -> str:
         return (
             f"Perceive: {self.perceive} Predict: {self.predict} Judge: {self.judge} "
-            f"Plan: {self.plan} <INTENT>{intent}</INTENT>"
+            f"Plan: {self.plan} {intent_span(intent)}"
         )
 
 

@@ -6,6 +6,8 @@ stored label use them, so the order of these tuples never changes.
 
 from __future__ import annotations
 
+import re
+
 INTENTS: tuple[str, ...] = (
     "cruising",  # 0
     "lane_keeping",  # 1
@@ -46,6 +48,22 @@ INTENT_GROUPS: dict[str, tuple[str, ...]] = {
     "complex": ("yielding", "overtaking", "merging", "avoiding_obstacle"),
     "special_low_speed": ("parking", "reversing"),
 }
+
+# The intent span closes a chain of thought: ``<INTENT>name</INTENT>``, written so by
+# :func:`intent_span`. Read back, the tags match in any case and a span is whatever sits between
+# an opening and the next closing tag, with no tag inside ("<INTENT>a <INTENT>b</INTENT>" holds
+# "b"). The name inside is compared lower-cased. Labelers write the upper-case tags, but the
+# planner's tokenizer lower-cases text and a language model may echo either spelling, so
+# "<intent>Yielding</intent>" is the same intent as "<INTENT>yielding</INTENT>": the bridge reads
+# it as yielding and a plan log does not count it as reasoning.
+INTENT_SPAN = re.compile(r"<intent>([^<]*)</intent>", re.IGNORECASE)
+INTENT_SPAN_OPEN = re.compile(r"<intent>", re.IGNORECASE)
+
+
+def intent_span(name: str) -> str:
+    """The span that states intent ``name`` at the end of a chain of thought."""
+    return f"<INTENT>{name}</INTENT>"
+
 
 # Rare in real driving: the long tail, as the SI paper calls it.
 LONG_TAIL_INTENTS: frozenset[str] = frozenset(

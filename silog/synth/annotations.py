@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from silog.annotate.cot import ChainOfThought
 from silog.synth.facts import SceneFacts, Thing
 
 NAMES = {
@@ -57,10 +58,7 @@ def chain_of_thought(facts: SceneFacts, intent: str, setting: str) -> dict[str, 
 
 
 def cot_text(cot: dict[str, str], intent: str) -> str:
-    return (
-        f"Perceive: {cot['perceive']} Predict: {cot['predict']} Judge: {cot['judge']} "
-        f"Plan: {cot['plan']} <INTENT>{intent}</INTENT>"
-    )
+    return ChainOfThought(**cot).text(intent)
 
 
 def _perceive(f: SceneFacts, setting: str) -> str:
