@@ -155,7 +155,9 @@ class StreamingPlanner:
             sweep = self.model.denormalize_trajectory(sweep_x0, past).cpu().numpy()
         memory = self.model.compress(decoded.state.hidden, decoded.state.valid)
         self.bank = self.bank.push(memory, inputs.pose, inputs.time_s)
-        # Parse failures feed the "unknown" row forward, not the fallback class (seed, §2.2).
+        # The next clip is conditioned on this clip's intent. After a parse failure that intent is
+        # not known, so the unconditional row goes forward rather than the fallback class, which
+        # the model never said.
         self.prev_intent = parse.index if parse.ok else config.uncond_index
         return ClipPlan(
             log_time_ns=int(clips.time_ns[index]),

@@ -1,4 +1,4 @@
-"""Word-level tokenizer trained on the CoT / VQA corpus (planner notes §2.8).
+"""Word-level tokenizer whose vocabulary is read off the training CoT and VQA text.
 
 Text is lower-cased and split into words, single digits and single punctuation characters
 ("12.5" is "1" "2" "." "5", so numbers need no vocabulary of their own). The step headers
