@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from silog.eval.baselines import BASELINES
-from silog.eval.counterfactual import CounterfactualClip, pair_accuracy
-from silog.eval.displacement import displacement_metrics
+from silog.eval.counterfactual import NO_INTENT, PairContext, score_pairs
+from silog.eval.displacement import displacement_metrics, plan_roughness
 from silog.eval.diversity import sweep_diversity
-from silog.eval.faithfulness import faithfulness, labeler_ceiling
+from silog.eval.faithfulness import labeler_ceiling, sweep_faithfulness
 from silog.eval.no_camera import NoCameraBaseline
 from silog.logformat.taxonomy import INTENTS
 from silog.planner.checkpoint import Checkpoint
@@ -38,6 +38,10 @@ class RunPlans:
 
     def sweeps(self) -> np.ndarray:
         return np.stack([p.sweep for p in self.plans if p.sweep is not None])
+
+    def decoded_intents(self) -> np.ndarray:
+        """The intent each plan's CoT decoded, NO_INTENT where it did not parse."""
+        return np.array([p.decoded_intent_index if p.parse_ok else NO_INTENT for p in self.plans])
 
 
 def plan_clips(
@@ -93,20 +97,23 @@ def pair_score(
     """Counterfactual pair accuracy of plans/intents given in ``order`` (see
     silog.eval.counterfactual); the labelled intent of a pseudo-labelled clip never counts."""
     trusted = ~clips.pseudo_label[order] & (clips.intent[order] >= 0)
-    records = [
-        CounterfactualClip(
+    contexts = [
+        PairContext(
             group=clips.counterfactual_group[i],
             variant=clips.counterfactual_variant[i],
-            decision=bool(clips.counterfactual_decision[i]) and bool(clips.has_future[i]),
+            decision=bool(clips.counterfactual_decision[i]),
             moment=int(clips.clip_index[i]),
-            decoded_intent=int(decoded[row]),
             label_intent=int(clips.intent[i]) if trusted[row] else -1,
-            plan=trajectories[row],
-            future=clips.future[i],
+            future=clips.future[i] if clips.has_future[i] else None,
         )
         for row, i in enumerate(order)
     ]
-    return pair_accuracy(records).to_dict()
+    return score_pairs(contexts, trajectories, decoded)
+
+
+def _accuracy(decoded: np.ndarray, labels: np.ndarray, labelled: np.ndarray) -> float | None:
+    """Share of the labelled clips whose decoded intent is their label; None with none."""
+    return float((decoded[labelled] == labels[labelled]).mean()) if labelled.any() else None
 
 
 def evaluate(
@@ -162,10 +169,7 @@ def evaluate(
             no_camera.predict_intent(past, routes),
         )
     for name, run in runs.items():
-        predictions[name] = (
-            run.trajectories(),
-            np.array([p.decoded_intent_index if p.parse_ok else -1 for p in run.plans]),
-        )
+        predictions[name] = (run.trajectories(), run.decoded_intents())
     report["displacement"] = {
         name: displacement_metrics(plans[has_future], truth[has_future])
         for name, (plans, _) in predictions.items()
@@ -173,7 +177,7 @@ def evaluate(
     labels = clips.intent[order]
     with_intents = [*runs, "no_camera"]  # the kinematic baselines name no intent
     report["intent_accuracy"] = {
-        name: float((intents[labelled] == labels[labelled]).mean()) if labelled.any() else None
+        name: _accuracy(intents, labels, labelled)
         for name, (_, intents) in predictions.items()
         if name in with_intents
     }
@@ -184,9 +188,7 @@ def evaluate(
 
     decoded = np.array([p.decoded_intent_index for p in runs["teacher_cfg"].plans])
     report["intent"] = {
-        "accuracy": float((decoded[labelled] == labels[labelled]).mean())
-        if labelled.any()
-        else None,
+        "accuracy": _accuracy(decoded, labels, labelled),
         "labelled_clips": int(labelled.sum()),
         "parse_failure_rate": float(np.mean([not p.parse_ok for p in runs["teacher_cfg"].plans])),
         # Where the decoding constraint had to force the span's form: not learned there.
@@ -233,15 +235,6 @@ def evaluate(
     return report
 
 
-def plan_roughness(trajectories: np.ndarray) -> float:
-    """Mean norm (m) of the second difference of consecutive waypoints, the origin included: a
-    zig-zag plan scores far above a logged drive."""
-    if len(trajectories) == 0:
-        return float("nan")
-    points = np.concatenate([np.zeros_like(trajectories[:, :1]), trajectories], axis=1)
-    return float(np.linalg.norm(np.diff(points, n=2, axis=1), axis=-1).mean())
-
-
 def _image_ablations(
     teacher: Checkpoint,
     settings: PlanSettings,
@@ -270,16 +263,13 @@ def _image_ablations(
     for how in ablations:
         ablated = dataclasses.replace(subset, images=ablated_images(subset, how))
         run = plan_clips(teacher, no_sweep, ablated, f"images_{how}")
-        rows_of[f"teacher_cfg_images_{how}"] = (
-            run.trajectories(),
-            np.array([p.decoded_intent_index if p.parse_ok else -1 for p in run.plans]),
-        )
+        rows_of[f"teacher_cfg_images_{how}"] = (run.trajectories(), run.decoded_intents())
     for name, (plans, intents) in rows_of.items():
         figures[name] = {
             "displacement": displacement_metrics(plans[has_future], truth[has_future]),
-            "intent_accuracy": float((intents[labelled] == labels[labelled]).mean())
-            if labelled.any() and not name.startswith("constant_")
-            else None,
+            "intent_accuracy": None
+            if name.startswith("constant_")
+            else _accuracy(intents, labels, labelled),
             "pairs": pair_score(subset, order, plans, intents),
         }
     return figures
@@ -298,12 +288,12 @@ def _per_intent_accuracy(decoded: np.ndarray, labels: np.ndarray) -> dict[str, d
 
 def _sweep_report(run: RunPlans, past: np.ndarray) -> dict[str, Any]:
     sweeps = run.sweeps()
-    records = [
-        (INTENTS[k], past[i], sweeps[i, k]) for i in range(len(sweeps)) for k in range(len(INTENTS))
-    ]
+    swept = sweep_faithfulness(zip(past, sweeps, strict=False))
+    if swept is None:
+        raise ValueError(f"run {run.name!r} has no intent sweep")
     diversity = [sweep_diversity(past[i], sweeps[i]) for i in range(len(sweeps))]
     return {
-        "faithfulness": faithfulness(records).to_dict(),
+        "faithfulness": swept.to_dict(),
         "mped5_m": float(np.mean([d.mped5 for d in diversity])),
         "mped3_m": float(np.mean([d.mped3 for d in diversity])),
         "label_classes": float(np.mean([d.label_classes for d in diversity])),

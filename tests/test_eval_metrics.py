@@ -12,7 +12,8 @@ from silog.eval.baselines import (
     constant_velocity,
     turn_rate,
 )
-from silog.eval.displacement import ade, displacement_metrics, fde
+from silog.eval.counterfactual import NO_INTENT, PairContext, score_pairs
+from silog.eval.displacement import ade, displacement_metrics, fde, plan_roughness
 from silog.eval.diversity import (
     label_classes,
     pairwise_ade,
@@ -23,8 +24,10 @@ from silog.eval.faithfulness import (
     faithfulness,
     is_faithful,
     labeler_ceiling,
+    sweep_faithfulness,
     trajectory_meta_actions,
 )
+from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
 
 PAST_T = np.arange(-15, 1) / 4.0  # -3.75 ... 0 s
 
@@ -181,6 +184,44 @@ def test_ceiling_and_errors() -> None:
         is_faithful("turn_left", _past(8.0), _future(8.0))
     with pytest.raises(ValueError, match="at least one"):
         faithfulness([])
+
+
+def test_sweep_faithfulness_scores_each_plan_against_its_intent() -> None:
+    past, straight = _past(10.0), _future(10.0)
+    sweep = np.stack([straight] * len(INTENTS))
+    report = sweep_faithfulness([(past, sweep)])
+    assert report is not None and report.count == len(INTENTS)
+    expected = faithfulness([(name, past, straight) for name in INTENTS])
+    assert report.to_dict() == expected.to_dict()
+    assert sweep_faithfulness([]) is None
+
+
+def test_plan_roughness_by_hand() -> None:
+    straight = _future(10.0)  # equal steps from the origin on: no second difference
+    assert plan_roughness(straight[None]) == pytest.approx(0.0, abs=1e-9)
+    zigzag = straight.copy()
+    zigzag[::2, 1] += 1.0  # 1 m off the line at every other waypoint
+    assert plan_roughness(zigzag[None]) > 1.0
+    assert math.isnan(plan_roughness(np.zeros((0, 20, 2))))
+
+
+def test_score_pairs_leaves_out_clips_without_a_future() -> None:
+    left, right = _future(8.0, omega=0.35), _future(8.0, omega=-0.35)
+    labels = (INTENT_INDEX["turning_left"], INTENT_INDEX["turning_right"])
+
+    def context(variant: str, label: int, future: np.ndarray | None) -> PairContext:
+        return PairContext("light-0123abcd", variant, True, 0, label, future)
+
+    contexts = [context("a", labels[0], left), context("b", labels[1], right)]
+    solved = score_pairs(contexts, [left, right], labels)
+    assert (solved["pairs"], solved["accuracy"]) == (1, 1.0)
+    assert solved["per_family"]["light"]["accuracy"] == 1.0
+    # The same plan for both members never solves the pair, nor does no intent.
+    assert score_pairs(contexts, [left, left], labels)["plan_accuracy"] == 0.0
+    assert score_pairs(contexts, [left, right], [NO_INTENT] * 2)["intent_accuracy"] == 0.0
+    # Without its logged future a member takes no part: its partner is left unpaired.
+    alone = score_pairs([contexts[0], context("b", labels[1], None)], [left, right], labels)
+    assert (alone["pairs"], alone["unpaired_decision_clips"]) == (0, 1)
 
 
 # ---------------------------------------------------------------- diversity

@@ -90,6 +90,42 @@ class PairAccuracy(PairScore):
         }
 
 
+@dataclass(frozen=True)
+class PairContext:
+    """What a clip brings to pair accuracy whatever the planner: ``CounterfactualClip`` less
+    the plan and the decoded intent."""
+
+    group: str
+    variant: str
+    decision: bool
+    moment: Hashable
+    label_intent: int  # -1 without a trusted label
+    future: np.ndarray | None  # (20, 2); None without a logged future
+
+
+def score_pairs(
+    contexts: Sequence[PairContext], plans: Sequence[np.ndarray], decoded: Sequence[int]
+) -> dict[str, Any]:
+    """Pair accuracy (as ``PairAccuracy.to_dict``) of one planner's ``plans`` and ``decoded``
+    intent indices (NO_INTENT for a parse failure or a model without intents), one of each per
+    context. A clip without a logged future takes no part: no plan can be closer to it."""
+    members = [
+        CounterfactualClip(
+            group=c.group,
+            variant=c.variant,
+            decision=c.decision,
+            moment=c.moment,
+            decoded_intent=int(d),
+            label_intent=c.label_intent,
+            plan=p,
+            future=c.future,
+        )
+        for c, p, d in zip(contexts, plans, decoded, strict=True)
+        if c.future is not None
+    ]
+    return pair_accuracy(members).to_dict()
+
+
 def family_of(group: str) -> str | None:
     """The family of a group id ``<family>-<8 hex>``; None for an id of another shape."""
     match = _FAMILY.match(group)

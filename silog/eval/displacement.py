@@ -1,4 +1,4 @@
-"""ADE / FDE on the WOD-E2E waypoint grid.
+"""ADE / FDE on the WOD-E2E waypoint grid, and the roughness of a plan.
 
 Waypoint i (1-based) sits at t = 0.25·i s, so a horizon of h seconds covers the first 4·h
 points: 3 s is points 1..12 and 5 s all 20. The origin (t = 0) is not part of a trajectory.
@@ -53,3 +53,12 @@ def displacement_metrics(pred: np.ndarray, truth: np.ndarray) -> dict[str, float
         metrics[f"ade{tag}"] = float(ade(pred, truth, horizon).mean())
         metrics[f"fde{tag}"] = float(fde(pred, truth, horizon).mean())
     return metrics
+
+
+def plan_roughness(trajectories: np.ndarray) -> float:
+    """Mean norm (m) of the second difference of consecutive waypoints, the origin included: a
+    zig-zag plan scores far above a logged drive. NaN for no trajectory."""
+    if len(trajectories) == 0:
+        return float("nan")
+    points = np.concatenate([np.zeros_like(trajectories[:, :1]), trajectories], axis=1)
+    return float(np.linalg.norm(np.diff(points, n=2, axis=1), axis=-1).mean())

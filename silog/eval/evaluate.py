@@ -21,10 +21,10 @@ import numpy as np
 
 from silog.eval.baselines import BASELINES
 from silog.eval.collect import EvalClip, EvalInputError, RunPlan
-from silog.eval.counterfactual import NO_INTENT, CounterfactualClip, pair_accuracy
+from silog.eval.counterfactual import NO_INTENT, PairContext, score_pairs
 from silog.eval.displacement import ade, fde
 from silog.eval.diversity import pairwise_endpoint_distance
-from silog.eval.faithfulness import faithfulness, labeler_ceiling
+from silog.eval.faithfulness import labeler_ceiling, sweep_faithfulness
 from silog.eval.no_camera import NoCameraBaseline, route_index
 from silog.eval.rfs import frame_rfs, leaderboard_aggregate, top_rated_ade
 from silog.logformat.taxonomy import INTENT_INDEX, INTENTS
@@ -115,21 +115,18 @@ def pair_report(
     """Pair accuracy of one planner's ``plans`` and ``decoded`` intent indices (NO_INTENT for
     a parse failure or a model without intents) over the clips' counterfactual groups,
     matched by clip index: members of one group sit at the same clip of their sequences."""
-    members = [
-        CounterfactualClip(
+    contexts = [
+        PairContext(
             group=c.counterfactual_group,
             variant=c.counterfactual_variant,
             decision=c.counterfactual_decision,
             moment=c.clip_index,
-            decoded_intent=int(d),
             label_intent=c.trusted_intent_index,
-            plan=p,
             future=c.future,
         )
-        for c, p, d in zip(clips, plans, decoded, strict=True)
-        if c.future is not None  # without a logged future no plan can be closer to it
+        for c in clips
     ]
-    return pair_accuracy(members).to_dict()
+    return score_pairs(contexts, plans, decoded)
 
 
 def _decoded_index(plan: RunPlan) -> int:
@@ -213,20 +210,19 @@ def leaderboard(rows: Sequence[ClipMetrics]) -> dict[str, Any] | None:
     return board
 
 
-def sweep_faithfulness(clips: Sequence[EvalClip], run: str) -> dict[str, Any] | None:
-    records = [
-        (INTENTS[k], c.past, c.plans[run].sweep[k])
-        for c in clips
-        if c.plans[run].sweep is not None
-        for k in range(len(INTENTS))
-    ]
-    if not records:
+def sweep_report(clips: Sequence[EvalClip], run: str) -> dict[str, Any] | None:
+    """The run's sweep faithfulness and the labeler ceiling on the same clips; None without
+    a sweep."""
+    swept = sweep_faithfulness(
+        (c.past, c.plans[run].sweep) for c in clips if c.plans[run].sweep is not None
+    )
+    if swept is None:
         return None
     truth = [
         (c.intent, c.past, c.future) for c in clips if c.intent_trusted and c.future is not None
     ]
     return {
-        "faithfulness": faithfulness(records).to_dict(),
+        "faithfulness": swept.to_dict(),
         "labeler_ceiling": labeler_ceiling(truth).to_dict() if truth else None,
     }
 
@@ -244,7 +240,7 @@ def evaluate_run(
         "overall": summarize(rows),
         "baselines": baseline_metrics(clips, no_camera),
         "leaderboard": leaderboard(rows),
-        "sweep": sweep_faithfulness(clips, run),
+        "sweep": sweep_report(clips, run),
         "groups": {name: grouped(rows, name) for name in by},
     }
     if has_decision_clips(clips):

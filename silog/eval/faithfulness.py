@@ -134,6 +134,16 @@ def faithfulness(records: Iterable[Record]) -> FaithfulnessReport:
     )
 
 
+def sweep_faithfulness(
+    scenes: Iterable[tuple[np.ndarray, np.ndarray]],
+) -> FaithfulnessReport | None:
+    """Faithfulness of intent sweeps: ``scenes`` yields (past, sweep) with the sweep's
+    (20, 20, 2) plans in taxonomy order, each plan scored against the intent it was swept with;
+    None without a scene."""
+    records = [(name, past, sweep[k]) for past, sweep in scenes for k, name in enumerate(INTENTS)]
+    return faithfulness(records) if records else None
+
+
 def _score(intent_name: str, labels: Counter[Label]) -> IntentScore:
     lon_ok, lat_ok = _allowed(intent_name)
     return IntentScore(
