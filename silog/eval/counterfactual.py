@@ -110,18 +110,9 @@ def score_pairs(
     intent indices (NO_INTENT for a parse failure or a model without intents), one of each per
     context. A clip without a logged future takes no part: no plan can be closer to it."""
     members = [
-        CounterfactualClip(
-            group=c.group,
-            variant=c.variant,
-            decision=c.decision,
-            moment=c.moment,
-            decoded_intent=int(d),
-            label_intent=c.label_intent,
-            plan=p,
-            future=c.future,
-        )
+        CounterfactualClip(c.group, c.variant, c.decision, c.moment, int(d), c.label_intent, p, f)
         for c, p, d in zip(contexts, plans, decoded, strict=True)
-        if c.future is not None
+        if (f := c.future) is not None
     ]
     return pair_accuracy(members).to_dict()
 
