@@ -38,11 +38,19 @@ __all__ = [
     "SequenceMetadata",
     "SequenceSource",
     "WrittenSequence",
+    "input_problem_line",
     "write_sequence",
     "write_sequences",
 ]
 
 LOG_FORMAT = "silog/1"  # the "log_format" of every log's "silog" metadata record
+
+
+def input_problem_line(kind: str, where: str, frame: str | None, message: str) -> str:
+    """One line for input an adapter had to leave out, in the form every converter prints:
+    ``kind: where (frame F): message``."""
+    in_frame = f" (frame {frame})" if frame else ""
+    return f"{kind}: {where}{in_frame}: {message}"
 
 
 @dataclass(frozen=True)

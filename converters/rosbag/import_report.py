@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from silog.converters.interface import input_problem_line
+
 
 @dataclass(frozen=True)
 class ImportIssue:
@@ -19,8 +21,7 @@ class ImportIssue:
 
     def __str__(self) -> str:
         where = self.topic if self.time_s is None else f"{self.topic} @ {self.time_s:.3f} s"
-        frame = f" (frame {self.frame})" if self.frame else ""
-        return f"{self.kind}: {where}{frame}: {self.message}"
+        return input_problem_line(self.kind, where, self.frame, self.message)
 
     def to_json(self) -> dict[str, object]:
         return asdict(self)

@@ -6,6 +6,8 @@ import enum
 from collections import Counter
 from dataclasses import asdict, dataclass
 
+from silog.converters.interface import input_problem_line
+
 
 class IssueKind(enum.StrEnum):
     CORRUPT_LENGTH = "corrupt_length"  # the length CRC fails: the rest of the shard is lost
@@ -27,8 +29,7 @@ class InputIssue:
 
     def __str__(self) -> str:
         where = self.path if self.offset is None else f"{self.path} @ offset {self.offset}"
-        frame = f" (frame {self.frame})" if self.frame else ""
-        return f"{self.kind.value}: {where}{frame}: {self.message}"
+        return input_problem_line(self.kind.value, where, self.frame, self.message)
 
     def to_json(self) -> dict[str, object]:
         return {**asdict(self), "kind": self.kind.value}
