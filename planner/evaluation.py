@@ -3,6 +3,11 @@ intent-sweep faithfulness and diversity, and a distilled student against its CFG
 
 Every figure is computed on the same clips, in streaming order per log, with the planner's own
 per-clip noise, so two checkpoints (or settings) evaluated here are directly comparable.
+
+``silog eval`` scores the plan logs that ``silog plan`` wrote; this module runs a checkpoint in
+memory over loaded clips instead, which the image ablations, guidance-scale runs and the
+student-against-teacher figures of bench/planner.py need. Both take their metrics from
+silog.eval.
 """
 
 from __future__ import annotations

@@ -556,7 +556,7 @@ def train(
         total_steps=total_steps,
         pct_start=train_config.warmup_fraction,
         anneal_strategy="cos",
-        cycle_momentum=False,  # keep the betas the issue fixes
+        cycle_momentum=False,  # keep the configured betas throughout
     )
     start_epoch = 0
     history: list[EpochReport] = []
