@@ -171,7 +171,7 @@ class SIPlanner(nn.Module):
         self.text_head = nn.Linear(d, config.vocab_size, bias=False)
         self.question_position = nn.Parameter(torch.randn(1, config.max_question_tokens, d) * 0.02)
         self.text_position = nn.Parameter(torch.randn(1, config.max_text_tokens, d) * 0.02)
-        # Kept apart from the CFG embedder so their gradients do not interfere (seed, §2.2).
+        # Kept apart from the CFG embedder so their gradients do not interfere.
         self.prev_intent = nn.Embedding(k + 1, d)
         self.memory_type = nn.Parameter(torch.randn(1, 1, d) * 0.02)
         self.ego_motion = EgoMotionEncoding(d)
