@@ -1,0 +1,204 @@
+"""Tiny randomly initialised vision-language models of each family planner.hf_backbone loads,
+built from a config in code and saved with a tokenizer and an image processor into a folder.
+
+Nothing is downloaded: the tokenizer is a word-level one over a small vocabulary (the family's
+special tokens first), and the image processor is built from its class with small sizes. Each
+model has 2 text layers of hidden size 64 and a 2-layer vision tower of width 32.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+HIDDEN = 64
+VOCAB_WORDS = 60  # plain words w0..w59 after the special tokens
+
+QWEN_SPECIALS = (
+    "<unk>",
+    "<pad>",
+    "<|endoftext|>",
+    "<|im_start|>",
+    "<|im_end|>",
+    "<|vision_start|>",
+    "<|vision_end|>",
+    "<|image_pad|>",
+    "<|video_pad|>",
+)
+SMOLVLM_SPECIALS = (
+    "<unk>",
+    "<pad>",
+    "<|endoftext|>",
+    "<image>",
+    "<fake_token_around_image>",
+    "<global-img>",
+    "<end_of_utterance>",
+)
+TEXT_VOCAB = 128  # the embedding table's rows: room beyond the words, as real models have
+
+
+def _tokenizer(specials: tuple[str, ...]):  # -> PreTrainedTokenizerFast
+    from tokenizers import Tokenizer, models, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast
+
+    words = [*specials, *(f"w{i}" for i in range(VOCAB_WORDS))]
+    backend = Tokenizer(models.WordLevel({w: i for i, w in enumerate(words)}, unk_token="<unk>"))
+    backend.pre_tokenizer = pre_tokenizers.WhitespaceSplit()
+    return PreTrainedTokenizerFast(
+        tokenizer_object=backend,
+        unk_token="<unk>",
+        pad_token="<pad>",
+        eos_token="<|endoftext|>",
+        additional_special_tokens=list(specials[3:]),
+    )
+
+
+def _qwen_text(**extra: object) -> dict[str, object]:
+    return {
+        "vocab_size": TEXT_VOCAB,
+        "hidden_size": HIDDEN,
+        "intermediate_size": 128,
+        "num_hidden_layers": 2,
+        "num_attention_heads": 4,
+        "num_key_value_heads": 2,
+        "max_position_embeddings": 512,
+        "rope_parameters": {
+            "rope_type": "default",
+            "rope_theta": 10000.0,
+            "mrope_section": [2, 3, 3],
+        },
+        **extra,
+    }
+
+
+def _qwen_image_processor():  # -> Qwen2VLImageProcessorPil
+    from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import (
+        Qwen2VLImageProcessorPil,
+    )
+
+    # 8-pixel patches merged 2 x 2: a 32 x 32 image is 16 patches, 4 tokens.
+    return Qwen2VLImageProcessorPil(
+        patch_size=8,
+        temporal_patch_size=2,
+        merge_size=2,
+        size={"shortest_edge": 16 * 16, "longest_edge": 64 * 64},
+    )
+
+
+def _qwen_ids(tokenizer) -> dict[str, int]:  # type: ignore[no-untyped-def]
+    ids = tokenizer.convert_tokens_to_ids
+    return {
+        "image_token_id": ids("<|image_pad|>"),
+        "video_token_id": ids("<|video_pad|>"),
+        "vision_start_token_id": ids("<|vision_start|>"),
+        "vision_end_token_id": ids("<|vision_end|>"),
+    }
+
+
+def build_qwen3_vl(folder: Path, seed: int = 0) -> Path:
+    from transformers import Qwen3VLConfig, Qwen3VLForConditionalGeneration
+
+    tokenizer = _tokenizer(QWEN_SPECIALS)
+    text = _qwen_text(head_dim=16)
+    text["rope_parameters"]["mrope_interleaved"] = True  # type: ignore[index]
+    config = Qwen3VLConfig(
+        text_config=text,
+        vision_config={
+            "depth": 2,
+            "hidden_size": 32,
+            "intermediate_size": 64,
+            "num_heads": 2,
+            "patch_size": 8,
+            "spatial_merge_size": 2,
+            "temporal_patch_size": 2,
+            "out_hidden_size": HIDDEN,
+            "num_position_embeddings": 64,
+            "deepstack_visual_indexes": [1],
+        },
+        **_qwen_ids(tokenizer),
+    )
+    torch.manual_seed(seed)
+    model = Qwen3VLForConditionalGeneration(config)
+    return _save(folder, model, tokenizer, _qwen_image_processor())
+
+
+def build_qwen2_5_vl(folder: Path, seed: int = 0) -> Path:
+    from transformers import Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration
+
+    tokenizer = _tokenizer(QWEN_SPECIALS)
+    config = Qwen2_5_VLConfig(
+        text_config=_qwen_text(),
+        vision_config={
+            "depth": 2,
+            "hidden_size": 32,
+            "intermediate_size": 64,
+            "num_heads": 2,
+            "patch_size": 8,
+            "spatial_merge_size": 2,
+            "temporal_patch_size": 2,
+            "out_hidden_size": HIDDEN,
+            "window_size": 32,
+            "fullatt_block_indexes": [1],
+        },
+        **_qwen_ids(tokenizer),
+    )
+    torch.manual_seed(seed)
+    model = Qwen2_5_VLForConditionalGeneration(config)
+    return _save(folder, model, tokenizer, _qwen_image_processor())
+
+
+def build_smolvlm(folder: Path, seed: int = 0) -> Path:
+    from transformers import SmolVLMConfig, SmolVLMForConditionalGeneration
+    from transformers.models.smolvlm.image_processing_pil_smolvlm import (
+        SmolVLMImageProcessorPil,
+    )
+
+    tokenizer = _tokenizer(SMOLVLM_SPECIALS)
+    config = SmolVLMConfig(
+        vision_config={
+            "hidden_size": 32,
+            "intermediate_size": 64,
+            "num_hidden_layers": 2,
+            "num_attention_heads": 2,
+            "image_size": 32,
+            "patch_size": 8,
+        },
+        text_config={
+            "model_type": "llama",
+            "vocab_size": TEXT_VOCAB,
+            "hidden_size": HIDDEN,
+            "intermediate_size": 128,
+            "num_hidden_layers": 2,
+            "num_attention_heads": 4,
+            "num_key_value_heads": 2,
+            "max_position_embeddings": 512,
+        },
+        scale_factor=2,
+        image_token_id=tokenizer.convert_tokens_to_ids("<image>"),
+    )
+    torch.manual_seed(seed)
+    model = SmolVLMForConditionalGeneration(config)
+    # One 32 x 32 image, not split into tiles: 16 patches, pixel-shuffled 2 x 2 into 4 tokens.
+    processor = SmolVLMImageProcessorPil(
+        do_image_splitting=False,
+        size={"longest_edge": 32},
+        max_image_size={"longest_edge": 32},
+    )
+    return _save(folder, model, tokenizer, processor)
+
+
+BUILDERS: dict[str, Callable[[Path, int], Path]] = {
+    "qwen3_vl": build_qwen3_vl,
+    "qwen2_5_vl": build_qwen2_5_vl,
+    "smolvlm": build_smolvlm,
+}
+
+
+def _save(folder: Path, model, tokenizer, image_processor) -> Path:  # type: ignore[no-untyped-def]
+    folder.mkdir(parents=True, exist_ok=True)
+    model.save_pretrained(folder)
+    tokenizer.save_pretrained(folder)
+    image_processor.save_pretrained(folder)
+    return folder
