@@ -129,7 +129,10 @@ def build_qwen2_5_vl(folder: Path, seed: int = 0) -> Path:
 
     tokenizer = _tokenizer(QWEN_SPECIALS)
     config = Qwen2_5_VLConfig(
-        text_config=_qwen_text(),
+        # Qwen2.5-VL's defaults name token ids past this vocabulary.
+        text_config=_qwen_text(
+            bos_token_id=None, eos_token_id=QWEN_SPECIALS.index("<|endoftext|>")
+        ),
         vision_config={
             "depth": 2,
             "hidden_size": 32,

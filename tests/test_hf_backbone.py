@@ -166,6 +166,23 @@ def test_image_features_are_tokens_in_the_hidden_size(
         assert features.deepstack == []
 
 
+def test_qwen3_vl_deepstack_reaches_only_the_image_positions(loaded: dict[str, LoadedVlm]) -> None:
+    vlm = loaded["qwen3_vl"]
+    images = np.random.default_rng(1).integers(0, 256, size=(1, 32, 32, 3), dtype=np.uint8)
+    with torch.no_grad():
+        features = vlm.image_features(images)
+        x = torch.randn(1, 6, HIDDEN, generator=torch.Generator().manual_seed(5))
+        x[:, 1:5] = features.embeds
+        positions = torch.zeros(1, 6, dtype=torch.bool)
+        positions[:, 1:5] = True
+        mask = torch.ones(1, 6, 6, dtype=torch.bool)
+        mask[:, 0, 1:] = False  # the first token reads only itself
+        plain = vlm.run_language_model(x, mask)
+        stacked = vlm.run_language_model(x, mask, deepstack=(positions, features.deepstack))
+    torch.testing.assert_close(stacked[:, 0], plain[:, 0], atol=1e-5, rtol=0)
+    assert (stacked[:, 1:5] - plain[:, 1:5]).abs().max() > 1e-4
+
+
 @pytest.mark.parametrize("family", FAMILY_NAMES)
 def test_si_tokens_are_single_tokens(family: str, folders: dict[str, Path]) -> None:
     vlm = load_vlm(folders[family])  # a fresh copy: adding tokens changes it
