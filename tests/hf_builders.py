@@ -153,13 +153,30 @@ def build_qwen2_5_vl(folder: Path, seed: int = 0) -> Path:
 
 
 def build_smolvlm(folder: Path, seed: int = 0) -> Path:
-    from transformers import SmolVLMConfig, SmolVLMForConditionalGeneration
-    from transformers.models.smolvlm.image_processing_pil_smolvlm import (
-        SmolVLMImageProcessorPil,
-    )
+    return _build_idefics_like(folder, seed, "smolvlm")
+
+
+def build_idefics3(folder: Path, seed: int = 0) -> Path:
+    return _build_idefics_like(folder, seed, "idefics3")
+
+
+def _build_idefics_like(folder: Path, seed: int, family: str) -> Path:
+    """SmolVLM and Idefics3: one architecture (SigLIP tower, pixel shuffle, a Llama)."""
+    if family == "smolvlm":
+        from transformers import SmolVLMConfig as Config
+        from transformers import SmolVLMForConditionalGeneration as Model
+        from transformers.models.smolvlm.image_processing_pil_smolvlm import (
+            SmolVLMImageProcessorPil as Processor,
+        )
+    else:
+        from transformers import Idefics3Config as Config
+        from transformers import Idefics3ForConditionalGeneration as Model
+        from transformers.models.idefics3.image_processing_pil_idefics3 import (
+            Idefics3ImageProcessorPil as Processor,
+        )
 
     tokenizer = _tokenizer(SMOLVLM_SPECIALS)
-    config = SmolVLMConfig(
+    config = Config(
         vision_config={
             "hidden_size": 32,
             "intermediate_size": 64,
@@ -182,9 +199,9 @@ def build_smolvlm(folder: Path, seed: int = 0) -> Path:
         image_token_id=tokenizer.convert_tokens_to_ids("<image>"),
     )
     torch.manual_seed(seed)
-    model = SmolVLMForConditionalGeneration(config)
+    model = Model(config)
     # One 32 x 32 image, not split into tiles: 16 patches, pixel-shuffled 2 x 2 into 4 tokens.
-    processor = SmolVLMImageProcessorPil(
+    processor = Processor(
         do_image_splitting=False,
         size={"longest_edge": 32},
         max_image_size={"longest_edge": 32},
@@ -196,6 +213,7 @@ BUILDERS: dict[str, Callable[[Path, int], Path]] = {
     "qwen3_vl": build_qwen3_vl,
     "qwen2_5_vl": build_qwen2_5_vl,
     "smolvlm": build_smolvlm,
+    "idefics3": build_idefics3,
 }
 
 

@@ -45,9 +45,8 @@ def loaded(folders: dict[str, Path]) -> dict[str, LoadedVlm]:
     return models
 
 
-def test_builders_cover_every_family_but_idefics3() -> None:
-    # Idefics3 shares SmolVLM's classes and code path; the other families are built here.
-    assert set(FAMILIES) - set(BUILDERS) == {"idefics3"}
+def test_builders_cover_every_family() -> None:
+    assert set(BUILDERS) == set(FAMILIES)
 
 
 @pytest.mark.parametrize("family", FAMILY_NAMES)
