@@ -117,6 +117,8 @@ class TrainConfig:
     proto_weight: float = 0.1
     # Weight of the auxiliary intent-from-the-scene loss (SIPlanner.scene_intent_head).
     scene_intent_weight: float = 1.0
+    # Steps of the vision pre-stage before the joint training (planner/vision_prestage.py).
+    vision_prestage_steps: int = 0
     val_fraction: float = 0.1
     val_decode_windows: int = 4  # held-out windows decoded after each epoch (CoT, intent, plan)
     seed: int = 0
@@ -151,7 +153,8 @@ PRESETS: dict[str, Preset] = {
     # Sized to train on `silog synth wod --split training --sequences 160` in under 20 minutes
     # on 2 CPU cores; the CoT steps are three quarters so the decoded intent is learned first.
     "small": Preset(
-        ModelConfig(), TrainConfig(epochs=12, batch_size=8, lr=2e-3, vqa_fraction=0.25)
+        ModelConfig(),
+        TrainConfig(epochs=12, batch_size=8, lr=2e-3, vqa_fraction=0.25, vision_prestage_steps=240),
     ),
     "medium": Preset(
         ModelConfig(

@@ -63,6 +63,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("TrainConfig", "cfg_dropout"): (0.0, 1.0),
     ("TrainConfig", "text_token_dropout"): (0.0, 1.0),
     ("TrainConfig", "prev_intent_dropout"): (0.0, 1.0),
+    ("TrainConfig", "vision_prestage_steps"): (0, 1_000_000),
     ("TrainConfig", "vqa_fraction"): (0.0, 1.0),
     ("TrainConfig", "val_fraction"): (0.0, 1.0),
 }

@@ -62,7 +62,7 @@ class JointOutputs:
     logits: torch.Tensor  # (B, L, vocab): next-token logits at each text position
     velocity: torch.Tensor  # (B, T, D)
     memory: torch.Tensor  # (B, M, d): this clip's compressed tokens for the bank
-    scene_logits: torch.Tensor  # (B, K): the intent read off the prefix alone (training aid)
+    scene_logits: torch.Tensor  # (B, K): the intent read off the perception vector (training aid)
 
 
 @dataclass
@@ -71,7 +71,7 @@ class PrefixState:
     valid: torch.Tensor  # (B, S) keys that exist (prefix and decoded text)
     action_visible: torch.Tensor  # (B, S) keys the action block may read
     hidden: torch.Tensor  # (B, S, d) final hidden states, for the memory compressor
-    scene: torch.Tensor  # (B, d) mean of the prefix's final hidden states
+    scene: torch.Tensor  # (B, d) mean of the prefix's final hidden states + perception
 
     def select(self, rows: torch.Tensor) -> PrefixState:
         """The state of scene ``rows[i]`` as row i (CFG and sweep rows share a scene's cache)."""
@@ -184,7 +184,7 @@ class SIPlanner(nn.Module):
         self.waypoint_index = nn.Parameter(torch.randn(1, config.horizon, d) * 0.02)
         self.velocity_out = nn.Linear(d, config.action_dim)
         self.prototype_head = nn.Linear(d, config.horizon * config.action_dim)
-        # The intent read off the scene tokens alone, before any text. Only training uses it:
+        # The intent read off the perception vector, before any text. Only training uses it:
         # in the chain of thought a handful of tokens ("red", "stalled") depend on the pixels,
         # too few for their gradient to teach a from-scratch CNN to see; this loss gives the
         # cameras a direct one.
@@ -192,6 +192,15 @@ class SIPlanner(nn.Module):
         # The scene summary added to every text token's input: a direct line from what the
         # prefix saw to each word, where attention alone let the text ignore the prefix.
         self.scene_to_text = nn.Linear(d, d) if config.scene_to_text else None
+        # What the clip shows, apart from what was said before it: the camera tokens'
+        # channel-wise maximum (a cue a few cells wide survives a maximum where a mean over the
+        # prefix dilutes it) with the mean of the past-state tokens. The scene-intent head
+        # reads only this, so it cannot copy the previous intent or the memory of the previous
+        # clip's chain of thought; the vision pre-stage trains it (planner/vision_prestage.py).
+        # It joins the scene summary that the text and the actions read.
+        self.perception = nn.Linear(2 * d, d)
+        # The scene summary added to every action token too: the plan's own line to the scene.
+        self.scene_to_actions = nn.Linear(d, d)
         # Trajectories are learned as whitened residuals over constant velocity (ZCA: the
         # residuals' covariance is the identity, each coordinate still belongs to its
         # waypoint). Unit Gaussian noise then maps back to noise with the covariance of real
@@ -259,7 +268,8 @@ class SIPlanner(nn.Module):
 
     def prefix_tokens(
         self, inputs: ClipInputs, bank: MemoryBank | None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The prefix's tokens, their validity, and the clip's perception vector."""
         batch = inputs.past.shape[0]
         device = inputs.past.device
         blocks = [self.prev_intent(inputs.prev_intent)[:, None] + self.memory_type]
@@ -270,7 +280,7 @@ class SIPlanner(nn.Module):
             blocks.append(bank.tokens + self.memory_type + self.ego_motion(relative, age))
             valid.append(bank.valid)
         vision = self.vision(inputs.images)
-        past = self.past_in(inputs.past / PAST_SCALE.to(device)) + self.past_step
+        past = self.past_tokens(inputs.past)
         question = (
             self.tokens(inputs.question) + self.question_position[:, : inputs.question.shape[1]]
         )
@@ -280,7 +290,15 @@ class SIPlanner(nn.Module):
             torch.ones(past.shape[:2], dtype=torch.bool, device=device),
             inputs.question_valid,
         ]
-        return torch.cat(blocks, dim=1), torch.cat(valid, dim=1)
+        seen = self.perceive(vision, past)
+        return torch.cat(blocks, dim=1), torch.cat(valid, dim=1), seen
+
+    def past_tokens(self, past: torch.Tensor) -> torch.Tensor:
+        return self.past_in(past / PAST_SCALE.to(past.device)) + self.past_step
+
+    def perceive(self, vision: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
+        """(B, d) perception vector from camera tokens and past-state tokens."""
+        return self.perception(torch.cat([vision.max(dim=1).values, past.mean(dim=1)], dim=-1))
 
     def text_tokens(self, ids: torch.Tensor, scene: torch.Tensor, start: int = 0) -> torch.Tensor:
         x = self.tokens(ids) + self.text_position[:, start : start + ids.shape[1]]
@@ -295,9 +313,12 @@ class SIPlanner(nn.Module):
             raise ValueError("this checkpoint has no distilled intent embedder; run silog distill")
         return self.distilled_embedder(intent)
 
-    def action_tokens(self, x_t: torch.Tensor, t: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    def action_tokens(
+        self, x_t: torch.Tensor, t: torch.Tensor, bias: torch.Tensor, scene: torch.Tensor
+    ) -> torch.Tensor:
         time = self.time_mlp(sinusoid(t, self.config.d_model))
         waypoints = self.waypoint_in(x_t) + self.waypoint_index + time[:, None]
+        bias = bias + self.scene_to_actions(scene)
         return torch.cat([time[:, None], waypoints], dim=1) + bias[:, None]
 
     def action_visibility(
@@ -333,7 +354,7 @@ class SIPlanner(nn.Module):
         intent: torch.Tensor,
         bank: MemoryBank | None = None,
     ) -> JointOutputs:
-        prefix, prefix_valid = self.prefix_tokens(inputs, bank)
+        prefix, prefix_valid, seen = self.prefix_tokens(inputs, bank)
         p = prefix.shape[1]
         prefix_mask = prefix_valid[:, None, :].expand(-1, p, -1) | torch.eye(
             p, dtype=torch.bool, device=prefix.device
@@ -341,9 +362,9 @@ class SIPlanner(nn.Module):
         # The prefix never reads text or actions, so it runs alone first and its summary can
         # condition the text; the cached inference path does the same (encode_prefix).
         prefix_hidden, cache = self.backbone(prefix, prefix_mask)
-        scene = scene_summary(prefix_hidden, prefix_valid)
+        scene = scene_summary(prefix_hidden, prefix_valid) + seen
         texts = self.text_tokens(text.ids, scene)
-        actions = self.action_tokens(x_t, t, self.intent_bias(intent))
+        actions = self.action_tokens(x_t, t, self.intent_bias(intent), scene)
         n = texts.shape[1]
         eye = torch.eye(n, dtype=torch.bool, device=texts.device)
         own = eye.cumsum(dim=0).bool()[None] & text.valid[:, None, :] | eye  # causal
@@ -363,19 +384,20 @@ class SIPlanner(nn.Module):
         velocity = self.velocity_out(action_hidden[:, 1:])
         context_valid = torch.cat([prefix_valid, text.valid], dim=1)
         memory = self.compress(torch.cat([prefix_hidden, text_hidden], dim=1), context_valid)
-        return JointOutputs(logits, velocity, memory, self.scene_intent_head(scene))
+        return JointOutputs(logits, velocity, memory, self.scene_intent_head(seen))
 
     # ----------------------------------------------------------------------------------------
     # inference: prefix once, text token by token, action block against the cache
 
     def encode_prefix(self, inputs: ClipInputs, bank: MemoryBank | None = None) -> PrefixState:
-        prefix, valid = self.prefix_tokens(inputs, bank)
+        prefix, valid, seen = self.prefix_tokens(inputs, bank)
         length = prefix.shape[1]
         mask = valid[:, None, :].expand(-1, length, -1) | torch.eye(
             length, dtype=torch.bool, device=valid.device
         )
         hidden, cache = self.backbone(prefix, mask)
-        return PrefixState(cache, valid, valid.clone(), hidden, scene_summary(hidden, valid))
+        scene = scene_summary(hidden, valid) + seen
+        return PrefixState(cache, valid, valid.clone(), hidden, scene)
 
     def append_text(
         self,
@@ -422,7 +444,7 @@ class SIPlanner(nn.Module):
         samplers call once rather than at every Euler step)."""
         if rows is not None:
             state = state.select(rows)
-        actions = self.action_tokens(x_t, t, bias)
+        actions = self.action_tokens(x_t, t, bias, state.scene)
         n = actions.shape[1]
         mask = torch.cat(
             [

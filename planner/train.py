@@ -49,6 +49,7 @@ from silog.planner.memory import MemoryBank
 from silog.planner.model import ClipInputs, SIPlanner, TextInputs
 from silog.planner.sampling import decode_text, sample_actions
 from silog.planner.tokenizer import WordTokenizer
+from silog.planner.vision_prestage import pretrain_vision
 
 # Least spread of a whitened trajectory direction: keeps the near-deterministic ones (the
 # first waypoints, zig-zags no trajectory has) from dominating the flow-matching loss.
@@ -515,6 +516,7 @@ def train(
     device: str | torch.device = "cpu",
     on_step: Callable[[StepReport], None] | None = None,
     on_epoch: Callable[[EpochReport], None] | None = None,
+    on_prestage: Callable[[int, int, float, float], None] | None = None,
     ddp: Distributed | None = None,
 ) -> TrainResult:
     ddp = ddp or Distributed()
@@ -537,6 +539,8 @@ def train(
     else:
         tokenizer = train_tokenizer(train_clips)
         model = build_model(model_config, tokenizer, train_clips, train_config.seed)
+        model.to(device).train()
+        pretrain_vision(model, train_clips, train_config, device, on_prestage)
     model.to(device).train()
 
     builder = StepBuilder(train_clips, tokenizer, model.config, train_config)

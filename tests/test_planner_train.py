@@ -473,3 +473,32 @@ def test_train_on_an_index_query(logs: Path, clips: ClipArrays, tmp_path: Path) 
     assert bad.returncode == 2 and "--query" in bad.stderr
     for command in ("train", "distill", "plan"):
         assert run_silog(command, "--help").returncode == 0
+
+
+def test_vision_prestage_trains_only_the_encoder_and_its_head(clips: ClipArrays) -> None:
+    from silog.planner.tokenizer import WordTokenizer
+    from silog.planner.train import build_model, train_tokenizer
+    from silog.planner.vision_prestage import pretrain_vision
+
+    tokenizer: WordTokenizer = train_tokenizer(clips)
+    model = build_model(TINY.model, tokenizer, clips, seed=0)
+    before = {name: p.detach().clone() for name, p in model.named_parameters()}
+    steps: list[tuple[int, float]] = []
+    config = replace(TINY.train, vision_prestage_steps=40)
+    last = pretrain_vision(
+        model, clips, config, torch.device("cpu"), lambda s, n, loss, rate: steps.append((s, loss))
+    )
+    assert [s for s, _ in steps] == list(range(1, 41)) and last == steps[-1][1]
+    assert np.mean([loss for _, loss in steps[-5:]]) < np.mean([loss for _, loss in steps[:5]])
+    trained = ("vision.", "past_in.", "past_step", "perception.", "scene_intent_head.")
+    for name, parameter in model.named_parameters():
+        moved = not torch.equal(parameter.detach(), before[name])
+        if name.startswith(trained):
+            continue
+        assert not moved, f"{name} changed in the pre-stage"
+    assert not torch.equal(model.perception.weight, before["perception.weight"])
+    assert all(p.grad is None for p in model.parameters())
+    # No steps: nothing changes and nothing is reported.
+    untouched = build_model(TINY.model, tokenizer, clips, seed=0)
+    zero = replace(TINY.train, vision_prestage_steps=0)
+    assert np.isnan(pretrain_vision(untouched, clips, zero, torch.device("cpu")))

@@ -233,6 +233,15 @@ def train(
                 ),
             )
 
+        def on_prestage(step: int, steps: int, loss: float, clips_per_s: float) -> None:
+            bar.update(
+                task,
+                description="vision pre-stage",
+                completed=step,
+                total=steps,
+                rate=f"scene {loss:.3f} {clips_per_s:.1f} clips/s",
+            )
+
         def on_epoch(report: Any) -> None:
             val = report.val
             decoded = (
@@ -258,6 +267,7 @@ def train(
                 device=device,
                 on_step=on_step if ddp.main else None,
                 on_epoch=on_epoch,
+                on_prestage=on_prestage if ddp.main else None,
                 ddp=ddp,
             )
         except (CheckpointError, ValueError) as exc:
