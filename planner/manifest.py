@@ -127,8 +127,30 @@ def parse_manifest_text(path: Path, text: str) -> dict[str, Any]:
     return data
 
 
+# Every top-level field a checkpoint.json may hold (planner.checkpoint.save_checkpoint).
+FIELDS = frozenset(
+    {
+        "format",
+        "kind",
+        "preset",
+        "model",
+        "sampling",
+        "train",
+        "tokenizer",
+        "stats",
+        "data_hash",
+        "weights_sha256",
+        HASH_FIELD,
+    }
+)
+
+
 def validate_manifest(path: Path, manifest: dict[str, Any]) -> ManifestContent:
     """Check every field of a parsed ``checkpoint.json``; raises :class:`ManifestError`."""
+    unknown = sorted(set(manifest) - FIELDS)
+    if unknown:
+        # A damaged key name (manifest_{ha256) must not pass as a manifest without its hash.
+        raise ManifestError(path, unknown[0], "is not a field of a checkpoint manifest")
     found = manifest.get("format")
     if found != FORMAT:
         raise ManifestError(path, "format", f"{found!r}, expected {FORMAT!r}")

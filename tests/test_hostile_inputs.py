@@ -280,6 +280,17 @@ def test_an_edited_manifest_is_detected_by_its_hash(checkpoint: Path, tmp_path: 
     assert load_checkpoint(edited).preset == "tiny"
 
 
+def test_a_damaged_hash_key_is_not_a_manifest_without_hash(
+    checkpoint: Path, tmp_path: Path
+) -> None:
+    # One flipped byte in the key name must not turn the self-hash into an unknown extra field.
+    edited = _copy(checkpoint, tmp_path / "key")
+    text = (edited / MANIFEST).read_text()
+    (edited / MANIFEST).write_text(text.replace('"manifest_sha256"', '"manifest_{ha256"'))
+    with pytest.raises(CheckpointError, match=r"manifest_\{ha256: is not a field"):
+        load_checkpoint(edited)
+
+
 def test_nan_guidance_is_not_json(checkpoint: Path, tmp_path: Path) -> None:
     edited = _copy(checkpoint, tmp_path / "nan")
     text = (edited / MANIFEST).read_text()
