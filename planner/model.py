@@ -231,6 +231,7 @@ class SIPlanner(nn.Module):
                 # The intent table keeps N(0, 1): it feeds an MLP, and classes must start
                 # apart for CFG (and its distillation) to have a direction at all.
                 nn.init.normal_(module.weight, std=0.02)
+        nn.init.zeros_(self.scene_to_actions.weight)  # the plan starts as without the line
         nn.init.zeros_(self.velocity_out.weight)
         nn.init.zeros_(self.velocity_out.bias)
 
