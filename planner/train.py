@@ -539,9 +539,9 @@ def train(
     else:
         tokenizer = train_tokenizer(train_clips)
         model = build_model(model_config, tokenizer, train_clips, train_config.seed)
-        model.to(device).train()
-        pretrain_vision(model, train_clips, train_config, device, on_prestage)
     model.to(device).train()
+    if resumed is None:
+        pretrain_vision(model, train_clips, train_config, device, on_prestage)
 
     builder = StepBuilder(train_clips, tokenizer, model.config, train_config)
     val_builder = StepBuilder(val_clips, tokenizer, model.config, train_config)

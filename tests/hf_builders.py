@@ -97,6 +97,22 @@ def _qwen_ids(tokenizer) -> dict[str, int]:  # type: ignore[no-untyped-def]
     }
 
 
+def _qwen_vision(**family: object) -> dict[str, object]:
+    """The Qwen families' tiny vision tower (2 blocks, width 32, 8-pixel patches, 2x2 merge),
+    with the family's own fields."""
+    return {
+        "depth": 2,
+        "hidden_size": 32,
+        "intermediate_size": 64,
+        "num_heads": 2,
+        "patch_size": 8,
+        "spatial_merge_size": 2,
+        "temporal_patch_size": 2,
+        "out_hidden_size": HIDDEN,
+        **family,
+    }
+
+
 def build_qwen3_vl(folder: Path, seed: int = 0) -> Path:
     from transformers import Qwen3VLConfig, Qwen3VLForConditionalGeneration
 
@@ -105,18 +121,7 @@ def build_qwen3_vl(folder: Path, seed: int = 0) -> Path:
     text["rope_parameters"]["mrope_interleaved"] = True  # type: ignore[index]
     config = Qwen3VLConfig(
         text_config=text,
-        vision_config={
-            "depth": 2,
-            "hidden_size": 32,
-            "intermediate_size": 64,
-            "num_heads": 2,
-            "patch_size": 8,
-            "spatial_merge_size": 2,
-            "temporal_patch_size": 2,
-            "out_hidden_size": HIDDEN,
-            "num_position_embeddings": 64,
-            "deepstack_visual_indexes": [1],
-        },
+        vision_config=_qwen_vision(num_position_embeddings=64, deepstack_visual_indexes=[1]),
         **_qwen_ids(tokenizer),
     )
     torch.manual_seed(seed)
@@ -133,18 +138,7 @@ def build_qwen2_5_vl(folder: Path, seed: int = 0) -> Path:
         text_config=_qwen_text(
             bos_token_id=None, eos_token_id=QWEN_SPECIALS.index("<|endoftext|>")
         ),
-        vision_config={
-            "depth": 2,
-            "hidden_size": 32,
-            "intermediate_size": 64,
-            "num_heads": 2,
-            "patch_size": 8,
-            "spatial_merge_size": 2,
-            "temporal_patch_size": 2,
-            "out_hidden_size": HIDDEN,
-            "window_size": 32,
-            "fullatt_block_indexes": [1],
-        },
+        vision_config=_qwen_vision(window_size=32, fullatt_block_indexes=[1]),
         **_qwen_ids(tokenizer),
     )
     torch.manual_seed(seed)
