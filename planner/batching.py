@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from silog.eval.no_camera import features
 from silog.planner.config import ModelConfig
 from silog.planner.dataset import ROUTES, ClipArrays
 from silog.planner.model import ClipInputs, TextInputs
@@ -94,6 +95,9 @@ def clip_inputs(
             )
         ),
         past=torch.from_numpy(np.ascontiguousarray(clips.past[indices], dtype=np.float32)),
+        prior_features=torch.from_numpy(
+            features(clips.past[indices], clips.route[indices]).astype(np.float32)
+        ),
         question=q_ids,
         question_valid=q_valid,
         prev_intent=torch.from_numpy(np.asarray(prev_intent, dtype=np.int64)),

@@ -265,9 +265,10 @@ def student_teacher_gap(
         }
         x_teacher = sample_actions(model, expanded, intents, noise, **common)
         x_student = sample_actions(model, expanded, intents, noise, distilled=True, **common)
-        past = torch.from_numpy(clips.past[indices]).float().to(device)[rows.cpu()]
-        gap = model.denormalize_trajectory(x_teacher, past) - model.denormalize_trajectory(
-            x_student, past
+        # Both plans share the clip's prior, which cancels in their difference.
+        zero = torch.zeros_like(x_teacher)
+        gap = model.denormalize_trajectory(x_teacher, zero) - model.denormalize_trajectory(
+            x_student, zero
         )
         distances.append(gap.norm(dim=-1).mean().item())
     return float(np.mean(distances))

@@ -139,7 +139,8 @@ class StreamingPlanner:
             steps=self.settings.denoise_steps,
             distilled=self.settings.distilled,
         )
-        trajectory = self.model.denormalize_trajectory(x0, inputs.past)[0]
+        prior = self.model.prior_trajectory(inputs.past, inputs.prior_features)
+        trajectory = self.model.denormalize_trajectory(x0, prior)[0]
         action_done = time.perf_counter()
         sweep = None
         if self.settings.sweep:
@@ -151,8 +152,7 @@ class StreamingPlanner:
                 steps=self.settings.denoise_steps,
                 distilled=self.settings.distilled,
             )[0]
-            past = inputs.past.expand(config.num_intents, -1, -1)
-            sweep = self.model.denormalize_trajectory(sweep_x0, past).cpu().numpy()
+            sweep = self.model.denormalize_trajectory(sweep_x0, prior).cpu().numpy()
         memory = self.model.compress(decoded.state.hidden, decoded.state.valid)
         self.bank = self.bank.push(memory, inputs.pose, inputs.time_s)
         # The next clip is conditioned on this clip's intent. After a parse failure that intent is

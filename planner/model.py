@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from silog.eval.no_camera import FEATURE_NAMES, ResidualRidge
 from silog.planner.backbone import Backbone, KeyValueCache
 from silog.planner.config import ModelConfig
 from silog.planner.intent_embedding import DistilledIntentEmbedder, IntentEmbedder
@@ -39,6 +40,9 @@ class ClipInputs:
 
     images: torch.Tensor  # uint8 (B, frames, cameras, H, W, 3): this clip first, then earlier
     past: torch.Tensor  # (B, 16, 6): x, y, vx, vy, ax, ay in the ego frame
+    # float (B, F): the no-camera features of past and route (silog.eval.no_camera.features),
+    # what the trajectory prior reads
+    prior_features: torch.Tensor
     question: torch.Tensor  # long (B, Q): route word then question words
     question_valid: torch.Tensor  # bool (B, Q)
     prev_intent: torch.Tensor  # long (B,): the previous clip's intent, K when unknown
@@ -201,13 +205,21 @@ class SIPlanner(nn.Module):
         self.perception = nn.Linear(2 * d, d)
         # The scene summary added to every action token too: the plan's own line to the scene.
         self.scene_to_actions = nn.Linear(d, d)
-        # Trajectories are learned as whitened residuals over constant velocity (ZCA: the
-        # residuals' covariance is the identity, each coordinate still belongs to its
-        # waypoint). Unit Gaussian noise then maps back to noise with the covariance of real
-        # trajectories, so what a few Euler steps leave undenoised is a smooth deviation, not
-        # a zig-zag. The statistics and the per-intent prototypes come from the training data
-        # and travel with the weights.
+        # Trajectories are learned as whitened residuals over a prior: the no-camera ridge
+        # (ego past and route -> trajectory, fitted on the training clips, the very model
+        # silog.eval.no_camera reports as the baseline), constant velocity while unfitted. What
+        # the network adds is what the ego state and the route cannot say: what it sees and the
+        # intent it names. ZCA whitening: the residuals' covariance is the identity, each
+        # coordinate still belongs to its waypoint. Unit Gaussian noise then maps back to noise
+        # with the covariance of real residuals, so what a few Euler steps leave undenoised is a
+        # smooth deviation, not a zig-zag. The statistics and the per-intent prototypes come
+        # from the training data and travel with the weights.
         flat = config.horizon * config.action_dim
+        features = len(FEATURE_NAMES)
+        self.register_buffer("prior_feature_mean", torch.zeros(features))
+        self.register_buffer("prior_feature_scale", torch.ones(features))
+        self.register_buffer("prior_weights", torch.zeros(features, flat))
+        self.register_buffer("prior_bias", torch.zeros(flat))
         self.register_buffer("trajectory_mean", torch.zeros(config.horizon, config.action_dim))
         self.register_buffer("trajectory_whiten", torch.eye(flat))
         self.register_buffer("trajectory_color", torch.eye(flat))
@@ -243,13 +255,31 @@ class SIPlanner(nn.Module):
         steps = torch.arange(1, self.config.horizon + 1, device=past.device) * WAYPOINT_DT_S
         return velocity[:, None, :] * steps[None, :, None]
 
-    def normalize_trajectory(self, trajectory: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
-        residual = trajectory - self.constant_velocity(past) - self.trajectory_mean
+    def prior_trajectory(self, past: torch.Tensor, prior_features: torch.Tensor) -> torch.Tensor:
+        """(B, T, D): constant velocity plus the fitted ridge's residual (zero until fitted)."""
+        standardised = (prior_features - self.prior_feature_mean) / self.prior_feature_scale
+        residual = standardised @ self.prior_weights + self.prior_bias
+        return self.constant_velocity(past) + residual.view(
+            -1, self.config.horizon, self.config.action_dim
+        )
+
+    def set_prior(self, ridge: ResidualRidge) -> None:
+        for name, value in (
+            ("prior_feature_mean", ridge.feature_mean),
+            ("prior_feature_scale", ridge.feature_scale),
+            ("prior_weights", ridge.weights),
+            ("prior_bias", ridge.bias),
+        ):
+            getattr(self, name).copy_(torch.from_numpy(value))
+
+    def normalize_trajectory(self, trajectory: torch.Tensor, prior: torch.Tensor) -> torch.Tensor:
+        """Whitened residual of ``trajectory`` over ``prior`` (prior_trajectory of the clips)."""
+        residual = trajectory - prior - self.trajectory_mean
         return (residual.flatten(1) @ self.trajectory_whiten.T).view_as(residual)
 
-    def denormalize_trajectory(self, x0: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
+    def denormalize_trajectory(self, x0: torch.Tensor, prior: torch.Tensor) -> torch.Tensor:
         residual = (x0.flatten(1) @ self.trajectory_color.T).view_as(x0)
-        return residual + self.trajectory_mean + self.constant_velocity(past)
+        return residual + self.trajectory_mean + prior
 
     def set_trajectory_statistics(self, residuals: torch.Tensor, floor_m: float) -> None:
         """Mean and ZCA whitening of residuals (N, T, D); every principal direction keeps a

@@ -24,6 +24,7 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
+from silog.eval.no_camera import features, fit_residual_ridge
 from silog.planner.batching import (
     COT_QUESTION,
     clip_inputs,
@@ -141,13 +142,20 @@ def train_tokenizer(clips: ClipArrays) -> WordTokenizer:
 
 
 def trajectory_statistics(model: SIPlanner, clips: ClipArrays) -> None:
-    """Set the residual mean and whitening and the per-intent prototypes from the training clips."""
+    """Fit the trajectory prior, then set the residual mean and whitening and the per-intent
+    prototypes, all from the training clips."""
+    rows = np.flatnonzero(clips.has_future)
     with torch.no_grad():
-        past = torch.from_numpy(clips.past[clips.has_future]).float()
-        future = torch.from_numpy(clips.future[clips.has_future]).float()
-        residual = future - model.constant_velocity(past)
+        past = torch.from_numpy(clips.past[rows]).float()
+        future = torch.from_numpy(clips.future[rows]).float()
+        raw = features(clips.past[rows], clips.route[rows])
+        over_cv = (future - model.constant_velocity(past)).flatten(1).double().numpy()
+        groups = np.asarray([str(clips.log_paths[i]) for i in clips.log_index[rows]])
+        model.set_prior(fit_residual_ridge(raw, over_cv, groups))
+        prior = model.prior_trajectory(past, torch.from_numpy(raw).float())
+        residual = future - prior
         model.set_trajectory_statistics(residual, SPREAD_FLOOR_M)
-        normalized = model.normalize_trajectory(future, past)
+        normalized = model.normalize_trajectory(future, prior)
         intents = torch.from_numpy(clips.intent[clips.has_future])
         trusted = torch.from_numpy(~clips.pseudo_label[clips.has_future]) & (intents >= 0)
         for k in range(model.config.num_intents):
@@ -356,7 +364,8 @@ def run_windows(
         if dropout and builder.train.text_token_dropout > 0:
             fed = drop_text_tokens(text, builder.train.text_token_dropout, builder.tokenizer, rng)
         future = torch.from_numpy(builder.clips.future[indices]).float().to(device)
-        x0 = model.normalize_trajectory(future, inputs.past)
+        prior = model.prior_trajectory(inputs.past, inputs.prior_features)
+        x0 = model.normalize_trajectory(future, prior)
         noise = torch.randn(x0.shape, generator=generator).to(device)
         t = sample_time(len(batch), generator).to(device)
         intent_t = torch.from_numpy(intent).to(device)
@@ -465,7 +474,8 @@ def _window_figures(
             guidance_scale=sampling.guidance_scale,
             steps=sampling.denoise_steps,
         )
-        plan = model.denormalize_trajectory(x0, inputs.past)[0].cpu()
+        prior = model.prior_trajectory(inputs.past, inputs.prior_features)
+        plan = model.denormalize_trajectory(x0, prior)[0].cpu()
         sums["ade5"] += float((plan - truth).norm(dim=-1).mean())
         label = int(builder.clips.intent[index])
         if label >= 0 and not builder.clips.pseudo_label[index]:
@@ -486,7 +496,7 @@ def _window_figures(
             guidance_scale=sampling.guidance_scale,
             steps=sampling.denoise_steps,
         )
-        oracle = model.denormalize_trajectory(x0, inputs.past)[0].cpu()
+        oracle = model.denormalize_trajectory(x0, prior)[0].cpu()
         sums["oracle_ade5"] += float((oracle - truth).norm(dim=-1).mean())
 
         bank = bank.push(

@@ -8,6 +8,7 @@ from dataclasses import replace
 import pytest
 import torch
 
+from silog.eval.no_camera import FEATURE_NAMES
 from silog.planner.config import PRESETS
 from silog.planner.distill import attach_student, teacher_path_loss
 from silog.planner.flow import euler_sample, guided_velocity, interpolate, sample_time
@@ -42,6 +43,7 @@ def make_inputs(config, batch: int = B, seed: int = 0) -> ClipInputs:
             dtype=torch.uint8,
         ),
         past=torch.randn(batch, config.past_steps, 6, generator=g),
+        prior_features=torch.randn(batch, len(FEATURE_NAMES), generator=g),
         question=torch.randint(10, VOCAB, (batch, 5), generator=g),
         question_valid=torch.tensor([[True] * 5, [True] * 3 + [False] * 2, [True] * 4 + [False]])[
             :batch
@@ -323,9 +325,9 @@ def test_flow_primitives() -> None:
 
 
 def test_trajectory_normalisation_round_trips(model: SIPlanner) -> None:
-    past = torch.randn(B, 16, 6)
+    prior = torch.randn(B, 20, 2) * 10
     future = torch.randn(B, 20, 2) * 10
-    back = model.denormalize_trajectory(model.normalize_trajectory(future, past), past)
+    back = model.denormalize_trajectory(model.normalize_trajectory(future, prior), prior)
     torch.testing.assert_close(back, future, atol=1e-5, rtol=1e-5)
 
 
@@ -340,13 +342,13 @@ def test_whitened_residuals_have_unit_covariance_and_noise_maps_to_smooth_plans(
     residuals = 0.5 * accel * times[None, :, None] ** 2 + jerk * times[None, :, None] ** 3 / 6
     residuals = residuals + 0.02 * torch.randn(residuals.shape, generator=generator)  # sensor
     model.set_trajectory_statistics(residuals, floor_m=0.01)
-    past = torch.zeros(len(residuals), 16, 6)
-    whitened = model.normalize_trajectory(residuals, past).flatten(1)
+    prior = torch.zeros_like(residuals)
+    whitened = model.normalize_trajectory(residuals, prior).flatten(1)
     covariance = torch.cov(whitened.T)
     torch.testing.assert_close(covariance, torch.eye(40), atol=0.15, rtol=0.0)
     # What unit noise becomes in metres: as smooth as the data (second differences of the same
     # order), not independent jitter per waypoint.
-    plans = model.denormalize_trajectory(torch.randn(500, 20, 2, generator=generator), past[:500])
+    plans = model.denormalize_trajectory(torch.randn(500, 20, 2, generator=generator), prior[:500])
 
     def roughness(paths: torch.Tensor) -> float:
         return float((paths[:, 2:] - 2 * paths[:, 1:-1] + paths[:, :-2]).norm(dim=-1).mean())

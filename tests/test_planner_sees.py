@@ -121,7 +121,8 @@ def test_the_plan_follows_the_counterfactual_cue(
                 guidance_scale=1.0,
                 steps=2,
             )
-            return model.denormalize_trajectory(x0, inputs.past).numpy()
+            prior = model.prior_trajectory(inputs.past, inputs.prior_features)
+            return model.denormalize_trajectory(x0, prior).numpy()
 
     future = clips.future
     own = plans(own_images)

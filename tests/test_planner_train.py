@@ -502,3 +502,29 @@ def test_vision_prestage_trains_only_the_encoder_and_its_head(clips: ClipArrays)
     untouched = build_model(TINY.model, tokenizer, clips, seed=0)
     zero = replace(TINY.train, vision_prestage_steps=0)
     assert np.isnan(pretrain_vision(untouched, clips, zero, torch.device("cpu")))
+
+
+def test_the_trajectory_prior_is_the_no_camera_ridge(clips: ClipArrays) -> None:
+    from silog.eval.no_camera import features
+    from silog.planner.evaluation import fit_no_camera
+    from silog.planner.tokenizer import WordTokenizer
+    from silog.planner.train import build_model, train_tokenizer
+
+    tokenizer: WordTokenizer = train_tokenizer(clips)
+    model = build_model(TINY.model, tokenizer, clips, seed=0)
+    rows = np.flatnonzero(clips.has_future)
+    past = torch.from_numpy(clips.past[rows]).float()
+    raw = torch.from_numpy(features(clips.past[rows], clips.route[rows])).float()
+    with torch.no_grad():
+        prior = model.prior_trajectory(past, raw).numpy()
+        cv = model.constant_velocity(past).numpy()
+    future = clips.future[rows]
+
+    def ade(plan: np.ndarray) -> float:
+        return float(np.linalg.norm(plan - future, axis=-1).mean())
+
+    # The prior is fitted on these clips, so it must do better than constant velocity on them,
+    # and it is the no-camera baseline's own fit (to float32 and the baselines' CV convention).
+    assert ade(prior) < ade(cv)
+    baseline = fit_no_camera(clips).predict_trajectory(clips.past[rows], clips.route[rows])
+    assert abs(ade(prior) - ade(baseline)) < 0.02 * ade(baseline)

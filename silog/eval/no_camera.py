@@ -179,6 +179,51 @@ def _ridge_path(
     return path
 
 
+@dataclass(frozen=True, eq=False)
+class ResidualRidge:
+    """A ridge regression from raw features to a residual, with its standardiser."""
+
+    feature_mean: np.ndarray  # (F,)
+    feature_scale: np.ndarray  # (F,)
+    weights: np.ndarray  # (F, R): standardised features -> residual
+    bias: np.ndarray  # (R,)
+    penalty: float
+    holdout: dict[str, float]  # validation ADE of constant velocity and of the ridge
+
+    def predict(self, raw: np.ndarray) -> np.ndarray:
+        return ((raw - self.feature_mean) / self.feature_scale) @ self.weights + self.bias
+
+
+def fit_residual_ridge(
+    raw: np.ndarray, residual: np.ndarray, groups: np.ndarray | None = None
+) -> ResidualRidge:
+    """Ridge from ``raw`` features (N, F) to ``residual`` (N, 40) over constant velocity, the
+    penalty chosen by ADE on a held-out fold of whole ``groups`` (sequences), then refitted on
+    all samples. Also the planner's prior (planner/model.py), so both start from one fit."""
+    held = _holdout(len(raw), groups)
+    train, val = ~held, held
+    mean, scale = _standardiser(raw[train])
+    path = _ridge_path((raw[train] - mean) / scale, residual[train], RIDGE_PENALTIES)
+    x_val = (raw[val] - mean) / scale
+    best, best_ade = len(RIDGE_PENALTIES) - 1, np.inf
+    for i in reversed(range(len(RIDGE_PENALTIES))):  # ties go to the stronger penalty
+        weights, bias = path[i]
+        score = _mean_ade(x_val @ weights + bias, residual[val])
+        if score < best_ade:
+            best, best_ade = i, score
+    cv_ade = _mean_ade(np.zeros_like(residual[val]), residual[val])
+    mean, scale = _standardiser(raw)
+    [(weights, bias)] = _ridge_path((raw - mean) / scale, residual, [RIDGE_PENALTIES[best]])
+    return ResidualRidge(
+        mean,
+        scale,
+        weights,
+        bias,
+        RIDGE_PENALTIES[best],
+        {"cv_ade5": cv_ade, "ridge_ade5": best_ade},
+    )
+
+
 def _mean_ade(residual_pred: np.ndarray, residual_true: np.ndarray) -> float:
     """ADE over the 20 waypoints; constant velocity cancels in the difference of residuals."""
     diff = (residual_pred - residual_true).reshape(len(residual_pred), FUTURE_POINTS, 2)
@@ -354,23 +399,9 @@ class NoCameraBaseline:
         _require_finite("future", fut)
         raw = features(past, route)
         residual = (fut - constant_velocity(past)).reshape(len(past), -1)
-
+        ridge = fit_residual_ridge(raw, residual, group_array)
         held = _holdout(len(raw), group_array)
-        train, val = ~held, held
-        mean, scale = _standardiser(raw[train])
-        path = _ridge_path((raw[train] - mean) / scale, residual[train], RIDGE_PENALTIES)
-        x_val = (raw[val] - mean) / scale
-        best, best_ade = len(RIDGE_PENALTIES) - 1, np.inf
-        for i in reversed(range(len(RIDGE_PENALTIES))):  # ties go to the stronger penalty
-            weights, bias = path[i]
-            score = _mean_ade(x_val @ weights + bias, residual[val])
-            if score < best_ade:
-                best, best_ade = i, score
-        cv_ade = _mean_ade(np.zeros_like(residual[val]), residual[val])
-
-        mean, scale = _standardiser(raw)
-        x = (raw - mean) / scale
-        [(weights, bias)] = _ridge_path(x, residual, [RIDGE_PENALTIES[best]])
+        x = (raw - ridge.feature_mean) / ridge.feature_scale
 
         labelled = labels >= 0
         if not labelled.any():
@@ -380,18 +411,18 @@ class NoCameraBaseline:
         alpha = _choose_intent_penalty(raw[labelled], code, len(classes), held[labelled])
         w_intent, b_intent = _softmax_fit(x[labelled], code, len(classes), alpha)
         return cls(
-            feature_mean=mean,
-            feature_scale=scale,
-            trajectory_weights=weights,
-            trajectory_bias=bias,
-            ridge_penalty=RIDGE_PENALTIES[best],
+            feature_mean=ridge.feature_mean,
+            feature_scale=ridge.feature_scale,
+            trajectory_weights=ridge.weights,
+            trajectory_bias=ridge.bias,
+            ridge_penalty=ridge.penalty,
             intent_classes=tuple(int(c) for c in classes),
             intent_weights=w_intent,
             intent_bias=b_intent,
             intent_penalty=alpha,
             samples=len(raw),
             intent_samples=int(labelled.sum()),
-            holdout={"cv_ade5": cv_ade, "ridge_ade5": float(best_ade)},
+            holdout=ridge.holdout,
         )
 
     def _standardised(self, past: Any, route: Any) -> np.ndarray:
