@@ -22,10 +22,6 @@ def interpolate(x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch
     return t * noise + (1.0 - t) * x0
 
 
-def velocity_target(x0: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-    return noise - x0
-
-
 def guided_velocity(cond: torch.Tensor, uncond: torch.Tensor, scale: float) -> torch.Tensor:
     """v = v_u + w (v_c - v_u); w = 1 is the conditional field, w = 0 the unconditional one."""
     return uncond + scale * (cond - uncond)

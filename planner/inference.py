@@ -32,6 +32,7 @@ from silog.planner.sampling import decode_text, sample_actions, sample_sweep
 class PlanSettings:
     guidance_scale: float
     denoise_steps: int
+    temperature: float
     distilled: bool = False
     forced_intent: str | None = None
     sweep: bool = False
@@ -43,6 +44,7 @@ class PlanSettings:
         values: dict[str, object] = {
             "guidance_scale": checkpoint.sampling.guidance_scale,
             "denoise_steps": checkpoint.sampling.denoise_steps,
+            "temperature": checkpoint.sampling.temperature,
             "constrain_intent": checkpoint.sampling.constrain_intent,
         }
         values.update({k: v for k, v in overrides.items() if v is not None})
@@ -129,7 +131,8 @@ class StreamingPlanner:
             else parse.index
         )
         frame_name = clips.frame_names[index]
-        noise = clip_noise(frame_name, self.settings.seed, (1, config.horizon, config.action_dim))
+        shape = (1, config.horizon, config.action_dim)
+        noise = self.settings.temperature * clip_noise(frame_name, self.settings.seed, shape)
         x0 = sample_actions(
             self.model,
             decoded.state,

@@ -54,6 +54,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("ModelConfig", "vocab_size"): (1, 1 << 22),
     ("SamplingConfig", "guidance_scale"): (0.0, 100.0),
     ("SamplingConfig", "denoise_steps"): (1, 10_000),
+    ("SamplingConfig", "temperature"): (0.0, 10.0),
     ("TrainConfig", "epochs"): (1, 1_000_000),
     ("TrainConfig", "batch_size"): (1, 1 << 20),
     ("TrainConfig", "window_clips"): (1, 4096),

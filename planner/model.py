@@ -27,6 +27,7 @@ from torch import nn
 from silog.eval.no_camera import FEATURE_NAMES, ResidualRidge
 from silog.planner.backbone import Backbone, KeyValueCache
 from silog.planner.config import ModelConfig
+from silog.planner.flow import TIME_FLOOR
 from silog.planner.intent_embedding import DistilledIntentEmbedder, IntentEmbedder
 from silog.planner.memory import EgoMotionEncoding, MemoryBank, MemoryCompressor, relative_poses
 
@@ -65,6 +66,7 @@ class TextInputs:
 class JointOutputs:
     logits: torch.Tensor  # (B, L, vocab): next-token logits at each text position
     velocity: torch.Tensor  # (B, T, D)
+    denoised: torch.Tensor  # (B, T, D): the clean normalised trajectory the velocity points at
     memory: torch.Tensor  # (B, M, d): this clip's compressed tokens for the bank
     scene_logits: torch.Tensor  # (B, K): the intent read off the perception vector (training aid)
 
@@ -186,6 +188,12 @@ class SIPlanner(nn.Module):
         self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
         self.waypoint_in = nn.Linear(config.action_dim, d)
         self.waypoint_index = nn.Parameter(torch.randn(1, config.horizon, d) * 0.02)
+        # The action block predicts the clean trajectory, x̂0 = P e + r (P e: the prototype
+        # head's reading of the intent bias, r: the network's per-waypoint residual), and the
+        # velocity follows from it, v = (x_t - x̂0) / t, the same field rectified flow samples
+        # (see denoised_velocity). The plan of a named intent then starts at that intent's mean
+        # trajectory instead of having to find it through the whole network: predicting the
+        # velocity directly, plans barely moved with the intent (pair plan accuracy 0/16).
         self.velocity_out = nn.Linear(d, config.action_dim)
         self.prototype_head = nn.Linear(d, config.horizon * config.action_dim)
         # The intent read off the perception vector, before any text. Only training uses it:
@@ -395,7 +403,8 @@ class SIPlanner(nn.Module):
         prefix_hidden, cache = self.backbone(prefix, prefix_mask)
         scene = scene_summary(prefix_hidden, prefix_valid) + seen
         texts = self.text_tokens(text.ids, scene)
-        actions = self.action_tokens(x_t, t, self.intent_bias(intent), scene)
+        bias = self.intent_bias(intent)
+        actions = self.action_tokens(x_t, t, bias, scene)
         n = texts.shape[1]
         eye = torch.eye(n, dtype=torch.bool, device=texts.device)
         own = eye.cumsum(dim=0).bool()[None] & text.valid[:, None, :] | eye  # causal
@@ -412,10 +421,10 @@ class SIPlanner(nn.Module):
         )
         action_hidden, _ = self.backbone(actions, action_mask, cache.extend(added))
         logits = self.text_head(text_hidden)
-        velocity = self.velocity_out(action_hidden[:, 1:])
+        velocity, denoised = self.denoised_velocity(action_hidden, x_t, t, bias)
         context_valid = torch.cat([prefix_valid, text.valid], dim=1)
         memory = self.compress(torch.cat([prefix_hidden, text_hidden], dim=1), context_valid)
-        return JointOutputs(logits, velocity, memory, self.scene_intent_head(seen))
+        return JointOutputs(logits, velocity, denoised, memory, self.scene_intent_head(seen))
 
     # ----------------------------------------------------------------------------------------
     # inference: prefix once, text token by token, action block against the cache
@@ -485,18 +494,28 @@ class SIPlanner(nn.Module):
             dim=2,
         )
         hidden, _ = self.backbone(actions, mask, state.cache)
-        return self.velocity_out(hidden[:, 1:])
+        return self.denoised_velocity(hidden, x_t, t, bias)[0]
+
+    def denoised_velocity(
+        self, action_hidden: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor, bias: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(velocity, x̂0) from the action block's hidden states (time token first)."""
+        shape = (-1, self.config.horizon, self.config.action_dim)
+        denoised = self.prototype_head(bias).view(shape) + self.velocity_out(action_hidden[:, 1:])
+        # t >= TIME_FLOOR in training; samplers step at t = 1, 1 - 1/N, ..., never 0.
+        velocity = (x_t - denoised) / t.clamp_min(TIME_FLOOR).view(-1, 1, 1)
+        return velocity, denoised
 
     # ----------------------------------------------------------------------------------------
 
     def prototype_loss(self, intent: torch.Tensor) -> torch.Tensor:
-        """Regress e(k) onto the mean normalised trajectory of class k (conditioned rows only)."""
+        """Regress P e(k) onto the mean normalised trajectory of class k, and the unconditional
+        row's onto the overall mean (zero, after normalisation)."""
         conditioned = intent < self.config.num_intents
-        if not bool(conditioned.any()):
-            return self.prototype_head.weight.sum() * 0.0
-        k = intent[conditioned]
-        predicted = self.prototype_head(self.intent_embedder(k))
-        return F.mse_loss(predicted, self.prototypes[k].flatten(1))
+        target = torch.zeros(len(intent), *self.prototypes.shape[1:], device=intent.device)
+        target[conditioned] = self.prototypes[intent[conditioned]]
+        predicted = self.prototype_head(self.intent_embedder(intent))
+        return F.mse_loss(predicted, target.flatten(1))
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.parameters())

@@ -45,7 +45,7 @@ from silog.planner.checkpoint import (
 )
 from silog.planner.config import ModelConfig, SamplingConfig, TrainConfig, to_json
 from silog.planner.dataset import ClipArrays, sequence_windows, split_by_log
-from silog.planner.flow import interpolate, sample_time, velocity_target
+from silog.planner.flow import interpolate, sample_time
 from silog.planner.memory import MemoryBank
 from silog.planner.model import ClipInputs, SIPlanner, TextInputs
 from silog.planner.sampling import decode_text, sample_actions
@@ -376,7 +376,9 @@ def run_windows(
             outputs.logits[:, :-1].flatten(0, 1), text.ids[:, 1:].flatten(), reduction="none"
         ).view(target_valid.shape)
         totals["ar"] = totals["ar"] + (ce * target_valid).sum() / target_valid.sum().clamp_min(1)
-        fm = (outputs.velocity - velocity_target(x0, noise)).pow(2).mean(dim=(1, 2))
+        # Regressing x̂0 is the velocity loss weighted by t² (v - v* = (x0 - x̂0) / t): it keeps
+        # nearly clean inputs, where the velocity is least determined, from dominating.
+        fm = (outputs.denoised - x0).pow(2).mean(dim=(1, 2))
         totals["fm"] = totals["fm"] + (fm * active).sum() / active.sum().clamp_min(1)
         totals["proto"] = totals["proto"] + model.prototype_loss(intent_t[active])
         totals["scene"] = totals["scene"] + scene_intent_loss(
@@ -461,7 +463,8 @@ def _window_figures(
             clip_inputs(builder.clips, indices, builder.tokenizer, config, prev), device
         )
         state = model.encode_prefix(inputs, bank)
-        noise = torch.randn((1, config.horizon, config.action_dim), generator=generator).to(device)
+        noise = torch.randn((1, config.horizon, config.action_dim), generator=generator)
+        noise = (sampling.temperature * noise).to(device)
         truth = torch.from_numpy(builder.clips.future[index]).float()
 
         decoded = decode_text(model, state, builder.tokenizer)

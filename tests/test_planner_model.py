@@ -101,6 +101,7 @@ def test_joint_pass_shapes(model: SIPlanner) -> None:
     )
     assert out.logits.shape == (B, 9, VOCAB)
     assert out.velocity.shape == (B, config.horizon, config.action_dim)
+    assert out.denoised.shape == (B, config.horizon, config.action_dim)
     assert out.memory.shape == (B, config.memory_tokens, config.d_model)
     assert out.scene_logits.shape == (B, config.num_intents)
 
@@ -354,3 +355,22 @@ def test_whitened_residuals_have_unit_covariance_and_noise_maps_to_smooth_plans(
         return float((paths[:, 2:] - 2 * paths[:, 1:-1] + paths[:, :-2]).norm(dim=-1).mean())
 
     assert roughness(plans) < 2.0 * roughness(residuals)
+
+
+@torch.no_grad()
+def test_the_velocity_points_at_the_denoised_trajectory_and_starts_at_the_prototype() -> None:
+    config = replace(PRESETS["tiny"].model, vocab_size=VOCAB)
+    torch.manual_seed(1)
+    model = SIPlanner(config).eval()
+    inputs, text = make_inputs(config), make_text()
+    x_t = torch.randn(B, config.horizon, config.action_dim)
+    t = torch.tensor([0.9, 0.5, 0.1])
+    intent = torch.tensor([1, 7, config.uncond_index])
+    out = model.forward_joint(inputs, text, x_t, t, intent)
+    torch.testing.assert_close(out.velocity, (x_t - out.denoised) / t.view(-1, 1, 1))
+    # A fresh model's residual head is zero: from zero noise, two Euler steps land exactly on
+    # the prototype head's reading of the intent (CFG at w = 1 is the conditional field).
+    state, _ = cached_state(model, inputs, text, None)
+    plan = sample_actions(model, state, intent, torch.zeros_like(x_t), guidance_scale=1.0, steps=2)
+    expected = model.prototype_head(model.intent_bias(intent)).view_as(plan)
+    torch.testing.assert_close(plan, expected, atol=1e-5, rtol=1e-5)

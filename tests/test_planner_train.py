@@ -260,9 +260,12 @@ def test_distillation_learns_and_keeps_the_teacher(
         tmp_path / "student",
         DistillConfig(epochs=6, batch_size=4, window_clips=2),
     )
-    # Epoch means, not the first batch (a barely trained teacher's CFG field is tiny and noisy).
+    # The student reproduces the teacher's CFG field. Its warm start (w e_c - (w - 1) e_u) is
+    # exact where the field is linear in the intent bias, as a barely trained teacher's is (its
+    # plan is the prototype head's reading of the bias), so the loss starts near zero; a student
+    # that read the wrong bias or a broken path would sit at the field's scale (~1).
     losses = [e.loss for e in result.epochs]
-    assert losses[-1] < losses[0], losses
+    assert all(np.isfinite(losses)) and losses[-1] < 1e-3, losses
     student = load_checkpoint(tmp_path / "student")
     assert student.distilled
     for name, value in before.items():  # everything of the teacher is frozen

@@ -442,6 +442,7 @@ def open_plan_run(
                 "model": to_json(loaded.model.config),
                 "preset": loaded.preset,
                 "denoise_steps": settings.denoise_steps,
+                "temperature": settings.temperature,
                 **config_extra,
             },
             guidance_scale=settings.guidance_scale,
@@ -496,6 +497,13 @@ def _finite(value: float | None) -> float | None:
 @click.option(
     "--steps", type=click.IntRange(1, 10_000), help="Euler steps (default: the checkpoint's)."
 )
+@click.option(
+    "--temperature",
+    type=click.FloatRange(0, 10),
+    callback=lambda _ctx, _param, value: _finite(value),
+    help="Scale of the starting noise; 0 plans the most likely trajectory, 1 samples "
+    "(default: the checkpoint's).",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
 @cache_option
 @device_option
@@ -511,6 +519,7 @@ def plan(
     intent_sweep: bool,
     guidance_scale: float | None,
     steps: int | None,
+    temperature: float | None,
     seed: int,
     cache_dir: Path,
     device: str | None,
@@ -533,6 +542,7 @@ def plan(
         {"seed": seed, "intent_sweep": intent_sweep},
         guidance_scale=guidance_scale,
         denoise_steps=steps,
+        temperature=temperature,
         distilled=distilled,
         forced_intent=forced_intent,
         sweep=intent_sweep,
