@@ -32,11 +32,11 @@ import pyarrow.parquet as pq
 
 from silog.log_reader import LogError, read_summary
 from silog.logformat.topics import validate_run_name
+from silog.queries.database import DATABASE, sql_string
 from silog.queries.extract import extract_log, log_key
 from silog.queries.tables import TABLES
 
 MANIFEST = "manifest.json"
-DATABASE = "index.duckdb"
 
 
 @dataclass
@@ -324,11 +324,6 @@ def _has_current_schema(con: duckdb.DuckDBPyConnection) -> bool:
         if [r[0] for r in rows] != schema.names:
             return False
     return True
-
-
-def sql_string(text: str | Path) -> str:
-    """``text`` for inside a single-quoted SQL literal."""
-    return str(text).replace("'", "''")
 
 
 def _write_parquet(table: object, path: Path) -> str:

@@ -22,8 +22,7 @@ from typing import Any
 
 import duckdb
 
-from silog.queries.build import DATABASE, sql_string
-from silog.queries.tables import PREDICTION_COLUMNS
+from silog.queries.database import DATABASE, sql_string
 
 _SAFE_CONFIG = {
     "enable_external_access": "false",
@@ -190,7 +189,8 @@ class IndexQuery:
         if run not in runs:
             known_runs = ", ".join(runs) or "none (run silog eval --index first)"
             raise QueryError(f"no evaluated run {run!r} in the index; runs: {known_runs}")
-        extra = [c for c in PREDICTION_COLUMNS if c not in self.columns()]
+        # The predictions table's own columns, less the join keys the clips have already.
+        extra = [c for c in self.columns("predictions") if c not in self.columns()]
         # By frame name; where the evaluated log itself is indexed, only its clips: an index
         # over both the source logs and their planned copies holds every frame name twice.
         source = (

@@ -95,10 +95,6 @@ PREDICTIONS = pa.schema(
         ("guidance_scale", pa.float32()),
     ]
 )
-# The predictions columns a run-joined clip query adds to the clips' own.
-PREDICTION_COLUMNS = [
-    n for n in PREDICTIONS.names if n not in ("log", "log_key", "frame_name", "clip_index")
-]
 
 TABLES: dict[str, pa.Schema] = {"clips": CLIPS, "logs": LOGS, "predictions": PREDICTIONS}
 

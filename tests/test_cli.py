@@ -3,28 +3,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-import click
 import pytest
 from click.testing import CliRunner
 
 from silog.cli import main
 from silog.converters.wod.convert import ConvertOptions, convert_wod, log_path
+from tests.cli_helpers import command_paths
 from tests.wod_builders import sequence_frames, write_shards
 
 SEQ = "00112233445566778899aabbccddeeff"
 
 
-def _all_commands(group: click.Group, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
-    found = [prefix]
-    for name, command in group.commands.items():
-        if isinstance(command, click.Group):
-            found += _all_commands(command, (*prefix, name))
-        else:
-            found.append((*prefix, name))
-    return found
-
-
-@pytest.mark.parametrize("command", _all_commands(main), ids=" ".join)
+@pytest.mark.parametrize("command", [(), *command_paths(main)], ids=" ".join)
 def test_every_command_has_help(command: tuple[str, ...]) -> None:
     result = CliRunner().invoke(main, [*command, "--help"])
     assert result.exit_code == 0, result.output

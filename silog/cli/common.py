@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import functools
+import importlib
 import os
 import sys
 from collections.abc import Callable
@@ -22,6 +23,7 @@ from rich.progress import (
 )
 
 from silog import __version__
+from silog.cli.commands import COMMANDS
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_SKIPPED_INPUT = 0, 1, 2, 3
 EXIT_TIME_LIMIT = 5  # a query ran past --timeout (4 is the regression gate's)
@@ -70,10 +72,27 @@ def _file_name(name: object) -> str:
 
 
 class _SilogGroup(click.Group):
-    """The ``silog`` group: an OSError naming a file (an --out under a regular file, a
-    directory without write permission, a full disk) ends the command with one line instead of
-    a traceback. OSErrors without a file name, a broken pipe (click handles it) and everything
-    else pass through unchanged."""
+    """The ``silog`` group. Its commands are those of ``COMMANDS``, each module imported when
+    one of its commands is looked up (to run or show its help), which registers them here.
+
+    An OSError naming a file (an --out under a regular file, a directory without write
+    permission, a full disk) ends the command with one line instead of a traceback. OSErrors
+    without a file name, a broken pipe (click handles it) and everything else pass through
+    unchanged."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        spec = COMMANDS.get(cmd_name)
+        if spec is not None and cmd_name not in self.commands:
+            importlib.import_module(spec.module)
+        return super().get_command(ctx, cmd_name)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        # The listed summaries, not the commands' own help: that would import every module.
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, COMMANDS[name].summary) for name in self.list_commands(ctx)])
 
     def invoke(self, ctx: click.Context) -> Any:
         try:

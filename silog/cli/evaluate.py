@@ -139,7 +139,8 @@ def evaluate(
         rows_by_run[run] = rows
     stored = {}
     if store:
-        from silog.queries.build import DATABASE, store_predictions  # duckdb, only when storing
+        from silog.queries.build import store_predictions  # duckdb, only when storing
+        from silog.queries.database import DATABASE
 
         if (index_dir / DATABASE).is_file():
             for run, rows in rows_by_run.items():
