@@ -115,12 +115,11 @@ class IndexQuery:
         cached = self._columns.get(table)
         if cached is not None:
             return cached
-        rows = self._con.execute(
-            "SELECT column_name FROM information_schema.columns WHERE table_name = ? "
-            "ORDER BY ordinal_position",
-            [table],
-        ).fetchall()
-        self._columns[table] = [r[0] for r in rows]
+        # An empty result's description, not information_schema: on a fresh connection that
+        # costs ~13 ms, a third of a whole query. ``table`` is one of tables(), never user text.
+        quoted = table.replace('"', '""')
+        cursor = self._con.execute(f'SELECT * FROM "{quoted}" LIMIT 0')
+        self._columns[table] = [d[0] for d in cursor.description or []]
         return self._columns[table]
 
     def tables(self) -> list[str]:

@@ -201,6 +201,15 @@ def test_query_table_shows_null_as_a_dash_and_counts_one_row(data: Data) -> None
     assert "None" not in two.stdout
 
 
+def test_query_table_prints_values_as_they_are(data: Data) -> None:
+    """Text that looks like rich markup is printed, not interpreted (a closing tag with no
+    opening one used to end the table with a MarkupError)."""
+    sql = "SELECT '[/x] closing' AS a, '[bold]b[/bold]' AS bb"
+    result = _silog("query", "--sql", sql, "--index", data.index)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines() == ["a             bb", "[/x] closing  [bold]b[/bold]"]
+
+
 # --- 3./4. annotate: no logs, label files that match in part or not at all ---------------
 
 

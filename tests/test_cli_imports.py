@@ -24,8 +24,9 @@ from silog.queries.build import build_index
 from tests.cli_helpers import command_paths
 from tests.wod_builders import sequence_frames, write_shards
 
-# Top-level packages that none of these commands uses: each costs 0.05-2 s to import.
-HEAVY = frozenset({"torch", "pyarrow", "matplotlib", "transformers", "numpy", "zenoh"})
+# Top-level packages that none of these commands uses: each costs 0.05-2 s to import, rich
+# (their output is plain text) about as much as the rest of a query.
+HEAVY = frozenset({"torch", "pyarrow", "matplotlib", "transformers", "numpy", "zenoh", "rich"})
 # A help needs no database either.
 HEAVY_FOR_HELP = HEAVY | {"duckdb"}
 

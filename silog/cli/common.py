@@ -9,29 +9,44 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import click
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
 from silog import __version__
 from silog.cli.commands import COMMANDS
 
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
+
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_SKIPPED_INPUT = 0, 1, 2, 3
 EXIT_TIME_LIMIT = 5  # a query ran past --timeout (4 is the regression gate's)
 
-# Off a terminal rich would wrap at 80 columns; logs and pipes get wide lines instead.
-err = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
 
-out = Console(width=None if sys.stdout.isatty() else 160)
+class LazyConsole:
+    """A rich Console on stdout or stderr, made when first printed to: importing rich costs
+    about as much as a whole ``silog query`` does besides, so a command that prints without it
+    (query, every --help) does not pay for it."""
+
+    def __init__(self, *, stderr: bool) -> None:
+        self._stderr = stderr
+
+    @functools.cached_property
+    def console(self) -> Console:
+        from rich.console import Console
+
+        stream = sys.stderr if self._stderr else sys.stdout
+        # Off a terminal rich would wrap at 80 columns; logs and pipes get wide lines instead.
+        return Console(stderr=self._stderr, width=None if stream.isatty() else 160)
+
+    def print(self, *objects: Any, **options: Any) -> None:
+        self.console.print(*objects, **options)
+
+
+err = LazyConsole(stderr=True)
+
+out = LazyConsole(stderr=False)
 
 
 def fail(message: str, code: int = EXIT_FAILURE) -> NoReturn:
@@ -320,6 +335,15 @@ def stop_on_signals(*also: Callable[[], None]) -> Any:
 
 
 def progress_bar() -> Progress:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
     return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -327,7 +351,7 @@ def progress_bar() -> Progress:
         TextColumn("{task.fields[rate]}"),
         TimeElapsedColumn(),
         TimeRemainingColumn(),
-        console=err,
+        console=err.console,
         transient=False,
     )
 

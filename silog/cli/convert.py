@@ -6,13 +6,9 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
-from rich.progress import (
-    Progress,
-    TaskID,
-)
 
 from silog.cli.common import (
     EXIT_SKIPPED_INPUT,
@@ -24,6 +20,9 @@ from silog.cli.common import (
     print_label_warnings,
     progress_bar,
 )
+
+if TYPE_CHECKING:
+    from rich.progress import Progress, TaskID
 
 
 @main.group()

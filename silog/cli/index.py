@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Any
 
 import click
-from rich.table import Table
 
 from silog.cli.common import (
     EXIT_FAILURE,
@@ -19,7 +18,6 @@ from silog.cli.common import (
     fail,
     index_option,
     main,
-    out,
     progress_bar,
 )
 from silog.cli.logs import log_reading_options
@@ -167,15 +165,16 @@ def query(
     "intent='yielding' AND lon_action='decelerate'". Exit code 1 when nothing matches, 2 for a
     bad expression or SQL, an unknown --run, or no index at --index, 5 when the query ran past
     --timeout."""
-    from silog.queries.engine import IndexQuery, QueryError, QueryResult, QueryTimeoutError
     from silog.queries.presets import load_presets
-    from silog.windows import write_windows
 
-    presets = load_presets()
+    presets = load_presets() if preset or list_presets else {}
     if list_presets:
         for item in presets.values():
             click.echo(f"{item.name:28} {item.description}")
         return
+    # duckdb and the engine: not needed for --list-presets
+    from silog.queries.engine import IndexQuery, QueryError, QueryResult, QueryTimeoutError
+
     given = [x for x in (expression, sql, preset) if x]
     if len(given) != 1:
         fail("give exactly one of EXPRESSION, --sql or --preset", EXIT_USAGE)
@@ -228,16 +227,19 @@ def query(
     except QueryError as exc:
         fail(str(exc), EXIT_USAGE)
     if windows is not None and windows_out is not None:
+        from silog.windows import write_windows
+
         try:
             write_windows(windows_out, windows)
         except OSError as exc:  # it names its temporary file; the user gave windows_out
             fail(f"cannot write {windows_out}: {exc.strerror or exc}")
-        err.print(f"{len(windows)} windows written to {windows_out}")
+        click.echo(f"{len(windows)} windows written to {windows_out}", err=True)
     _print_result(result, output_format, clip_view=not sql and not count)
     if shown is not None:
-        err.print(
+        click.echo(
             f"showing {TABLE_ROWS} of {shown} clips: --limit N for more, --format json or "
-            "csv for all"
+            "csv for all",
+            err=True,
         )
     if not count and not result.rows:
         sys.exit(EXIT_FAILURE)
@@ -255,11 +257,20 @@ def _print_result(result: Any, output_format: str, *, clip_view: bool) -> None:
     else:
         shown = [*CLIP_TABLE_COLUMNS, *RUN_TABLE_COLUMNS]
         columns = [c for c in shown if c in result.columns] if clip_view else result.columns
-        table = Table(*columns, box=None, pad_edge=False)
-        for record in result.records():
-            table.add_row(*(_cell(record[c]) for c in columns))
-        out.print(table)
-        err.print(f"{len(result.rows)} row{'' if len(result.rows) == 1 else 's'}")
+        records = result.records()
+        click.echo(_aligned([columns, *([_cell(r[c]) for c in columns] for r in records)]))
+        click.echo(f"{len(result.rows)} row{'' if len(result.rows) == 1 else 's'}", err=True)
+
+
+def _aligned(lines: list[list[str]]) -> str:
+    """Cells left-aligned in columns two spaces apart. Plain text rather than a rich table:
+    values are printed as they are (rich would read ``[...]`` in them as markup), and the query
+    does not import rich."""
+    widths = [max(len(line[i]) for line in lines) for i in range(len(lines[0]))]
+    return "\n".join(
+        "  ".join(cell.ljust(width) for cell, width in zip(line, widths, strict=True)).rstrip()
+        for line in lines
+    )
 
 
 def _cell(value: Any) -> str:

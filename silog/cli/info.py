@@ -6,7 +6,6 @@ import json
 from typing import Any
 
 import click
-from rich.table import Table
 
 from silog.cli.common import (
     fail,
@@ -47,6 +46,8 @@ def info(logs: tuple[str, ...], as_json: bool, strict: bool, no_crc_check: bool)
 
 
 def _print_info(result: dict[str, Any]) -> None:
+    from rich.table import Table
+
     out.print(f"[bold]{result['path']}[/]  ({result['size_bytes'] / 1e6:.2f} MB)", highlight=False)
     out.print(f"sequence: {result['sequence_id']}")
     if result["empty"]:
