@@ -42,14 +42,17 @@ MAPPING = {
 }
 
 
-def heading(t: float) -> float:
-    return THETA0 + (V0 * t + 0.5 * A * t * t) / R
+def heading(t: float, v0: float = V0, a: float = A) -> float:
+    return THETA0 + (v0 * t + 0.5 * a * t * t) / R
 
 
-def world_motion(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Position, velocity, acceleration and heading at ``t`` s after T0."""
-    theta = heading(t)
-    rate, rate2 = (V0 + A * t) / R, A / R
+def world_motion(
+    t: float, v0: float = V0, a: float = A
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Position, velocity, acceleration and heading at ``t`` s after T0, for a drive starting at
+    ``v0`` m/s and speeding up at ``a`` m/s^2."""
+    theta = heading(t, v0, a)
+    rate, rate2 = (v0 + a * t) / R, a / R
     along, left = (
         np.array([math.cos(theta), math.sin(theta)]),
         np.array([-math.sin(theta), math.cos(theta)]),
@@ -88,6 +91,10 @@ class BagSpec:
     odom_type_on_camera: bool = False  # a wrong type on a mapped topic
     drop_right: frozenset[int] = frozenset()  # front_right images left out of the bag
     odom_gap_s: tuple[float, float] | None = None  # odometry left out of the bag
+    camera_seconds: float | None = None  # the cameras stop this early; odometry and /tf go on
+    self_transform: str | None = None  # this frame -> itself in every /tf and in /tf_static
+    speed: float = V0  # m/s at T0
+    accel: float = A  # m/s^2
 
 
 class _Messages:
@@ -125,14 +132,14 @@ class _Messages:
             "geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)
         )
 
-    def pose(self, t: float) -> Any:
-        p, _, _, theta = world_motion(t)
+    def pose(self, t: float, spec: BagSpec) -> Any:
+        p, _, _, theta = world_motion(t, spec.speed, spec.accel)
         point = self.vector(p[0], p[1], 1.5, "geometry_msgs/msg/Point")
         return self.new(
             "geometry_msgs/msg/Pose", position=point, orientation=self.quaternion(theta)
         )
 
-    def odometry(self, t_ns: int, t: float) -> Any:
+    def odometry(self, t_ns: int, t: float, spec: BagSpec) -> Any:
         zero = self.vector(0.0, 0.0, 0.0)
         covariance = np.zeros(36)
         return self.new(
@@ -140,7 +147,9 @@ class _Messages:
             header=self.header(t_ns, "odom"),
             child_frame_id="base_link",
             pose=self.new(
-                "geometry_msgs/msg/PoseWithCovariance", pose=self.pose(t), covariance=covariance
+                "geometry_msgs/msg/PoseWithCovariance",
+                pose=self.pose(t, spec),
+                covariance=covariance,
             ),
             twist=self.new(
                 "geometry_msgs/msg/TwistWithCovariance",
@@ -207,16 +216,19 @@ def bag_messages(spec: BagSpec, ros1: bool) -> tuple[list[tuple[str, str, int, b
             continue
         if spec.pose:
             message = m.new(
-                "geometry_msgs/msg/PoseStamped", header=m.header(t_ns, "odom"), pose=m.pose(t)
+                "geometry_msgs/msg/PoseStamped", header=m.header(t_ns, "odom"), pose=m.pose(t, spec)
             )
             add("/odom", "geometry_msgs/msg/PoseStamped", t_ns + 1_000_000, message)
         else:
-            add("/odom", "nav_msgs/msg/Odometry", t_ns + 1_000_000, m.odometry(t_ns, t))
+            add("/odom", "nav_msgs/msg/Odometry", t_ns + 1_000_000, m.odometry(t_ns, t, spec))
         if n % 5 == 0:  # 10 Hz /tf: the bag's own odom -> base_link (replaced) and map -> odom
             transforms = [
                 m.transform(t_ns, "odom", "base_link", (0.0, 0.0, 0.0), 0.0),
                 m.transform(t_ns, "map", "odom", (5.0, 6.0, 0.0), 0.1),
             ]
+            if spec.self_transform:
+                frame = spec.self_transform
+                transforms.append(m.transform(t_ns, frame, frame, (0.0, 0.0, 0.0), 0.0))
             add(
                 "/tf",
                 "tf2_msgs/msg/TFMessage",
@@ -224,6 +236,9 @@ def bag_messages(spec: BagSpec, ros1: bool) -> tuple[list[tuple[str, str, int, b
                 m.new("tf2_msgs/msg/TFMessage", transforms=transforms),
             )
     static = [m.transform(T0, "base_link", "cam_front_optical", (1.5, 0.0, 1.4), 0.0)]
+    if spec.self_transform:
+        frame = spec.self_transform
+        static.append(m.transform(T0, frame, frame, (0.0, 0.0, 0.0), 0.0))
     add(
         "/tf_static",
         "tf2_msgs/msg/TFMessage",
@@ -231,7 +246,7 @@ def bag_messages(spec: BagSpec, ros1: bool) -> tuple[list[tuple[str, str, int, b
         m.new("tf2_msgs/msg/TFMessage", transforms=static),
     )
     add("/route", "std_msgs/msg/String", T0, m.new("std_msgs/msg/String", data="go_left"))
-    for k in range(int(spec.seconds * CAMERA_HZ)):
+    for k in range(int((spec.camera_seconds or spec.seconds) * CAMERA_HZ)):
         for camera, shade in (("front", 40), ("front_right", 160)):
             if camera == "front_right" and k in spec.drop_right:
                 images[camera].append(b"")
@@ -242,7 +257,7 @@ def bag_messages(spec: BagSpec, ros1: bool) -> tuple[list[tuple[str, str, int, b
             topic = "/cam/front/compressed" if camera == "front" else "/cam/right/compressed"
             frame = "cam_front_optical" if camera == "front" else "cam_right_optical"
             if spec.odom_type_on_camera and camera == "front_right":
-                add(topic, "nav_msgs/msg/Odometry", t_ns, m.odometry(t_ns, 0.0))
+                add(topic, "nav_msgs/msg/Odometry", t_ns, m.odometry(t_ns, 0.0, spec))
                 continue
             message = m.new(
                 "sensor_msgs/msg/CompressedImage",

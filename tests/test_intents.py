@@ -98,3 +98,24 @@ def test_rule_intents_of_typical_trajectories() -> None:
     assert rule_intent(turn, "GO_LEFT").intent == "turning_left"
     straight = label_meta_actions(past_x, past_y, np.arange(1, 21) * 2.0, np.zeros(20))
     assert rule_intent(straight, "GO_STRAIGHT").intent == "cruising"
+
+
+def test_a_tight_curve_short_of_a_turns_heading_is_a_turn_not_lane_keeping() -> None:
+    """4.5 m/s on a 30 m-radius curve, the route straight on: the ego yaws left 2.1 deg every
+    step (sustained), 25 deg over the window. Lane keeping is for driving without sustained
+    yaw, so the rules say turning_left, and leave it to the scene (a bend or an intersection)."""
+    radius, speed = 30.0, 4.5
+
+    def arc(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        angle = speed * t / radius
+        return radius * np.sin(angle), radius * (1 - np.cos(angle))
+
+    past_x, past_y = arc((np.arange(16) - 15) * 0.25)
+    future_x, future_y = arc(np.arange(1, 21) * 0.25)
+    curve = label_meta_actions(past_x, past_y, future_x, future_y)
+    assert curve.lateral == "steer_left" and curve.facts.sustained_yaw == "left"
+    assert 23.0 < curve.facts.heading_change_deg < 29.0
+    proposal = rule_intent(curve, "GO_STRAIGHT")
+    assert proposal.intent == "turning_left" and proposal.needs_llm
+    asked = rule_intent(curve, "GO_LEFT")  # the route asks for it: no doubt left
+    assert asked.intent == "turning_left" and not asked.needs_llm

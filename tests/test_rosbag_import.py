@@ -258,6 +258,70 @@ def test_left_out_input_is_reported_with_exit_code_3(tmp_path: Path) -> None:
     assert read_metadata(out)["rosbag"]["stamps"] == "receive"
 
 
+def test_copied_tf_stays_within_the_frames_span(tmp_path: Path) -> None:
+    """The cameras stop at 15 s while the odometry and /tf go on to 20 s: the bag's /tf is
+    copied from the first frame to the last (frame 149, 14.9 s) and not beyond, so nothing in
+    the log comes after its last frame."""
+    bag, _ = write_bag(tmp_path / "bag", "ros2-mcap", BagSpec(camera_seconds=15.0))
+    report = import_bag(bag, options(tmp_path / "out.mcap", write_mapping(tmp_path / "m.yaml")))
+    log = read_log(Path(report.log))
+    frame_times = [t for t, _ in log["/ego/state"]]
+    assert frame_times[-1] == 14_900_000_000
+    copied = [
+        t
+        for t, message in log["/tf"]
+        if any(tr.header.frame_id == "map" for tr in message.transforms)
+    ]
+    # The bag's /tf is at 10 Hz, 13 ms before each frame (the clock camera's offset).
+    assert copied[0] >= frame_times[0] and copied[-1] == 14_887_000_000
+    assert max(t for messages in log.values() for t, _ in messages) == frame_times[-1]
+
+
+def test_a_self_transform_is_left_out_and_reported(tmp_path: Path) -> None:
+    """The bag links its ego's world frame to itself (as a map -> map next to map-framed
+    odometry): renamed, that would be an odom -> odom transform, which tf2 rejects. It is left
+    out of /tf and /tf_static, one issue per topic (exit 3), and the rest is copied."""
+    bag, _ = write_bag(tmp_path / "bag", "ros2-sqlite3", BagSpec(self_transform="odom"))
+    out = tmp_path / "out.mcap"
+    mapping = write_mapping(tmp_path / "m.yaml")
+    result = CliRunner().invoke(
+        main, ["convert", "rosbag", str(bag), "--out", str(out), "--map", str(mapping), "--json"]
+    )
+    assert result.exit_code == 3, result.output
+    report = json.loads(result.output[result.output.index("{") :])
+    issues = {i["topic"]: i for i in report["issues"]}
+    assert report["issue_counts"] == {"self_transform": 2} and set(issues) == {"/tf", "/tf_static"}
+    assert issues["/tf"]["message"].startswith(f"{report['tf_messages']} transforms from ")
+    assert "'odom' to itself" in issues["/tf_static"]["message"]
+    assert issues["/tf"]["time_s"] == pytest.approx(3.887)  # the first in the span (3.8 s on)
+    log = read_log(out)
+    links = {
+        (tr.header.frame_id, tr.child_frame_id)
+        for topic in ("/tf", "/tf_static")
+        for _, message in log[topic]
+        for tr in message.transforms
+    }
+    assert ("map", "odom") in links and ("base_link", "cam_front_optical") in links
+    assert not [link for link in links if link[0] == link[1]]
+
+
+def test_rules_call_a_tight_curve_without_a_route_turn_a_turn(tmp_path: Path) -> None:
+    """At 4.5 m/s on the 30 m circle the ego yaws left steadily (2.1 deg a step) and turns
+    23-29 deg over each 3 s window, with no route: in the paper's taxonomy lane keeping is
+    straight-line driving without sustained yaw, and a turn is sustained yaw the same way."""
+    spec = BagSpec(speed=4.5, accel=0.0)
+    bag, _ = write_bag(tmp_path / "slow", "ros2-mcap", spec)
+    mapping = write_mapping(tmp_path / "m.yaml", route=None)
+    log = read_log(Path(import_bag(bag, options(tmp_path / "out.mcap", mapping)).log))
+    clips = [c for _, c in log["/label/clip"] if c.has_kinematics]
+    assert clips and all(c.route_command == "UNKNOWN" for c in clips)
+    assert all(23.0 < c.facts.heading_change_deg < 29.0 for c in clips)
+    assert {(c.lat_action, c.rule_intent, c.intent) for c in clips} == {
+        ("steer_left", "turning_left", "turning_left")
+    }
+    assert all(c.needs_llm for c in clips)  # an intersection or a bend: the scene tells
+
+
 def _fails(args: list[str]) -> Any:
     result = CliRunner().invoke(main, ["convert", "rosbag", *args])
     assert result.exit_code == 1, result.output

@@ -17,8 +17,13 @@ from silog.converters.rosbag.errors import (
     MissingTopicError,
     clock_text,
 )
-from silog.converters.rosbag.import_report import ImportProgress
-from silog.converters.rosbag.ros_messages import bare_frame_id, camera_info, parse_route
+from silog.converters.rosbag.import_report import ImportProgress, SelfTransforms
+from silog.converters.rosbag.ros_messages import (
+    bare_frame_id,
+    camera_info,
+    is_self_transform,
+    parse_route,
+)
 from silog.logformat import topics
 from silog.logformat.frames import RouteIntent
 from silog.logformat.messages import serialize
@@ -37,6 +42,8 @@ class BagScan:
     camera_infos: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
     routes: list[tuple[int, RouteIntent]] = field(default_factory=list)
     static: dict[str, tuple[str, str, Any]] = field(default_factory=dict)  # child -> transform
+    # Left out of the copied transforms: those of tf_static here, /tf's in the second pass.
+    self_transforms: SelfTransforms = field(default_factory=SelfTransforms)
     counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -78,6 +85,9 @@ def scan_bag(
             message = context.deserialize(raw, connection, receive_ns)
             for transform in message.transforms:
                 child = bare_frame_id(transform.child_frame_id)
+                if is_self_transform(transform):  # before it could replace child's transform
+                    scan.self_transforms.add(topic, child, None)
+                    continue
                 scan.static[child] = (bare_frame_id(transform.header.frame_id), child, transform)
         if ordinal % 256 == 255:
             progress.messages_done(256)

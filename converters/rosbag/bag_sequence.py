@@ -24,7 +24,12 @@ from silog.converters.rosbag.ego_track import EgoTrack, frame_states, wrap_angle
 from silog.converters.rosbag.errors import BagReadError, clock_text
 from silog.converters.rosbag.frame_grid import FramePlan, GridFrame
 from silog.converters.rosbag.import_report import ImportProgress, ImportReport
-from silog.converters.rosbag.ros_messages import TfRenamer, image_jpeg
+from silog.converters.rosbag.ros_messages import (
+    TfRenamer,
+    bare_frame_id,
+    image_jpeg,
+    is_self_transform,
+)
 from silog.logformat import ros_builders as ros
 from silog.logformat import topics
 from silog.logformat.frames import RouteIntent, frame_name
@@ -80,10 +85,9 @@ class BagSequence:
         wanted = {o: (f.index, cam) for f in frames for cam, o in f.images.items()}
         images: dict[int, dict[str, bytes]] = {}
         next_frame = 0
-        window = (
-            self.plan.log_time(frames[0].source_ns),
-            self.plan.log_time(frames[-1].source_ns) + self.plan.period_ns,
-        )
+        # The frames' span, both ends included: a transform after the last frame would make
+        # the log run past its last frame.
+        span = (self.plan.log_time(frames[0].source_ns), self.plan.log_time(frames[-1].source_ns))
         ordinal = -1
         for ordinal, (connection, receive_ns, raw) in enumerate(
             read_messages(self.context.reader, self.connections, self.context.label)
@@ -93,7 +97,7 @@ class BagSequence:
                 jpeg = self._jpeg(connection, receive_ns, raw)
                 images.setdefault(index, {})[camera] = jpeg
             elif connection.topic == self.mapping.tf:
-                self._queue_tf(connection, receive_ns, raw, window)
+                self._queue_tf(connection, receive_ns, raw, span)
             while next_frame < len(frames) and self._ready(frames[next_frame], images, receive_ns):
                 frame = frames[next_frame]
                 yield from self._frame(frame, images.pop(frame.index, {}))
@@ -110,6 +114,7 @@ class BagSequence:
                 )
             yield from self._frame(frame, images.pop(frame.index, {}))
         yield from self._flush_tf(None)
+        self.report.issues.extend(self.scan.self_transforms.issues())
 
     def metadata(self) -> SequenceMetadata:
         return self.described
@@ -133,7 +138,7 @@ class BagSequence:
         return jpeg
 
     def _queue_tf(
-        self, connection: Connection, receive_ns: int, raw: bytes, window: tuple[int, int]
+        self, connection: Connection, receive_ns: int, raw: bytes, span: tuple[int, int]
     ) -> None:
         message = self.context.deserialize(raw, connection, receive_ns)
         if not message.transforms:
@@ -147,13 +152,15 @@ class BagSequence:
                 for tr in message.transforms
             ]
             t = stamps[0]
-        if not window[0] <= t < window[1]:
+        if not span[0] <= t <= span[1]:
             return
-        copied = [
-            c
-            for tr, s in zip(message.transforms, stamps, strict=True)
-            if (c := self.renamer.copy(tr, s)) is not None
-        ]
+        copied = []
+        for transform, stamp in zip(message.transforms, stamps, strict=True):
+            if is_self_transform(transform):
+                frame = bare_frame_id(transform.child_frame_id)
+                self.scan.self_transforms.add(connection.topic, frame, stamp / 1e9)
+            elif (c := self.renamer.copy(transform, stamp)) is not None:
+                copied.append(c)
         if copied:
             heapq.heappush(self._tf_heap, (t, self._tf_sequence, ros.tf_message(copied)))
             self._tf_sequence += 1

@@ -41,7 +41,6 @@ class GridFrame:
 @dataclass(frozen=True)
 class FramePlan:
     start_ns: int  # frame index 0 / log time 0 in the bag's time base
-    period_ns: int
     frames: list[GridFrame]
     without_past: int
     issues: list[ImportIssue]
@@ -122,7 +121,7 @@ def plan_frames(
             f"{track.span_s:.2f} s and the frame clock "
             f"{mapping.camera(mapping.clock_camera).topic} {(clock[-1, 0] - start) / 1e9:.2f} s"
         )
-    return FramePlan(start, period, frames, without_past, issues)
+    return FramePlan(start, frames, without_past, issues)
 
 
 def _nearest(

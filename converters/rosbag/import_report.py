@@ -13,7 +13,7 @@ from silog.converters.interface import input_problem_line
 class ImportIssue:
     """Input left out of an otherwise finished log (exit code 3)."""
 
-    kind: str  # frame_without_clock_image, missing_image, ego_gap
+    kind: str  # frame_without_clock_image, missing_image, ego_gap, self_transform
     topic: str
     message: str
     time_s: float | None = None  # log time
@@ -25,6 +25,32 @@ class ImportIssue:
 
     def to_json(self) -> dict[str, object]:
         return asdict(self)
+
+
+@dataclass
+class SelfTransforms:
+    """The bag's transforms from a frame to itself, left out of the log: tf2 rejects every one
+    (TF_SELF_TRANSFORM), so a copy would only make each tf listener warn, and renamed (``map ->
+    map`` with ``map`` the ego's world frame becomes ``odom -> odom``) it would look like a
+    transform of the log's own. One issue per topic and frame, at its first log time."""
+
+    seen: dict[tuple[str, str], tuple[float | None, int]] = field(default_factory=dict)
+
+    def add(self, topic: str, frame: str, time_s: float | None) -> None:
+        first, count = self.seen.get((topic, frame), (time_s, 0))
+        self.seen[(topic, frame)] = (first, count + 1)
+
+    def issues(self) -> list[ImportIssue]:
+        return [
+            ImportIssue(
+                "self_transform",
+                topic,
+                f"{count} transform{'s' if count > 1 else ''} from frame {frame!r} to itself "
+                "left out (tf2 rejects a self-transform)",
+                first,
+            )
+            for (topic, frame), (first, count) in self.seen.items()
+        ]
 
 
 @dataclass

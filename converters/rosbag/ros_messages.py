@@ -27,6 +27,12 @@ def bare_frame_id(name: str) -> str:
     return str(name).strip().lstrip("/")  # ROS 1 tf frames may carry a leading slash
 
 
+def is_self_transform(transform: Any) -> bool:
+    """Whether ``transform`` (geometry_msgs/TransformStamped) links a frame to itself, as tf2
+    compares frame ids (without a leading slash)."""
+    return bare_frame_id(transform.header.frame_id) == bare_frame_id(transform.child_frame_id)
+
+
 class TfRenamer:
     """Frame ids of the bag's tf tree in the log: the ego motion's world frame becomes ``odom``
     and its ego frame ``base_link``; another frame already called so gets a ``src_`` prefix."""

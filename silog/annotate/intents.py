@@ -77,11 +77,15 @@ def rule_intent(actions: MetaActions, route: str) -> RuleIntent:
         side = lat.removeprefix("steer_")
         if max(turn, horizon_turn) >= U_TURN_HEADING:
             return RuleIntent("u_turn", f"heading change {horizon_turn:.0f} deg over 5 s", False)
-        if turn >= TURN_HEADING or route == f"GO_{side.upper()}":
-            return RuleIntent(f"turning_{side}", f"{lat}, heading {turn:.0f} deg, {route}", False)
-        if facts.sustained_yaw is not None:
-            # Steady yaw but no turn and no route turn: the lane itself curves.
-            return RuleIntent("lane_keeping", f"steady {lat} along a curving lane", True)
+        turning = turn >= TURN_HEADING or route == f"GO_{side.upper()}"
+        if turning or facts.sustained_yaw is not None:
+            # The paper's taxonomy puts lane keeping with the straight-line intents (no
+            # sustained yaw) and a turn "requires sustained yaw": a steady yaw is a turn, at an
+            # intersection or round a bend. Short of a turn's heading change and of a route
+            # turn, only the scene tells which.
+            return RuleIntent(
+                f"turning_{side}", f"{lat}, heading {turn:.0f} deg, {route}", not turning
+            )
         return RuleIntent(f"lane_change_{side}", f"{lat} with a small heading change", True)
     if lat.startswith("nudge_"):
         side = lat.removeprefix("nudge_")
