@@ -22,8 +22,7 @@ from typing import Any
 
 import duckdb
 
-from silog.queries.build import DATABASE, sql_string
-from silog.queries.tables import PREDICTION_COLUMNS
+from silog.queries.database import DATABASE, sql_string
 
 _SAFE_CONFIG = {
     "enable_external_access": "false",
@@ -116,12 +115,11 @@ class IndexQuery:
         cached = self._columns.get(table)
         if cached is not None:
             return cached
-        rows = self._con.execute(
-            "SELECT column_name FROM information_schema.columns WHERE table_name = ? "
-            "ORDER BY ordinal_position",
-            [table],
-        ).fetchall()
-        self._columns[table] = [r[0] for r in rows]
+        # An empty result's description, not information_schema: on a fresh connection that
+        # costs ~13 ms, a third of a whole query. ``table`` is one of tables(), never user text.
+        quoted = table.replace('"', '""')
+        cursor = self._con.execute(f'SELECT * FROM "{quoted}" LIMIT 0')
+        self._columns[table] = [d[0] for d in cursor.description or []]
         return self._columns[table]
 
     def tables(self) -> list[str]:
@@ -190,7 +188,8 @@ class IndexQuery:
         if run not in runs:
             known_runs = ", ".join(runs) or "none (run silog eval --index first)"
             raise QueryError(f"no evaluated run {run!r} in the index; runs: {known_runs}")
-        extra = [c for c in PREDICTION_COLUMNS if c not in self.columns()]
+        # The predictions table's own columns, less the join keys the clips have already.
+        extra = [c for c in self.columns("predictions") if c not in self.columns()]
         # By frame name; where the evaluated log itself is indexed, only its clips: an index
         # over both the source logs and their planned copies holds every frame name twice.
         source = (

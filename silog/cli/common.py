@@ -4,32 +4,49 @@ from __future__ import annotations
 
 import errno
 import functools
+import importlib
 import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import click
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
 from silog import __version__
+from silog.cli.commands import COMMANDS
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_SKIPPED_INPUT = 0, 1, 2, 3
 EXIT_TIME_LIMIT = 5  # a query ran past --timeout (4 is the regression gate's)
 
-# Off a terminal rich would wrap at 80 columns; logs and pipes get wide lines instead.
-err = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
 
-out = Console(width=None if sys.stdout.isatty() else 160)
+class LazyConsole:
+    """A rich Console on stdout or stderr, made when first printed to: importing rich costs
+    about as much as a whole ``silog query`` does besides, so a command that prints without it
+    (query, every --help) does not pay for it."""
+
+    def __init__(self, *, stderr: bool) -> None:
+        self._stderr = stderr
+
+    @functools.cached_property
+    def console(self) -> Console:
+        from rich.console import Console
+
+        stream = sys.stderr if self._stderr else sys.stdout
+        # Off a terminal rich would wrap at 80 columns; logs and pipes get wide lines instead.
+        return Console(stderr=self._stderr, width=None if stream.isatty() else 160)
+
+    def print(self, *objects: Any, **options: Any) -> None:
+        self.console.print(*objects, **options)
+
+
+err = LazyConsole(stderr=True)
+
+out = LazyConsole(stderr=False)
 
 
 def fail(message: str, code: int = EXIT_FAILURE) -> NoReturn:
@@ -70,10 +87,27 @@ def _file_name(name: object) -> str:
 
 
 class _SilogGroup(click.Group):
-    """The ``silog`` group: an OSError naming a file (an --out under a regular file, a
-    directory without write permission, a full disk) ends the command with one line instead of
-    a traceback. OSErrors without a file name, a broken pipe (click handles it) and everything
-    else pass through unchanged."""
+    """The ``silog`` group. Its commands are those of ``COMMANDS``, each module imported when
+    one of its commands is looked up (to run or show its help), which registers them here.
+
+    An OSError naming a file (an --out under a regular file, a directory without write
+    permission, a full disk) ends the command with one line instead of a traceback. OSErrors
+    without a file name, a broken pipe (click handles it) and everything else pass through
+    unchanged."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        spec = COMMANDS.get(cmd_name)
+        if spec is not None and cmd_name not in self.commands:
+            importlib.import_module(spec.module)
+        return super().get_command(ctx, cmd_name)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        # The listed summaries, not the commands' own help: that would import every module.
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, COMMANDS[name].summary) for name in self.list_commands(ctx)])
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
@@ -301,6 +335,15 @@ def stop_on_signals(*also: Callable[[], None]) -> Any:
 
 
 def progress_bar() -> Progress:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
     return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -308,7 +351,7 @@ def progress_bar() -> Progress:
         TextColumn("{task.fields[rate]}"),
         TimeElapsedColumn(),
         TimeRemainingColumn(),
-        console=err,
+        console=err.console,
         transient=False,
     )
 
