@@ -2,7 +2,9 @@
 
 The subscriber (``python -m tests.test_ros2_zenoh``) is written from docs/ROS2.md alone, not
 from silog's encoder: it parses keys, attachments and liveliness tokens itself and decodes the
-CDR payloads with rosbags from the log's schema text. Everything stays on loopback, multicast off.
+CDR payloads with rosbags from the log's schema text. It takes the replay directly (a peer
+connected to it) or, as in rmw_zenoh's standard deployment, through a router (tests.rmw_zenoh:
+both configured as rmw_zenoh's default files). Everything stays on loopback, multicast off.
 """
 
 from __future__ import annotations
@@ -33,10 +35,14 @@ from silog.replay.zenoh_config import (
     build_config,
     free_loopback_port,
     open_session,
+    read_back,
+    through_router,
 )
+from tests.rmw_zenoh import TRAP_ID, open_config, session_config
 
 SILOG = [sys.executable, "-m", "silog"]
 SUBSCRIBER = [sys.executable, "-m", "tests.test_ros2_zenoh"]
+RMW_ZENOH = [sys.executable, "-m", "tests.rmw_zenoh"]
 ROOT = Path(__file__).resolve().parent.parent
 
 KEY = re.compile(
@@ -101,12 +107,13 @@ def log_schemas(log: Path) -> dict[str, str]:
 
 
 def subscribe(args: argparse.Namespace) -> dict[str, Any]:
-    settings = (
-        ZenohSettings(listen=[args.listen])
-        if args.listen
-        else ZenohSettings(connect=[args.connect])
-    )
-    session = open_session(settings)
+    if args.router:  # a node's default rmw_zenoh session behind the router
+        session = open_config(session_config(args.router))
+    elif args.listen:
+        session = open_session(ZenohSettings(listen=[args.listen]))
+    else:
+        session = open_session(ZenohSettings(connect=[args.connect]))
+    zid = str(session.zid())
     lock = threading.Lock()
     samples: list[tuple[str, str, bytes, bytes | None]] = []
     tokens: list[tuple[str, str]] = []
@@ -163,7 +170,7 @@ def subscribe(args: argparse.Namespace) -> dict[str, Any]:
     for entity in keep:
         entity.undeclare()
     session.close()
-    return decode(samples, tokens, queried, log_schemas(Path(args.log)))
+    return {"zid": zid, **decode(samples, tokens, queried, log_schemas(Path(args.log)))}
 
 
 def decode(
@@ -210,6 +217,7 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--listen")
     parser.add_argument("--connect")
+    parser.add_argument("--router", help="connect to this router as rmw_zenoh's nodes do")
     parser.add_argument("--domain", type=int, default=0)
     parser.add_argument("--key", required=True)
     parser.add_argument("--history-key")
@@ -341,6 +349,103 @@ def test_a_ros2_subscriber_gets_every_message_with_rmw_zenoh_keys_and_attachment
     for topic, token in by_topic.items():  # the token names the data key's type and hash
         key = next(m for m in messages if m["topic"] == topic)
         assert key["key"].endswith(f"/{token['type']}/{token['hash']}")
+
+
+def start_rmw_zenoh(role: str, endpoint: str) -> subprocess.Popen:
+    """The router, or the trap peer, of tests.rmw_zenoh; stdin closed ends it."""
+    process = subprocess.Popen(
+        [*RMW_ZENOH, role, endpoint],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    assert process.stdout is not None
+    line = process.stdout.readline()
+    assert line.strip() == "ready", process.stderr.read() if process.stderr else line
+    return process
+
+
+def stop_rmw_zenoh(process: subprocess.Popen) -> str:
+    out, err = process.communicate(timeout=20)  # closes stdin
+    assert process.returncode == 0, err
+    return out
+
+
+def test_a_node_behind_an_rmw_zenoh_router_gets_every_message_and_token(log: Path) -> None:
+    router = f"tcp/127.0.0.1:{free_loopback_port()}"
+    expected = log_messages(log)
+    total = sum(len(rows) for rows in expected.values())
+    processes = [start_rmw_zenoh("router", router)]
+    try:
+        # A peer every autoconnecting peer dials once gossip names it: the replay must not.
+        processes.append(start_rmw_zenoh("trap", router))
+        subscriber = start_subscriber(
+            *f"--router {router} --key 0/** --log {log} --expect {total}".split()
+        )
+        replay = [*SILOG, "replay", str(log), "--ros2", "--connect", router, "--json"]
+        played = subprocess.run(
+            [*replay, "--wait-subscribers", "10", "--rate", "5"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+            env={k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"},
+        )
+        assert played.returncode == 0, played.stderr
+        result = finish(subscriber)
+        dialled_trap = json.loads(stop_rmw_zenoh(processes.pop()))
+    finally:
+        for process in processes:
+            stop_rmw_zenoh(process)
+    sent = json.loads(played.stdout)["messages"]
+    messages = result["messages"]
+    puts = {key for kind, key in result["tokens"] if kind == "PUT"}
+    print(f"router: {len(messages)} of {sent} messages received, {len(puts)} tokens seen")
+    assert sent == total and len(messages) == total
+    got: dict[str, list[tuple[str, str]]] = defaultdict(list)
+    for m in messages:
+        got[m["topic"]].append((m["type"], m["sha256"]))
+    assert dict(got) == expected  # every message, bytes unchanged, in order per topic
+    by_key: dict[str, list[int]] = defaultdict(list)
+    for m in messages:
+        by_key[m["key"]].append(m["seq"])
+    assert all(seqs == list(range(1, len(seqs) + 1)) for seqs in by_key.values())
+    # The node and one publisher per topic, live and from a get.
+    assert set(result["queried"]) == puts and len(puts) == len(expected) + 1
+    node = next(match for k in puts if (match := NODE_TOKEN.match(k)))
+    publishers = {m["topic"].replace("%", "/") for k in puts if (m := PUB_TOKEN.match(k))}
+    assert publishers == set(expected)
+    assert "no Zenoh router" not in played.stderr
+    # Gossip named the trap to both; the node dialled it, the replay (loopback only) did not.
+    assert result["zid"] in dialled_trap and node["zid"] not in dialled_trap
+    assert int(node["zid"], 16) < 2**64 and TRAP_ID not in (node["zid"], result["zid"])
+
+
+def test_ros2_sessions_default_to_the_router_on_loopback(log: Path) -> None:
+    effective = read_back(build_config(through_router(ZenohSettings())))
+    assert effective["connect/endpoints"] == ["tcp/127.0.0.1:7447"]
+    assert effective["listen/endpoints"] == ["tcp/127.0.0.1:0"]
+    assert effective["scouting/multicast/enabled"] is False
+    assert effective["scouting/gossip/enabled"] is True
+    assert effective["scouting/gossip/autoconnect"] == {"peer": []}  # dials nothing gossip names
+    allowed = read_back(build_config(through_router(ZenohSettings(allow_network=True))))
+    assert allowed["scouting/gossip/autoconnect"] == {"peer": ["router", "peer"]}
+    told = through_router(ZenohSettings(connect=["tcp/127.0.0.1:7500"]))
+    assert told.connect == ["tcp/127.0.0.1:7500"] and told.listen == ["tcp/127.0.0.1:0"]
+    # Nobody on the endpoint: one line says so a few seconds in, and the replay goes on.
+    nobody = f"tcp/127.0.0.1:{free_loopback_port()}"
+    played = subprocess.run(
+        [*SILOG, "replay", str(log), "--ros2", "--connect", nobody, "--rate", "0.5"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert played.returncode == 0, played.stderr
+    warnings = [line for line in played.stderr.splitlines() if "no Zenoh router" in line]
+    assert len(warnings) == 1 and nobody in warnings[0], played.stderr
 
 
 def test_domain_namespace_node_name_and_a_late_transient_local_subscriber(log: Path) -> None:

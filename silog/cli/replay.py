@@ -224,7 +224,10 @@ def replay(
     if ros2_settings is not None:
         if key_prefix:
             fail("--key-prefix does not apply to --ros2: the keys are rmw_zenoh's", EXIT_USAGE)
+        from silog.replay.zenoh_config import through_router
+
         publish = "zenoh"
+        zenoh_settings = through_router(zenoh_settings)
     clock = ReplayClock(rate, paused=paused)
     read_filter = sinks.with_clip_topics(topic_filter) if plan else topic_filter
     options = ReplayOptions(

@@ -11,6 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rich.markup import escape
+
 from silog.cli.common import EXIT_USAGE, err, fail, zenoh_session
 from silog.cli.zenoh_keys import zenoh_errors
 
@@ -125,7 +127,8 @@ def zenoh_transport(
     reported: set[str] = set()
     if ros2 is not None:
         reported = set(sink.skipped)
-        print_ros2_graph(sink, ros2)
+        print_ros2_graph(sink, ros2, zenoh_settings)
+        watch_reach(resources, session, zenoh_settings)
     else:
         err.print(f"publishing on {prefix}/** (control: {prefix}/@control)")
     waited = sink.wait_for_subscribers(wait_subscribers, stop.is_set) if wait_subscribers else True
@@ -139,15 +142,46 @@ def close_transport(transport: Any) -> None:
     transport.close()
 
 
-def print_ros2_graph(sink: Any, settings: Ros2Settings) -> None:
+def print_ros2_graph(sink: Any, settings: Ros2Settings, zenoh_settings: ZenohSettings) -> None:
     """What a --ros2 replay publishes, and the channels that cannot be ROS 2 topics."""
     for topic, reason in sink.skipped.items():
         err.print(f"[yellow]not publishing {topic}: {reason}[/]")
     node = settings.namespace.rstrip("/") + "/" + settings.node_name
     err.print(
         f"publishing {len(sink.topics)} topics as ROS 2 node {node} on domain {settings.domain} "
-        f"(rmw_zenoh keys {settings.domain}/<topic>/<type>/<hash>)"
+        f"(rmw_zenoh keys {settings.domain}/<topic>/<type>/<hash>), "
+        f"{escape(_endpoints(zenoh_settings))}",
+        highlight=False,
+        soft_wrap=True,  # one line, however long, for whoever reads the log
     )
+
+
+def watch_reach(
+    resources: contextlib.ExitStack, session: Any, zenoh_settings: ZenohSettings
+) -> None:
+    """A warning, a few seconds in, when the session has reached no router and no peer; the
+    watch ends before the session closes."""
+    from silog.replay.reach import REACH_TIMEOUT_S, ReachWatch, reaches_anyone
+
+    def warn() -> None:
+        err.print(
+            f"[yellow]warning:[/] no Zenoh router or ROS 2 node reached in {REACH_TIMEOUT_S:g} s "
+            f"({escape(_endpoints(zenoh_settings))}): start the router (ros2 run rmw_zenoh_cpp "
+            "rmw_zenohd) or pass --connect; playing anyway",
+            highlight=False,
+            soft_wrap=True,
+        )
+
+    watch = ReachWatch(lambda: reaches_anyone(session), warn)
+    resources.callback(watch.close)
+
+
+def _endpoints(settings: ZenohSettings) -> str:
+    if settings.config_file is not None and not (settings.connect or settings.listen):
+        return f"endpoints from {settings.config_file}"
+    parts = [f"connecting to {', '.join(settings.connect)}"] if settings.connect else []
+    parts += [f"listening on {', '.join(settings.listen)}"] if settings.listen else []
+    return "; ".join(parts) or "no endpoint"
 
 
 def print_ros2_leftovers(transport: Any, reported: set[str]) -> None:

@@ -1,9 +1,17 @@
 """Zenoh session settings that keep traffic on this machine unless the user says otherwise.
 
-Multicast scouting and gossip are always off; listen and connect endpoints must be TCP on a
-loopback address (127.0.0.0/8 or ::1) unless ``allow_network`` is given. A user's JSON5 config
-file goes through the same checks, on the endpoints the session will really use: the file's,
-zenoh's defaults where the file sets none, or --listen/--connect where given.
+Multicast scouting is always off; listen and connect endpoints must be TCP on a loopback address
+(127.0.0.0/8 or ::1) unless ``allow_network`` is given. A user's JSON5 config file goes through
+the same checks, on the endpoints the session will really use: the file's, zenoh's defaults where
+the file sets none, or --listen/--connect where given.
+
+Gossip scouting is off too, except for a session that ``gossip``s toward a router the way
+rmw_zenoh's sessions do (``replay --ros2``): peers behind an rmw_zenoh router learn each other's
+listen locators from it and connect directly, since the router does not forward data between
+peers. A locator learnt that way may be off this machine, and zenoh cannot filter them, so
+without ``allow_network`` the session never dials one: it autoconnects to nothing and takes a
+session id below any random one, so that rmw_zenoh's peers, which dial the peers with a smaller
+id ("greater-zid"), connect to its loopback listen endpoint instead.
 """
 
 from __future__ import annotations
@@ -11,14 +19,18 @@ from __future__ import annotations
 import ipaddress
 import json
 import re
+import secrets
 import socket
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import zenoh
 
 DEFAULT_PORT = 7447
+# rmw_zenoh's defaults: the router rmw_zenohd listens on, and a node's own listen endpoint.
+ROUTER_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+EPHEMERAL_LISTEN = "tcp/127.0.0.1:0"
 _ENDPOINT = re.compile(r"^(?P<proto>[a-z]+)/(?P<host>\[[^\]]+\]|[^:/]+):(?P<port>\d+)$")
 _ENDPOINT_KEYS = ("listen/endpoints", "connect/endpoints")
 # What `silog zenoh doctor` reads back from the config a session is opened with.
@@ -27,6 +39,7 @@ REPORTED_KEYS = (
     "mode",
     "scouting/multicast/enabled",
     "scouting/gossip/enabled",
+    "scouting/gossip/autoconnect",
     *_ENDPOINT_KEYS,
     _SHARED_MEMORY,
 )
@@ -51,6 +64,22 @@ class ZenohSettings:
     # none. eclipse-zenoh/zenoh#2628 describes the same for a receiver descheduled 100 ms. A
     # replay that loses messages is wrong, so shared memory is opt-in.
     shared_memory: bool = False
+    # Gossip scouting toward a router, as rmw_zenoh's sessions do (see the module's docstring).
+    gossip: bool = False
+
+
+def through_router(settings: ZenohSettings) -> ZenohSettings:
+    """``settings`` for a session that joins an rmw_zenoh graph as its nodes do: gossip on,
+    connected to the router on tcp/127.0.0.1:7447 and listening on an ephemeral loopback port,
+    unless --connect, --listen or a config file say otherwise."""
+    if settings.config_file is not None:
+        return replace(settings, gossip=True)
+    return replace(
+        settings,
+        gossip=True,
+        connect=settings.connect or [ROUTER_ENDPOINT],
+        listen=settings.listen or [EPHEMERAL_LISTEN],
+    )
 
 
 def describe_zenoh_error(exc: BaseException) -> str:
@@ -99,16 +128,19 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
 
 
 def build_config(settings: ZenohSettings) -> zenoh.Config:
-    """The session's config: the file (or zenoh's defaults), then peer mode, no multicast or
-    gossip, shared memory only when asked for, and --listen/--connect over the file's. Without
-    ``allow_network`` every endpoint of the result must be tcp on loopback."""
+    """The session's config: the file (or zenoh's defaults), then peer mode, no multicast,
+    gossip only toward a router when asked for, shared memory only when asked for, and
+    --listen/--connect over the file's. Without ``allow_network`` every endpoint of the result
+    must be tcp on loopback."""
     for endpoint in (*settings.listen, *settings.connect):
         check_endpoint(endpoint, allow_network=settings.allow_network)
     config = _load(settings.config_file) if settings.config_file else zenoh.Config()
     config.insert_json5("mode", json.dumps("peer"))
-    # Never multicast, and never learn about peers other than the ones named here.
     config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("scouting/gossip/enabled", "false")
+    if settings.gossip:
+        _gossip_toward_router(config, allow_network=settings.allow_network)
+    else:  # never learn about peers other than the ones named here
+        config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5(_SHARED_MEMORY, json.dumps(settings.shared_memory))
     if settings.listen or not settings.config_file:
         config.insert_json5("listen/endpoints", json.dumps(settings.listen))
@@ -117,6 +149,29 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
     if settings.config_file and not settings.allow_network:
         _check_file_endpoints(config, settings.config_file)
     return config
+
+
+def _gossip_toward_router(config: zenoh.Config, *, allow_network: bool) -> None:
+    """rmw_zenoh's session scouting: gossip to the router only, one hop. With
+    ``allow_network`` it also autoconnects as they do (routers always, a peer when its id is the
+    smaller); without, it dials nothing gossip names and lets the peers dial it."""
+    config.insert_json5("scouting/gossip/enabled", "true")
+    config.insert_json5("scouting/gossip/multihop", "false")
+    config.insert_json5("scouting/gossip/target", json.dumps({"peer": ["router"]}))
+    if allow_network:
+        config.insert_json5("scouting/gossip/autoconnect", json.dumps({"peer": ["router", "peer"]}))
+        strategy = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
+        config.insert_json5("scouting/gossip/autoconnect_strategy", json.dumps(strategy))
+        return
+    config.insert_json5("scouting/gossip/autoconnect", json.dumps({"peer": []}))
+    if _get(config, "id") is None:  # a file's own id is kept
+        config.insert_json5("id", json.dumps(low_session_id()))
+
+
+def low_session_id() -> str:
+    """A session id below 2**64: unique among replays (64 random bits), yet smaller than a
+    random 128-bit id but with odds of 2**-64, so every greater-zid peer dials this one."""
+    return f"{secrets.randbelow(2**64 - 1) + 1:x}"  # zenoh takes no zero id, no leading zeros
 
 
 def read_back(config: zenoh.Config) -> dict[str, Any]:
