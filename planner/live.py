@@ -56,7 +56,9 @@ class PlanningSink:
         self._last_time: dict[int, int] = {}
         self._channels: dict[str, tuple[Schema, Channel]] = {}
         self._plan_senders: dict[str, Send] = {}
-        self._sequence = 0
+        # Per plan topic, from 0 as a log's writer numbers a channel: a receiver counts the
+        # gaps in a topic's sequence numbers as messages lost.
+        self._sequences: dict[str, int] = {}
         self.plans: list[ClipPlan] = []
 
     def sender(self, item: LogMessage) -> Send:
@@ -102,7 +104,7 @@ class PlanningSink:
         self.plans.append(plan)
         for topic, typename, message in plan_messages(plan, self._info):
             schema, channel = self._channel(topic, typename)
-            self._sequence += 1
+            sequence = self._sequences[topic] = self._sequences.get(topic, -1) + 1
             item = LogMessage(
                 log_time=plan.log_time_ns,
                 log_index=log,
@@ -111,7 +113,7 @@ class PlanningSink:
                 channel=channel,
                 data=serialize(message, typename),
                 publish_time=plan.log_time_ns,
-                sequence=self._sequence,
+                sequence=sequence,
             )
             send = self._plan_senders.get(topic)
             if send is None:

@@ -420,7 +420,10 @@ def test_live_planning_in_a_replay_matches_offline_planning(
     )
     assert played.returncode == 0, played.stderr[-3000:]
     assert json.loads(played.stdout)["plan"]["clips"] == 8
-    assert recorder.wait(timeout=60) == 0, recorder.stderr.read()
+    assert recorder.wait(timeout=60) == 0
+    said = recorder.stderr.read()
+    print(said.strip().splitlines()[-1])
+    assert "messages recorded" in said and "missing" not in said, said  # nothing lost
     live = plan_trajectories(recorded, "live")
     offline = plan_trajectories(tmp_path / "offline" / log.name, "live")
     assert len(live) == 8 and live.keys() == offline.keys()
@@ -429,6 +432,11 @@ def test_live_planning_in_a_replay_matches_offline_planning(
     recorded_topics = {c.topic for _, c, _ in iter_raw_messages(recorded)}
     assert not any(t.startswith("/camera/") for t in recorded_topics)  # --exclude still holds
     assert topics.plan_reasoning_topic("live") in recorded_topics
+    sequences: dict[str, list[int]] = {}
+    for _, channel, message in iter_raw_messages(recorded):
+        sequences.setdefault(channel.topic, []).append(message.sequence)
+    for topic in (topics.plan_trajectory_topic("live"), topics.plan_reasoning_topic("live")):
+        assert sequences[topic] == list(range(8)), topic  # each plan topic its own count
 
 
 def test_train_on_an_index_query(logs: Path, clips: ClipArrays, tmp_path: Path) -> None:

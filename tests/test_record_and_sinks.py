@@ -20,12 +20,13 @@ from mcap.writer import Writer
 
 from silog.replay import record as record_module
 from silog.replay.clock import ReplayClock
-from silog.replay.record import StreamState, record, schema_bytes, wait_for_schemas
+from silog.replay.record import StreamState, record, schema_bytes, wait_for_replays
 from silog.replay.ros2_sink import Ros2Settings, Ros2Sink
 from silog.replay.source import LogMessage
 from silog.replay.zenoh_config import ZenohSettings, free_loopback_port, open_session
 from silog.replay.zenoh_sink import CLOCK_TOPIC, ZenohSink, clock_cdr, clock_schema
 from tests.replay_helpers import (
+    SEQ,
     control,
     make_log,
     messages,
@@ -156,6 +157,38 @@ def test_a_looping_replay_is_recorded_loop_after_loop(tmp_path: Path, small_log:
     assert (loops - 1) * len(topics) <= int(meta["restarts_by_sequence"]) <= loops * len(topics)
 
 
+def test_recording_one_replay_under_a_wildcard_keeps_its_topics_and_metadata(
+    tmp_path: Path, small_log: Path
+) -> None:
+    original = messages(small_log)
+    port = free_loopback_port()
+    recorded = tmp_path / "one.mcap"
+    recorder = start_recorder("silog", recorded, port, "--count", str(len(original)))  # silog/**
+    try:
+        played = subprocess.run(
+            replay_command(small_log, "silog/one", port, "--rate", "max"),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert played.returncode == 0, played.stderr
+        assert recorder.wait(timeout=30) == 0
+        said = recorder.stderr.read() if recorder.stderr else ""
+    finally:
+        _kill(recorder)
+    assert f"{len(original)} messages recorded" in said and "missing" not in said, said
+    assert Counter(messages(recorded)) == Counter(original)  # topics as the log names them
+    with open(recorded, "rb") as stream:
+        recorded_meta = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    with open(small_log, "rb") as stream:
+        source_meta = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    assert recorded_meta["silog"]["sequence_id"] == SEQ
+    assert {name: recorded_meta[name] for name in source_meta} == source_meta
+    record_meta = recorded_meta["record"]
+    assert (record_meta["prefix"], record_meta["source_logs"]) == ("silog/one", small_log.name)
+    assert record_meta["missing_by_sequence"] == "0"
+
+
 # ------------------------------------------------------------------------------------ /clock
 
 
@@ -268,7 +301,7 @@ def test_schemas_serves_a_binary_schema_as_base64(
     sink = ZenohSink(session, "silog/bin", ReplayClock())
     sink.declare("/demo/bar", PROTO, "protobuf")
     sink.declare("/ego/state", clock_schema(), "cdr")
-    served = wait_for_schemas(peer, "silog/bin", 10)
+    served = wait_for_replays(peer, "silog/bin/**", 10)["silog/bin"]
     entry = served["/demo/bar"]
     assert "text" not in entry and schema_bytes(entry) == PROTO.data
     assert (entry["schema"], entry["encoding"], entry["message_encoding"]) == (
@@ -318,13 +351,13 @@ def test_a_topic_without_a_schema_entry_asks_once(
     message."""
     session, peer = linked
     asked: list[float] = []
-    fetch = record_module.fetch_schemas
+    find = record_module.find_replays
 
-    def counting(session: zenoh.Session, prefix: str, timeout_s: float = 2.0) -> dict:
+    def counting(session: zenoh.Session, key_expr: str, timeout_s: float = 2.0) -> dict:
         asked.append(timeout_s)
-        return fetch(session, prefix, timeout_s)
+        return find(session, key_expr, timeout_s)
 
-    monkeypatch.setattr(record_module, "fetch_schemas", counting)
+    monkeypatch.setattr(record_module, "find_replays", counting)
     sink = ZenohSink(session, "silog/raw", ReplayClock())
     sink.declare("/ego/state", clock_schema(), "cdr")
     out = tmp_path / "raw.mcap"
@@ -341,7 +374,7 @@ def test_a_topic_without_a_schema_entry_asks_once(
         foreign.put(b"\x00\x01\x00\x00", attachment=meta.encode())
     recorder.join(timeout=30)
     assert result == [(6, 0)]
-    assert asked.count(2.0) == 1  # wait_for_schemas asks with 0.5 s; the topic once
+    assert asked.count(2.0) == 1  # wait_for_replays asks with 0.5 s; the topic once
     with open(out, "rb") as stream:
         got = [(s.name, c.topic, m.sequence) for s, c, m in make_reader(stream).iter_messages()]
     assert got == [("demo/msg/Foreign", "/foreign", i) for i in range(6)]
@@ -359,7 +392,7 @@ def test_malformed_control_requests_get_errors_and_the_replay_goes_on(small_log:
     session = open_session(ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"]))
     try:
         # The replay serves once its schemas answer (so does its control queryable).
-        assert wait_for_schemas(session, "silog/ctl2", 30), "the replay never answered"
+        assert wait_for_replays(session, "silog/ctl2/**", 30), "the replay never answered"
         for bad in (
             {"cmd": "seek", "t": "inf"},
             {"cmd": "seek", "t": 1e300},

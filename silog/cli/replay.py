@@ -272,6 +272,7 @@ def replay(
                 clock_period_ns=clock_period_ns,
                 wait_subscribers=wait_subscribers,
                 stop=stop,
+                sources=[(path.name, summary.metadata) for path, summary in summaries.items()],
             )
         planning = None
         transport = sink
@@ -408,7 +409,7 @@ def echo(
     zenoh_settings: ZenohSettings,
 ) -> None:
     """Print live messages of a replay (e.g. 'silog/demo/ego/state')."""
-    from silog.replay.record import Receiver, describe, fetch_schemas
+    from silog.replay.record import Receiver, describe
     from silog.schema_decoder import SchemaDecoder
 
     prefix = receiver_prefix(key_expr, prefix)
@@ -425,7 +426,7 @@ def echo(
             decoded = None
             if decode:
                 if item.topic not in schemas:  # a topic that appeared after we started
-                    schemas[item.topic] = fetch_schemas(session, receiver.prefix).get(item.topic)
+                    schemas[item.topic] = receiver.refresh_schemas().get(item.topic)
                 schema = schemas[item.topic]
                 # Only ros2msg text decodes here; other encodings are shown as sizes.
                 if schema and schema.get("encoding") == "ros2msg" and "text" in schema:

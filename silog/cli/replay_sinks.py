@@ -95,11 +95,12 @@ def zenoh_transport(
     clock_period_ns: int | None,
     wait_subscribers: float,
     stop: threading.Event,
+    sources: list[tuple[str, dict[str, dict[str, str]]]],
 ) -> tuple[Any, set[str]]:
     """The Zenoh sink (a ROS 2 node with ``ros2``, else publishers under ``prefix``) with every
     channel declared up front, once the subscribers are there or ``wait_subscribers`` is over;
     it and its session close with ``resources``. Also the topics it already said it leaves
-    out."""
+    out. ``sources``: each log's file name and metadata records, served to recorders."""
     session = zenoh_session(zenoh_settings)
     resources.callback(session.close)
     sink: Any
@@ -118,6 +119,7 @@ def zenoh_transport(
                 best_effort=best_effort,
                 start_ns=start_ns,
                 clock_period_ns=clock_period_ns,
+                sources=sources,
             )
         resources.callback(close_transport, sink)
         # Every channel up front, so subscribers (and ROS 2 nodes) see the whole graph before

@@ -1,10 +1,15 @@
 """``silog record`` and ``silog echo``: the receiving end of a replay.
 
-Both subscribe to ``<prefix>/**``, learn each topic's schema from ``<prefix>/@schemas`` and ask
-``<prefix>/@latched`` for the static topics published before they joined. ``record`` writes what
-arrives into an MCAP file with the sender's schemas (name, encoding, data) and message encodings,
-and each message's bytes, log time and sequence number: a reliable replay -> record reproduces
-the log's messages, except their publish times (not sent; the copy's are the log times).
+Both subscribe to KEY_EXPR and find the replays publishing under it by asking ``**/@schemas``
+(each replay answers on ``<its prefix>/@schemas``). Topics are named after the key prefix of
+the one replay found (``silog/<name>/camera/front/image`` -> ``/camera/front/image``, whatever
+KEY_EXPR's wildcards), of several the prefix they share, or ``--prefix``. Each replay's
+``@schemas`` gives the topics' schemas and its ``@latched`` the static topics published before
+they joined. ``record`` writes what arrives into an MCAP file with the sender's schemas (name,
+encoding, data) and message encodings, and each message's bytes, log time and sequence number: a
+reliable replay -> record reproduces the log's messages, except their publish times (not sent;
+the copy's are the log times). The metadata records of the log replayed (``@metadata``: sequence
+id, converter, provenance) are carried into the recording when the replay plays one log.
 
 A loop or a seek plays messages again: a topic's sequence number going back is a restart and
 they are recorded again; a jump forward is counted as missing (a best-effort replay's drops,
@@ -42,9 +47,13 @@ class Received:
     data: bytes
 
 
+# prefix -> that replay's @schemas entries (topic -> entry)
+Replays = dict[str, dict[str, dict[str, str]]]
+
+
 def prefix_of(key_expr: str) -> str:
     """``silog/demo/**`` or ``silog/demo/ego/state`` -> ``silog/demo``: the replay's prefix
-    (its @schemas and @latched live there) under the default ``silog/<name>`` layout."""
+    under the default ``silog/<name>`` layout, for when no replay says its own."""
     chunks = []
     for chunk in key_expr.split("/")[:2]:
         if any(c in chunk for c in "*$?#"):
@@ -61,27 +70,59 @@ def schema_bytes(entry: dict[str, str]) -> bytes:
     return entry.get("text", "").encode()
 
 
-def fetch_schemas(
-    session: zenoh.Session, prefix: str, timeout_s: float = 2.0
-) -> dict[str, dict[str, str]]:
-    schemas: dict[str, dict[str, str]] = {}
-    for reply in session.get(f"{prefix}/@schemas", timeout=timeout_s):
-        if reply.ok is not None:
-            schemas.update(json.loads(reply.ok.payload.to_bytes()))
-    return schemas
+def find_replays(session: zenoh.Session, key_expr: str, timeout_s: float = 2.0) -> Replays:
+    """The replays in reach that publish under ``key_expr``: each one's prefix and schemas."""
+    wanted = zenoh.KeyExpr(key_expr)
+    found: Replays = {}
+    for reply in session.get("**/@schemas", timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        prefix = str(reply.ok.key_expr).removesuffix("/@schemas")
+        # Only a prefix names a replay: not a reply on the query's own wildcard key.
+        if "*" in prefix or not wanted.intersects(zenoh.KeyExpr(f"{prefix}/**")):
+            continue
+        try:
+            found[prefix] = json.loads(reply.ok.payload.to_bytes())
+        except ValueError:
+            continue  # not a silog replay's answer
+    return found
 
 
-def wait_for_schemas(
-    session: zenoh.Session, prefix: str, timeout_s: float
-) -> dict[str, dict[str, str]]:
-    """The replay's schemas, asking until it answers: a session that has just connected
-    may not reach the replay's queryables yet. Empty when no replay answered in time."""
+def wait_for_replays(session: zenoh.Session, key_expr: str, timeout_s: float) -> Replays:
+    """``find_replays``, asking until one answers: a session that has just connected may not
+    reach the replay's queryables yet. Empty when no replay answered in time."""
     deadline = time.monotonic() + timeout_s
     while True:
-        schemas = fetch_schemas(session, prefix, timeout_s=0.5)
-        if schemas or time.monotonic() >= deadline:
-            return schemas
+        replays = find_replays(session, key_expr, timeout_s=0.5)
+        if replays or time.monotonic() >= deadline:
+            return replays
         time.sleep(0.1)
+
+
+def naming_prefix(key_expr: str, given: str | None, replays: Replays) -> str:
+    """The prefix topics are named under: ``given``, else the one replay's, else the chunks
+    the replays' prefixes share, else ``prefix_of(key_expr)``."""
+    if given:
+        return given.strip("/")
+    chunks = [prefix.split("/") for prefix in replays]
+    shared = []
+    for column in zip(*chunks, strict=False):
+        if len(set(column)) > 1:
+            break
+        shared.append(column[0])
+    return "/".join(shared) or prefix_of(key_expr)
+
+
+def topics_under(prefix: str, replays: Replays) -> dict[str, dict[str, str]]:
+    """The replays' @schemas entries by topic, named under ``prefix``; the first replay's entry
+    of a topic two replays share."""
+    found: dict[str, dict[str, str]] = {}
+    for schemas in replays.values():
+        for entry in schemas.values():
+            key = entry.get("key", "")
+            if key.startswith(prefix + "/"):
+                found.setdefault("/" + key[len(prefix) + 1 :], entry)
+    return found
 
 
 class StreamState:
@@ -140,25 +181,61 @@ class Receiver:
     ) -> None:
         self.session = session
         self.key_expr = key_expr
-        self.prefix = (prefix or prefix_of(key_expr)).strip("/")
         self._queue: queue.Queue[Received] = queue.Queue()
         self.state = StreamState()
         self._lock = threading.Lock()
+        # Subscribed before the replays are asked, so nothing sent meanwhile is lost: what
+        # arrives before the prefix is known waits here (key, attachment, payload).
+        self._prefix: str | None = None
+        self._early: list[tuple[str, bytes | None, bytes]] = []
         self._subscriber = session.declare_subscriber(key_expr, self._on_sample)
-        self.schemas = wait_for_schemas(session, self.prefix, join_timeout_s)
+        self._replays = wait_for_replays(session, key_expr, join_timeout_s)
+        with self._lock:
+            self._prefix = naming_prefix(key_expr, prefix, self._replays)
+            for early in self._early:
+                self._take(*early, latched=False)
+            self._early.clear()
+        self.schemas = topics_under(self.prefix, self._replays)
         # Static topics sent before we joined; a reply that is also live is kept once.
         wanted = zenoh.KeyExpr(key_expr)
-        # Replies come on the topics' own keys, so the query must accept keys besides its own.
-        for reply in session.get(
-            f"{self.prefix}/@latched", timeout=2.0, accept_replies=zenoh.ReplyKeyExpr.ANY
-        ):
-            if reply.ok is not None and wanted.intersects(reply.ok.key_expr):
-                self._on_sample(reply.ok, latched=True)
+        for replay in self.replay_prefixes:
+            # Replies come on the topics' own keys, so the query must accept keys besides its own.
+            for reply in session.get(
+                f"{replay}/@latched", timeout=2.0, accept_replies=zenoh.ReplyKeyExpr.ANY
+            ):
+                if reply.ok is not None and wanted.intersects(reply.ok.key_expr):
+                    self._on_sample(reply.ok, latched=True)
         # A reply's live copy, if it was sent after we subscribed, is at most moments behind
         # it; later the same message again is a loop's or a seek's, to be kept.
         self._forget = threading.Timer(LATCHED_GRACE_S, self._forget_latched)
         self._forget.daemon = True
         self._forget.start()
+
+    @property
+    def prefix(self) -> str:
+        """The key prefix topics are named under."""
+        assert self._prefix is not None, "known once the receiver is made"
+        return self._prefix
+
+    @property
+    def replay_prefixes(self) -> list[str]:
+        """The replays found, or the naming prefix when none answered (a replay that comes
+        later is asked there)."""
+        return list(self._replays) or [self.prefix]
+
+    def refresh_schemas(self) -> dict[str, dict[str, str]]:
+        """Every topic's @schemas entry, asked again: a topic declared since we joined."""
+        self._replays.update(find_replays(self.session, self.key_expr))
+        return topics_under(self.prefix, self._replays)
+
+    def source_logs(self) -> list[dict[str, Any]]:
+        """What the replays' @metadata say of the logs they play: file name and metadata."""
+        logs: list[dict[str, Any]] = []
+        for replay in self.replay_prefixes:
+            for reply in self.session.get(f"{replay}/@metadata", timeout=2.0):
+                if reply.ok is not None:
+                    logs.extend(_logs_of(reply.ok.payload.to_bytes()))
+        return logs
 
     def _forget_latched(self) -> None:
         with self._lock:
@@ -170,25 +247,33 @@ class Receiver:
         return self.state.missing
 
     def _on_sample(self, sample: zenoh.Sample, latched: bool = False) -> None:
-        key = str(sample.key_expr)
-        if sample.attachment is None or not key.startswith(self.prefix + "/"):
+        attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        with self._lock:  # a reply and its live copy stay in order
+            if self._prefix is None:  # @latched replies come only once it is known
+                self._early.append((key, attachment, payload))
+            else:
+                self._take(key, attachment, payload, latched=latched)
+
+    def _take(self, key: str, attachment: bytes | None, payload: bytes, *, latched: bool) -> None:
+        """Queue a message, unless it is a copy already taken (under the lock)."""
+        prefix = self.prefix
+        if attachment is None or not key.startswith(prefix + "/"):
             return
         try:
-            meta = json.loads(sample.attachment.to_bytes())
+            meta = json.loads(attachment)
             item = Received(
                 key,
-                "/" + key[len(self.prefix) + 1 :],
+                "/" + key[len(prefix) + 1 :],
                 int(meta["t"]),
                 int(meta["seq"]),
                 str(meta["schema"]),
-                sample.payload.to_bytes(),
+                payload,
             )
         except (ValueError, KeyError, TypeError):
             return  # not a silog replay message
-        with self._lock:
-            if not self.state.accept(item.topic, item.sequence, item.log_time, latched=latched):
-                return
-            self._queue.put(item)  # under the lock: a reply and its live copy stay in order
+        if self.state.accept(item.topic, item.sequence, item.log_time, latched=latched):
+            self._queue.put(item)
 
     def messages(self, *, idle_s: float | None, stop: Callable[[], bool]) -> Iterator[Received]:
         """Received messages until ``stop()``, or ``idle_s`` without one after the first."""
@@ -224,6 +309,7 @@ def record(
     messages and of those missing (gaps in a topic's sequence numbers)."""
     receiver = Receiver(session, key_expr, prefix=prefix)
     schemas = dict(receiver.schemas)
+    sources = receiver.source_logs()  # asked now: the replay may be gone by the end
     names: dict[str, str] = {}  # topic -> schema name of its registered channel
     count = 0
     try:
@@ -231,7 +317,7 @@ def record(
             for item in receiver.messages(idle_s=idle_s, stop=stop):
                 name = names.get(item.topic)
                 if name is None:
-                    entry = _schema_of(item, schemas, session, receiver.prefix)
+                    entry = _schema_of(item, schemas, receiver)
                     name = names[item.topic] = entry["schema"]
                     log.channel(
                         item.topic,
@@ -246,10 +332,15 @@ def record(
                     on_message(item)
                 if max_messages is not None and count >= max_messages:
                     break
+            if len(sources) == 1:  # one log's recording: its sequence id and provenance
+                for name, data in _records(sources[0].get("metadata")).items():
+                    log.add_metadata(name, data)
             log.add_metadata(
                 "record",
                 {
                     "key_expr": key_expr,
+                    "prefix": receiver.prefix,
+                    "source_logs": ",".join(str(source.get("log", "")) for source in sources),
                     "messages": str(count),
                     "missing_by_sequence": str(receiver.missing),
                     "restarts_by_sequence": str(receiver.state.restarts),
@@ -260,15 +351,37 @@ def record(
     return count, receiver.missing
 
 
+def _logs_of(payload: bytes) -> list[dict[str, Any]]:
+    """The ``logs`` of an @metadata reply; none from one that is not a silog replay's."""
+    try:
+        answer = json.loads(payload)
+    except ValueError:
+        return []
+    logs = answer.get("logs") if isinstance(answer, dict) else None
+    return [entry for entry in logs if isinstance(entry, dict)] if isinstance(logs, list) else []
+
+
+def _records(metadata: Any) -> dict[str, dict[str, str]]:
+    """@metadata's records as MCAP metadata (string keys and values); nothing from a reply
+    that is not a mapping of mappings."""
+    if not isinstance(metadata, dict):
+        return {}
+    return {
+        str(name): {str(k): str(v) for k, v in data.items()}
+        for name, data in metadata.items()
+        if isinstance(data, dict)
+    }
+
+
 def _schema_of(
-    item: Received, schemas: dict[str, dict[str, str]], session: zenoh.Session, prefix: str
+    item: Received, schemas: dict[str, dict[str, str]], receiver: Receiver
 ) -> dict[str, str]:
     """The ``@schemas`` entry of ``item``'s topic, asked again for a topic declared since we
     joined; for a topic the replay does not list, the attachment's schema name without data
     (cached: asked once per topic, not per message)."""
     entry = schemas.get(item.topic)
     if entry is None:
-        schemas.update(fetch_schemas(session, prefix))
+        schemas.update(receiver.refresh_schemas())
         entry = schemas.setdefault(
             item.topic,
             {

@@ -2,13 +2,17 @@
 
 Keys are ``<prefix>/<topic>`` (``silog/<name>/camera/front/image``); the payload is the stored
 CDR bytes unchanged; the attachment is JSON ``{"t": log time ns, "seq": sequence, "schema":
-name}``. Three queryables serve late joiners and controllers:
+name}``. Four queryables serve late joiners, recorders and controllers:
 
 - ``<prefix>/@schemas``: every topic's key, schema name and encoding, message encoding and
   schema data: ``"text"`` when it is UTF-8 (ros2msg), else ``"data_base64"`` (a protobuf
-  FileDescriptorSet, say);
+  FileDescriptorSet, say). The reply is on this key whatever the query's, so that a receiver
+  asking ``**/@schemas`` learns each replay's prefix;
 - ``<prefix>/@latched``: the last message of each static topic (``/tf_static``, camera infos),
   one reply per topic with the same attachment, so a late subscriber still has them;
+- ``<prefix>/@metadata``: ``{"logs": [{"log": file name, "metadata": {record name: {key:
+  value}}}]}``, the metadata records of every log replayed (sequence id, converter, provenance),
+  for a recorder to carry over;
 - ``<prefix>/@control``: JSON commands ``{"cmd": "pause" | "resume" | "step" | "status" |
   "seek", "t": seconds} | {"cmd": "rate", "rate": r | "max"}``; replies with the status as JSON, or
   an error reply ``{"error": why}`` for anything it cannot apply.
@@ -22,7 +26,7 @@ import json
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
@@ -125,7 +129,9 @@ class ZenohSink:
         best_effort: bool = False,
         start_ns: int = 0,
         clock_period_ns: int | None = None,
+        sources: Sequence[tuple[str, dict[str, dict[str, str]]]] = (),
     ) -> None:
+        """``sources``: each replayed log's file name and metadata records, for @metadata."""
         self.session = session
         self.prefix = prefix.strip("/")
         self.clock = clock
@@ -141,10 +147,14 @@ class ZenohSink:
         self._last_clock: int | None = None
         self._clock_sequence = 0
         self._lock = threading.Lock()
+        self._metadata = json.dumps(
+            {"logs": [{"log": name, "metadata": metadata} for name, metadata in sources]}
+        ).encode()
         self._queryables = [
             session.declare_queryable(f"{self.prefix}/@schemas", self._on_schemas),
             session.declare_queryable(f"{self.prefix}/@latched", self._on_latched),
             session.declare_queryable(f"{self.prefix}/@control", self._on_control),
+            session.declare_queryable(f"{self.prefix}/@metadata", self._on_metadata),
         ]
 
     def sender(self, item: LogMessage) -> Send:
@@ -212,7 +222,10 @@ class ZenohSink:
     def _on_schemas(self, query: zenoh.Query) -> None:
         with self._lock:
             payload = json.dumps(self._schemas)
-        query.reply(query.key_expr, payload.encode())
+        query.reply(f"{self.prefix}/@schemas", payload.encode())
+
+    def _on_metadata(self, query: zenoh.Query) -> None:
+        query.reply(f"{self.prefix}/@metadata", self._metadata)
 
     def _on_latched(self, query: zenoh.Query) -> None:
         with self._lock:
