@@ -30,7 +30,8 @@ _GOSSIP = {
     "autoconnect": {"router": [], "peer": ["router", "peer"]},
 }
 _TIMESTAMPS = {"enabled": {"router": True, "peer": True, "client": True}}
-TRAP_ID = "1"  # below every other session id
+# Below every other session id: zenoh compares ids byte by byte from the least significant.
+TRAP_ID = "1"
 
 
 def router_config(endpoint: str) -> dict[str, Any]:

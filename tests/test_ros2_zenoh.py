@@ -420,7 +420,8 @@ def test_a_node_behind_an_rmw_zenoh_router_gets_every_message_and_token(log: Pat
     assert "no Zenoh router" not in played.stderr
     # Gossip named the trap to both; the node dialled it, the replay (loopback only) did not.
     assert result["zid"] in dialled_trap and node["zid"] not in dialled_trap
-    assert int(node["zid"], 16) < 2**64 and TRAP_ID not in (node["zid"], result["zid"])
+    assert int(node["zid"], 16) % 2**64 == 0  # zenoh orders it below any random id
+    assert TRAP_ID not in (node["zid"], result["zid"])
 
 
 def test_ros2_sessions_default_to_the_router_on_loopback(log: Path) -> None:

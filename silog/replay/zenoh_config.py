@@ -10,8 +10,8 @@ rmw_zenoh's sessions do (``replay --ros2``): peers behind an rmw_zenoh router le
 listen locators from it and connect directly, since the router does not forward data between
 peers. A locator learnt that way may be off this machine, and zenoh cannot filter them, so
 without ``allow_network`` the session never dials one: it autoconnects to nothing and takes a
-session id below any random one, so that rmw_zenoh's peers, which dial the peers with a smaller
-id ("greater-zid"), connect to its loopback listen endpoint instead.
+session id that zenoh orders below any random one, so that rmw_zenoh's peers, which dial the
+peers with a smaller id ("greater-zid"), connect to its loopback listen endpoint instead.
 """
 
 from __future__ import annotations
@@ -169,9 +169,11 @@ def _gossip_toward_router(config: zenoh.Config, *, allow_network: bool) -> None:
 
 
 def low_session_id() -> str:
-    """A session id below 2**64: unique among replays (64 random bits), yet smaller than a
-    random 128-bit id but with odds of 2**-64, so every greater-zid peer dials this one."""
-    return f"{secrets.randbelow(2**64 - 1) + 1:x}"  # zenoh takes no zero id, no leading zeros
+    """A session id that zenoh orders below any random one but with odds of 2**-64, so every
+    greater-zid peer dials this one, yet unique among replays (64 random bits). Zenoh compares
+    ids byte by byte from the least significant, so the low 64 bits are zero and the random
+    ones are the high 64."""
+    return f"{(secrets.randbelow(2**64 - 1) + 1) << 64:x}"  # no leading zeros, as zenoh wants
 
 
 def read_back(config: zenoh.Config) -> dict[str, Any]:
