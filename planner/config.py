@@ -98,6 +98,10 @@ class SamplingConfig:
     # from unit noise, small preset); 1 samples the learned distribution (diverse plans).
     temperature: float = 0.0
     constrain_intent: bool = True  # after <intent>, only the 20 names may be decoded
+    # Weight w of the scene-intent head in choosing the intent name: the text's distribution
+    # over the names times the head's to the power w (planner/sampling.py decode_text); 0: the
+    # text alone.
+    scene_intent_prior: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ class PlanSettings:
     guidance_scale: float
     denoise_steps: int
     temperature: float
+    scene_intent_prior: float
     distilled: bool = False
     forced_intent: str | None = None
     sweep: bool = False
@@ -45,6 +46,7 @@ class PlanSettings:
             "guidance_scale": checkpoint.sampling.guidance_scale,
             "denoise_steps": checkpoint.sampling.denoise_steps,
             "temperature": checkpoint.sampling.temperature,
+            "scene_intent_prior": checkpoint.sampling.scene_intent_prior,
             "constrain_intent": checkpoint.sampling.constrain_intent,
         }
         values.update({k: v for k, v in overrides.items() if v is not None})
@@ -119,7 +121,11 @@ class StreamingPlanner:
         started = time.perf_counter()
         state = self.model.encode_prefix(inputs, self.bank)
         decoded = decode_text(
-            self.model, state, self.tokenizer, constrain_intent=self.settings.constrain_intent
+            self.model,
+            state,
+            self.tokenizer,
+            constrain_intent=self.settings.constrain_intent,
+            scene_intent_prior=self.settings.scene_intent_prior,
         )
         text = self.tokenizer.decode(decoded.ids[0])
         parse: IntentParse = parse_intent(text)

@@ -55,6 +55,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("SamplingConfig", "guidance_scale"): (0.0, 100.0),
     ("SamplingConfig", "denoise_steps"): (1, 10_000),
     ("SamplingConfig", "temperature"): (0.0, 10.0),
+    ("SamplingConfig", "scene_intent_prior"): (0.0, 100.0),
     ("TrainConfig", "epochs"): (1, 1_000_000),
     ("TrainConfig", "batch_size"): (1, 1 << 20),
     ("TrainConfig", "window_clips"): (1, 4096),

@@ -78,6 +78,7 @@ class PrefixState:
     action_visible: torch.Tensor  # (B, S) keys the action block may read
     hidden: torch.Tensor  # (B, S, d) final hidden states, for the memory compressor
     scene: torch.Tensor  # (B, d) mean of the prefix's final hidden states + perception
+    scene_logits: torch.Tensor  # (B, K) the scene-intent head on the perception vector
 
     def select(self, rows: torch.Tensor) -> PrefixState:
         """The state of scene ``rows[i]`` as row i (CFG and sweep rows share a scene's cache)."""
@@ -87,6 +88,7 @@ class PrefixState:
             self.action_visible[rows],
             self.hidden[rows],
             self.scene[rows],
+            self.scene_logits[rows],
         )
 
 
@@ -437,7 +439,7 @@ class SIPlanner(nn.Module):
         )
         hidden, cache = self.backbone(prefix, mask)
         scene = scene_summary(hidden, valid) + seen
-        return PrefixState(cache, valid, valid.clone(), hidden, scene)
+        return PrefixState(cache, valid, valid.clone(), hidden, scene, self.scene_intent_head(seen))
 
     def append_text(
         self,
@@ -468,6 +470,7 @@ class SIPlanner(nn.Module):
             visible,
             torch.cat([state.hidden, hidden], dim=1),
             state.scene,
+            state.scene_logits,
         )
         return new_state, self.text_head(hidden)
 

@@ -30,6 +30,7 @@ def decode_text(
     tokenizer: WordTokenizer,
     *,
     constrain_intent: bool = True,
+    scene_intent_prior: float = 0.0,
 ) -> DecodedText:
     """Greedy decoding until every row has emitted <eos> or the text budget is spent.
 
@@ -39,6 +40,12 @@ def decode_text(
     waits for the span: every decoded chain of thought then ends in a well-formed span, as every
     training text does, and ``DecodedText.constrained`` says where that took overriding.
     Without it a row that never opens a span fails to parse, which the bridge reports.
+
+    With ``scene_intent_prior`` w > 0 the intent name is chosen by the text's distribution over
+    the 20 names times the scene-intent head's to the power w (a product of experts, in log
+    space): the head reads only the cameras and the past states, so it carries what the clip
+    shows where the text, conditioned on its own previous words and the previous intent, may
+    carry on from the clip before.
     """
     batch = state.valid.shape[0]
     device = state.valid.device
@@ -57,6 +64,11 @@ def decode_text(
     for position in range(limit - 1):
         state, logits = model.append_text(state, current, position, from_intent, from_plan)
         logits = logits[:, -1]
+        if scene_intent_prior > 0:
+            naming = current[:, 0] == open_id
+            if bool(naming.any()):
+                prior = scene_intent_prior * torch.log_softmax(state.scene_logits, dim=-1)
+                logits[:, names] += torch.where(naming[:, None], prior, torch.zeros_like(prior))
         free_choice = logits.argmax(dim=-1)
         if constrain_intent:
             after_open = current[:, 0] == open_id
@@ -102,6 +114,7 @@ def decode_text(
         ),
         state.hidden,
         state.scene,
+        state.scene_logits,
     )
     return DecodedText(state, rows, valid, constrained)
 

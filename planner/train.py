@@ -467,7 +467,9 @@ def _window_figures(
         noise = (sampling.temperature * noise).to(device)
         truth = torch.from_numpy(builder.clips.future[index]).float()
 
-        decoded = decode_text(model, state, builder.tokenizer)
+        decoded = decode_text(
+            model, state, builder.tokenizer, scene_intent_prior=sampling.scene_intent_prior
+        )
         parse = parse_intent(builder.tokenizer.decode(decoded.ids[0]))
         x0 = sample_actions(
             model,

@@ -16,13 +16,15 @@ import torch
 
 from silog.log_reader import iter_raw_messages
 from silog.logformat import topics
-from silog.planner.batching import observation_window
+from silog.planner.batching import clip_inputs, observation_window
+from silog.planner.bridge import parse_intent
 from silog.planner.checkpoint import MANIFEST, WEIGHTS, CheckpointError, load_checkpoint
 from silog.planner.config import PRESETS
 from silog.planner.dataset import ClipArrays, load_clips
 from silog.planner.distill import DistillConfig, distill
 from silog.planner.inference import PlanSettings, StreamingPlanner
 from silog.planner.manifest import with_digest
+from silog.planner.sampling import decode_text
 from silog.planner.train import train
 from silog.replay.zenoh_config import free_loopback_port
 
@@ -236,6 +238,33 @@ def test_decoded_chains_of_thought_always_end_in_a_span(clips: ClipArrays, teach
     assert all(p.parse_ok for p in plans)
     assert all(p.cot_text.endswith("</INTENT>") for p in plans)
     assert any(p.constrained for p in plans)  # 3 tiny epochs have not learned the form
+
+
+def test_the_scene_intent_prior_weighs_the_perception_in_the_intent_name(
+    clips: ClipArrays, teacher: Path
+) -> None:
+    checkpoint = load_checkpoint(teacher)
+    model, tokenizer, config = (
+        checkpoint.model.eval(),
+        checkpoint.tokenizer,
+        checkpoint.model.config,
+    )
+    rows = np.arange(min(8, len(clips)))
+    inputs = clip_inputs(clips, rows, tokenizer, config, np.full(len(rows), config.uncond_index))
+
+    def decoded_intents(weight: float) -> tuple[list[int], torch.Tensor]:
+        with torch.no_grad():
+            state = model.encode_prefix(inputs)
+            decoded = decode_text(model, state, tokenizer, scene_intent_prior=weight)
+        names = [parse_intent(tokenizer.decode(ids)).index for ids in decoded.ids]
+        return names, state.scene_logits
+
+    text_only, scene_logits = decoded_intents(0.0)
+    # An overwhelming weight leaves the choice to the scene-intent head alone, whatever the text
+    # says; a barely trained text does not agree with it on every clip, so both can be told apart.
+    perception, _ = decoded_intents(1e4)
+    assert perception == scene_logits.argmax(dim=-1).tolist()
+    assert perception != text_only
 
 
 def test_distill_never_compares_on_logs_it_trained_on(logs: Path, teacher: Path) -> None:
