@@ -25,6 +25,12 @@ if TYPE_CHECKING:
 # (topic, schema, message encoding) of a channel to publish.
 Channel = tuple[str, Any, str]
 
+# How long the sink stays up after the last put. Not for the puts: closing a Zenoh 1.x session
+# drains its transmission queues (each link's TX task writes every queued batch before the link
+# closes), and nothing put is lost without this wait. It is for whoever joined at the end: a
+# recorder subscribes, then asks @schemas, @latched and @metadata, and a short replay is over
+# before those queries arrive; a subscriber acknowledges nothing, and a get or liveliness query
+# reaches only peers that declared a queryable or token, so no signal says they are done.
 LINGER_S = 0.5
 
 
@@ -140,7 +146,7 @@ def zenoh_transport(
 
 
 def close_transport(transport: Any) -> None:
-    time.sleep(LINGER_S)  # zenoh drops what is still queued when a session closes
+    time.sleep(LINGER_S)  # late joiners' queries still get answers
     transport.close()
 
 
