@@ -67,6 +67,7 @@ PREFIX = "silog/bench"
 SENSOR_NOISE = 12.0  # makes synthetic JPEGs as large as real WOD-E2E frames (see bench/convert)
 RATE_TARGET = 0.8
 LAG_P99_TARGET_MS = 2.0
+WHOLE_TARGET = 0.9  # silog replay's whole process against the plain script's (issue 20)
 
 # The subscriber process: counts the messages and payload bytes under a key expression and
 # prints JSON once it has the expected count (or after `idle` seconds without a message), with
@@ -393,6 +394,7 @@ def replay_cli(
         ]
     else:
         command += ["--publish", "none"]
+    started = time.monotonic()
     played = subprocess.run(
         [*command, *extra],
         cwd=ROOT,
@@ -401,13 +403,93 @@ def replay_cli(
         text=True,
         timeout=180,
     )
+    process_s = time.monotonic() - started
     if played.returncode != 0:
         raise SystemExit(f"silog replay failed: {played.stderr[-2000:]}")
     report = json.loads(played.stdout)
     got = subscriber.result() if subscriber else {}
     got["publisher_s"] = report["wall_s"]
+    got["process_s"] = process_s
     got["report"] = report
     return got
+
+
+def plain_script(log: Path, expected: int) -> dict:
+    """bench/plain_replay.py (the mcap reader and a put per message) as its own process, to a
+    subscriber process; process_s: its whole run, start-up and session close included."""
+    subscriber = Subscriber(expected)
+    listen = f"tcp/127.0.0.1:{free_loopback_port()}"
+    script = ROOT / "bench" / "plain_replay.py"
+    command = [sys.executable, str(script), str(log), subscriber.endpoint, listen, PREFIX]
+    started = time.monotonic()
+    played = subprocess.run(
+        command, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=180
+    )
+    process_s = time.monotonic() - started
+    if played.returncode != 0:
+        raise SystemExit(f"the plain script failed: {played.stderr[-2000:]}")
+    got = subscriber.result()
+    got["process_s"] = process_s
+    return got
+
+
+def whole_process_rows(cases: list[tuple[str, Path]], repeats: int) -> list[dict]:
+    """Per case, `silog replay --rate max --publish zenoh` and the plain script as whole
+    processes, alternated ``repeats`` times: the median process times and the ratio of the
+    paired runs (the script's time over the replay's: 1.0 is as fast, the target 0.9)."""
+    rows = []
+    for label, log in cases:
+        expected = len(sendings(log))
+        print(f"\nwhole process, {label}: {log.name}, {expected} messages", flush=True)
+        plain_runs, silog_runs = [], []
+        for _ in range(repeats):
+            plain_runs.append(plain_script(log, expected))
+            silog_runs.append(replay_cli(log, "max", expected))
+        for name, group in (("plain", plain_runs), ("silog", silog_runs)):
+            for run in group:
+                if run["n"] != expected:
+                    print(f"  [{name}] subscriber got {run['n']} of {expected} messages!")
+        ratio = statistics.median(
+            p["process_s"] / r["process_s"] for p, r in zip(plain_runs, silog_runs, strict=True)
+        )
+        rows.append(
+            {
+                "case": label,
+                "log": log.name,
+                "messages": expected,
+                "mb": round(sum(run["bytes"] for run in plain_runs[:1]) / 1e6, 1),
+                "plain_s": [round(run["process_s"], 3) for run in plain_runs],
+                "silog_s": [round(run["process_s"], 3) for run in silog_runs],
+                "silog_loop_s": [round(run["publisher_s"], 3) for run in silog_runs],
+                "received": {
+                    "plain": [run["n"] for run in plain_runs],
+                    "silog": [run["n"] for run in silog_runs],
+                },
+                "ratio": round(ratio, 3),
+            }
+        )
+    return rows
+
+
+def print_whole_process(rows: list[dict], cores_used: str) -> None:
+    print(
+        f"\nwhole process, max rate, to a subscriber process (median of paired runs), "
+        f"target >= {WHOLE_TARGET}"
+    )
+    print(f"{'':34}{'msgs':>7}{'MB':>8}{'plain s':>9}{'silog s':>9}{'loop s':>8}{'ratio':>7}")
+    for row in rows:
+        print(
+            f"  {row['case']:32}{row['messages']:7d}{row['mb']:8.1f}"
+            f"{statistics.median(row['plain_s']):9.3f}{statistics.median(row['silog_s']):9.3f}"
+            f"{statistics.median(row['silog_loop_s']):8.3f}{row['ratio']:7.2f}"
+            f"  {met(row['ratio'] >= WHOLE_TARGET)}"
+        )
+    print(
+        "(plain s: bench/plain_replay.py, the mcap reader and a reliable BLOCK put per message;\n"
+        " silog s: `silog replay --rate max --publish zenoh`; both from process start to exit,\n"
+        " subscriber matched first in both; loop s: the replay's own wall_s; ratio: plain s over\n"
+        f" silog s of the same repeat, the median; {cores_used})"
+    )
 
 
 def read_only(log: Path) -> dict:
@@ -538,6 +620,15 @@ def main() -> None:
     parser.add_argument("--small-copies", type=int, default=5, help="the small log, repeated")
     parser.add_argument("--real-copies", type=int, default=3, help="the real-size log, repeated")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--whole-frames", type=int, default=100, help="the whole-process real-size log, 972x1079"
+    )
+    parser.add_argument(
+        "--whole-only",
+        action="store_true",
+        help="only the whole-process rows: silog replay against the plain script",
+    )
+    parser.add_argument("--json", type=Path, help="also write the whole-process rows here")
     parser.add_argument("--schedule-s", type=float, default=30.0, help="length of the 1.0 runs")
     parser.add_argument("--work", type=Path, default=ROOT / "bench_out" / "replay")
     parser.add_argument(
@@ -548,6 +639,21 @@ def main() -> None:
     args = parser.parse_args()
 
     small = make_log(args.work, "small", args.small_frames, (160, 178), 0.0)
+    # One real-size sequence as `silog synth wod --frames N --image-size 972x1079
+    # --sensor-noise 12` and `silog convert wod` make it, not repeated: what a user replays.
+    whole_real = make_log(args.work, "real", args.whole_frames, (972, 1079), SENSOR_NOISE)
+    whole_cases = [
+        ("small msgs + 160x178 images", small),
+        ("real-size 972x1079 images", whole_real),
+    ]
+    with cores_apart(not args.shared_cores) as cores_used:
+        whole_rows = whole_process_rows(whole_cases, args.repeats)
+    print_whole_process(whole_rows, cores_used)
+    if args.json:
+        args.json.write_text(json.dumps({"whole_process": whole_rows}, indent=2) + "\n")
+    if args.whole_only:
+        return
+
     real = make_log(args.work, "real", args.real_frames, (972, 1079), SENSOR_NOISE)
     small = repeated_log(small, args.small_copies)
     real = repeated_log(real, args.real_copies)
