@@ -2,7 +2,14 @@
 side with a bare Zenoh put loop of the same payloads in the same run, and its schedule error.
 
     .venv/bin/python bench/replay.py [--small-frames 999] [--real-frames 200] [--repeats 3]
-                                       [--shared-cores]
+                                       [--shared-cores] [--whole-frames 100] [--whole-only]
+                                       [--json FILE]
+
+First, whole processes: `silog replay --rate max --publish zenoh` against bench/plain_replay.py
+(the mcap library's reader and a reliable, BLOCK put per message, what a user would run
+instead), each from start to exit, on the small-message log and on one real-size sequence
+(--whole-frames, not repeated), with the ratio (target >= 0.9); --json writes these rows;
+--whole-only stops there. Then the rest.
 
 Prints, for a log of many small messages with default-size synthetic images and for one with
 real-size images (~2 MB a frame, like WOD-E2E), each repeated back to back (--small-copies,
