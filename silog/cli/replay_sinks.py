@@ -6,7 +6,6 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,14 +23,6 @@ if TYPE_CHECKING:
 
 # (topic, schema, message encoding) of a channel to publish.
 Channel = tuple[str, Any, str]
-
-# How long the sink stays up after the last put. Not for the puts: closing a Zenoh 1.x session
-# drains its transmission queues (each link's TX task writes every queued batch before the link
-# closes), and nothing put is lost without this wait. It is for whoever joined at the end: a
-# recorder subscribes, then asks @schemas, @latched and @metadata, and a short replay is over
-# before those queries arrive; a subscriber acknowledges nothing, and a get or liveliness query
-# reaches only peers that declared a queryable or token, so no signal says they are done.
-LINGER_S = 0.5
 
 
 class NullSink:
@@ -127,7 +118,7 @@ def zenoh_transport(
                 clock_period_ns=clock_period_ns,
                 sources=sources,
             )
-        resources.callback(close_transport, sink)
+        resources.callback(close_transport, sink, session)
         # Every channel up front, so subscribers (and ROS 2 nodes) see the whole graph before
         # the first message.
         for topic, schema, encoding in declared:
@@ -145,8 +136,15 @@ def zenoh_transport(
     return sink, reported
 
 
-def close_transport(transport: Any) -> None:
-    time.sleep(LINGER_S)  # late joiners' queries still get answers
+def close_transport(transport: Any, session: Any) -> None:
+    """Undeclare the sink once no recorder is still joining (asking the queryables it is
+    about to undeclare). The puts need no wait: closing a Zenoh 1.x session, next, drains its
+    transmission queues (each link's TX task writes every queued batch before the link
+    closes), so it returns when the last puts are on the wire."""
+    from silog.replay.joining import wait_joiners
+
+    if not wait_joiners(session):
+        err.print("[yellow]a recorder was still joining when the replay ended[/]")
     transport.close()
 
 

@@ -33,6 +33,7 @@ import numpy as np
 import zenoh
 
 from silog.logformat.log_writer import LogWriter
+from silog.replay.joining import joining_token
 
 LATCHED_GRACE_S = 0.5
 
@@ -188,6 +189,7 @@ class Receiver:
         # arrives before the prefix is known waits here (key, attachment, payload).
         self._prefix: str | None = None
         self._early: list[tuple[str, bytes | None, bytes]] = []
+        joining = joining_token(session)
         self._subscriber = session.declare_subscriber(key_expr, self._on_sample)
         self._replays = wait_for_replays(session, key_expr, join_timeout_s)
         with self._lock:
@@ -210,6 +212,8 @@ class Receiver:
         self._forget = threading.Timer(LATCHED_GRACE_S, self._forget_latched)
         self._forget.daemon = True
         self._forget.start()
+        self.sources = self.source_logs()  # asked now: the replay may be gone by the end
+        joining.undeclare()
 
     @property
     def prefix(self) -> str:
@@ -309,7 +313,7 @@ def record(
     messages and of those missing (gaps in a topic's sequence numbers)."""
     receiver = Receiver(session, key_expr, prefix=prefix)
     schemas = dict(receiver.schemas)
-    sources = receiver.source_logs()  # asked now: the replay may be gone by the end
+    sources = receiver.sources
     names: dict[str, str] = {}  # topic -> schema name of its registered channel
     count = 0
     try:
