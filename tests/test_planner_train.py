@@ -267,6 +267,21 @@ def test_the_scene_intent_prior_weighs_the_perception_in_the_intent_name(
     assert perception != text_only
 
 
+def test_temperature_zero_plans_do_not_depend_on_the_noise_seed(
+    clips: ClipArrays, teacher: Path
+) -> None:
+    checkpoint = load_checkpoint(teacher)
+
+    def trajectories(temperature: float, seed: int) -> np.ndarray:
+        settings = PlanSettings.from_checkpoint(checkpoint, temperature=temperature, seed=seed)
+        return np.stack(
+            [p.trajectory for p in StreamingPlanner(checkpoint, settings).plan_log(clips, 0)]
+        )
+
+    np.testing.assert_array_equal(trajectories(0.0, 0), trajectories(0.0, 1))
+    assert not np.allclose(trajectories(1.0, 0), trajectories(1.0, 1))
+
+
 def test_distill_never_compares_on_logs_it_trained_on(logs: Path, teacher: Path) -> None:
     train_log = load_checkpoint(teacher).stats["train_logs"][0]
     result = run_silog(

@@ -443,6 +443,7 @@ def open_plan_run(
                 "preset": loaded.preset,
                 "denoise_steps": settings.denoise_steps,
                 "temperature": settings.temperature,
+                "scene_intent_prior": settings.scene_intent_prior,
                 **config_extra,
             },
             guidance_scale=settings.guidance_scale,
@@ -504,6 +505,13 @@ def _finite(value: float | None) -> float | None:
     help="Scale of the starting noise; 0 plans the most likely trajectory, 1 samples "
     "(default: the checkpoint's).",
 )
+@click.option(
+    "--scene-intent-prior",
+    type=click.FloatRange(0, 100),
+    callback=lambda _ctx, _param, value: _finite(value),
+    help="Weight of the scene-intent head (cameras and past states) in choosing the intent "
+    "name; 0: the chain of thought alone (default: the checkpoint's).",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
 @cache_option
 @device_option
@@ -520,6 +528,7 @@ def plan(
     guidance_scale: float | None,
     steps: int | None,
     temperature: float | None,
+    scene_intent_prior: float | None,
     seed: int,
     cache_dir: Path,
     device: str | None,
@@ -543,6 +552,7 @@ def plan(
         guidance_scale=guidance_scale,
         denoise_steps=steps,
         temperature=temperature,
+        scene_intent_prior=scene_intent_prior,
         distilled=distilled,
         forced_intent=forced_intent,
         sweep=intent_sweep,
