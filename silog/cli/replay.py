@@ -109,10 +109,16 @@ def _windows_on(windows_file: Path, logs: tuple[Path, ...]) -> list[Window]:
 )
 @click.option(
     "--publish",
-    type=click.Choice(["none", "zenoh"]),
+    type=click.Choice(["none", "zenoh", "foxglove"]),
     default="none",
     show_default=True,
-    help="Where messages go; none only schedules them.",
+    help="Where messages go: Zenoh, a Foxglove WebSocket server on 127.0.0.1 (open "
+    "ws://127.0.0.1:PORT in Foxglove or Lichtblick), or none: only scheduled.",
+)
+@click.option(
+    "--foxglove-port",
+    type=click.IntRange(min=0, max=65535),
+    help="Port of the --publish foxglove server (default 8765; 0: any free one).",
 )
 @click.option("--key-prefix", help="Zenoh key prefix (default silog/<first log's name>).")
 @click.option(
@@ -171,6 +177,7 @@ def replay(
     paused: bool,
     clock_hz: float | None,
     publish: str,
+    foxglove_port: int | None,
     key_prefix: str | None,
     ros2: bool,
     domain: int | None,
@@ -220,6 +227,10 @@ def replay(
         fail(str(exc))
     if plan != (checkpoint is not None):
         fail("--plan and --checkpoint go together", EXIT_USAGE)
+    if foxglove_port is not None and publish != "foxglove":
+        fail("--foxglove-port needs --publish foxglove", EXIT_USAGE)
+    if publish == "foxglove" and (ros2 or key_prefix):
+        fail("--ros2 and --key-prefix are Zenoh's: not with --publish foxglove", EXIT_USAGE)
     ros2_settings = sinks.ros2_settings(ros2, domain, ros2_namespace, ros2_node_name, best_effort)
     if ros2_settings is not None:
         if key_prefix:
@@ -242,7 +253,7 @@ def replay(
     try:  # a range that holds nothing, or a window on a log that is not there, fails up front
         segments = plan_segments(list(logs), options)
         channels = (
-            sinks.channels(list(summaries.values()), topic_filter) if publish == "zenoh" else []
+            sinks.channels(list(summaries.values()), topic_filter) if publish != "none" else []
         )
     except ReplayRangeError as exc:
         fail(str(exc), EXIT_USAGE)
@@ -273,6 +284,15 @@ def replay(
                 wait_subscribers=wait_subscribers,
                 stop=stop,
                 sources=[(path.name, summary.metadata) for path, summary in summaries.items()],
+            )
+        elif publish == "foxglove":
+            sink = sinks.foxglove_transport(
+                resources,
+                channels,
+                port=foxglove_port,
+                clock_period_ns=clock_period_ns,
+                wait_subscribers=wait_subscribers,
+                stop=stop,
             )
         planning = None
         transport = sink

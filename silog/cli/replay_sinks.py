@@ -1,5 +1,6 @@
 """Where `silog replay` sends its messages: nowhere (only scheduled), a Zenoh publisher per
-topic, a ROS 2 node on rmw_zenoh keys, and the live planner in front of any of them."""
+topic, a ROS 2 node on rmw_zenoh keys, a Foxglove WebSocket server, and the live planner in
+front of any of them."""
 
 from __future__ import annotations
 
@@ -134,6 +135,37 @@ def zenoh_transport(
     if not waited and not stop.is_set():
         err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
     return sink, reported
+
+
+def foxglove_transport(
+    resources: contextlib.ExitStack,
+    declared: list[Channel],
+    *,
+    port: int | None,
+    clock_period_ns: int | None,
+    wait_subscribers: float,
+    stop: threading.Event,
+) -> Any:
+    """The Foxglove WebSocket server with every channel advertised up front, once a client
+    subscribes to each or ``wait_subscribers`` is over; it stops with ``resources``."""
+    from silog.replay.foxglove_sink import DEFAULT_PORT, HOST, FoxgloveSink
+
+    port = DEFAULT_PORT if port is None else port
+    try:
+        sink = FoxgloveSink(port, clock_period_ns=clock_period_ns)
+    except RuntimeError as exc:  # the SDK's error for a port in use
+        fail(f"cannot start the Foxglove server on {HOST}:{port}: {exc}")
+    resources.callback(sink.close)
+    for topic, schema, encoding in declared:
+        sink.declare(topic, schema, encoding)
+    err.print(
+        f"serving {len(declared)} topics to Foxglove on ws://{HOST}:{sink.port}",
+        highlight=False,
+    )
+    waited = sink.wait_for_subscribers(wait_subscribers, stop.is_set) if wait_subscribers else True
+    if not waited and not stop.is_set():
+        err.print("[yellow]not every topic has a subscriber yet; playing anyway[/]")
+    return sink
 
 
 def close_transport(transport: Any, session: Any) -> None:
