@@ -17,7 +17,7 @@ from mcap.records import Channel, Message, Schema
 from silog.logformat.messages import schema_text, serialize
 from silog.planner.dataset import CLIP_TOPICS, clip_from_messages
 from silog.planner.inference import StreamingPlanner
-from silog.planner.plan_log import PlanRunInfo, plan_messages
+from silog.planner.plan_log import PlanRunInfo, plan_messages, plan_topics
 from silog.planner.results import ClipPlan
 from silog.replay.player import Send, Sink, send_nothing
 from silog.replay.source import LogMessage
@@ -25,6 +25,18 @@ from silog.schema_decoder import SchemaDecoder
 
 # Channel ids of the plan topics, far from any a log's own writer hands out.
 _FIRST_PLAN_CHANNEL = 1 << 15
+
+
+def plan_schema(typename: str, number: int = 0) -> Schema:
+    return Schema(id=number, data=schema_text(typename).encode(), encoding="ros2msg", name=typename)
+
+
+def plan_channels(run: str) -> list[tuple[str, Schema, str]]:
+    """(topic, schema, message encoding) of the channels a live plan run sends on (a replay
+    plans without the intent sweep), for a sink to declare before the first clip: a Foxglove
+    client subscribes to a channel only once it is advertised, and would miss its first
+    message otherwise."""
+    return [(topic, plan_schema(typename), "cdr") for topic, typename in plan_topics(run)]
 
 
 @dataclass
@@ -124,9 +136,7 @@ class PlanningSink:
         found = self._channels.get(topic)
         if found is None:
             number = _FIRST_PLAN_CHANNEL + len(self._channels)
-            schema = Schema(
-                id=number, data=schema_text(typename).encode(), encoding="ros2msg", name=typename
-            )
+            schema = plan_schema(typename, number)
             channel = Channel(
                 id=number, topic=topic, message_encoding="cdr", metadata={}, schema_id=number
             )

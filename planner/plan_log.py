@@ -144,11 +144,7 @@ def plan_messages(plan: ClipPlan, info: PlanRunInfo) -> list[tuple[str, str, obj
         parse_ok=plan.parse_ok,
         reasonless=is_reasonless(plan.cot_text),
     )
-    messages: list[tuple[str, str, object]] = [
-        (topics.plan_trajectory_topic(info.run), topics.PLAN_TRAJECTORY_TYPE, planned),
-        (topics.plan_path_topic(info.run), topics.PLAN_PATH_TYPE, path),
-        (topics.plan_reasoning_topic(info.run), topics.PLAN_REASONING_TYPE, reasoning),
-    ]
+    made: list[object] = [planned, path, reasoning]
     if plan.sweep is not None:
         sweep = _points(plan.sweep, (len(INTENTS), FUTURE_STEPS, 2), "sweep", plan)
         message = message_class(topics.PLAN_SWEEP_TYPE)(
@@ -160,8 +156,22 @@ def plan_messages(plan: ClipPlan, info: PlanRunInfo) -> list[tuple[str, str, obj
             intents=list(INTENTS),
             trajectories=[_ego_trajectory(points, t) for points in sweep],
         )
-        messages.append((topics.plan_sweep_topic(info.run), topics.PLAN_SWEEP_TYPE, message))
-    return messages
+        made.append(message)
+    channels = plan_topics(info.run, sweep=plan.sweep is not None)
+    return [(topic, typename, m) for (topic, typename), m in zip(channels, made, strict=True)]
+
+
+def plan_topics(run: str, *, sweep: bool = False) -> list[tuple[str, str]]:
+    """(topic, typename) of a run's plan channels, in plan_messages' order: a replay
+    advertises them before the first clip is planned."""
+    found = [
+        (topics.plan_trajectory_topic(run), topics.PLAN_TRAJECTORY_TYPE),
+        (topics.plan_path_topic(run), topics.PLAN_PATH_TYPE),
+        (topics.plan_reasoning_topic(run), topics.PLAN_REASONING_TYPE),
+    ]
+    if sweep:
+        found.append((topics.plan_sweep_topic(run), topics.PLAN_SWEEP_TYPE))
+    return found
 
 
 def is_reasonless(cot_text: str) -> bool:

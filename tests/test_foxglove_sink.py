@@ -5,11 +5,12 @@ schema, every message's stored bytes at its log time, and the latched topics for
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import struct
 import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,8 +18,11 @@ import pytest
 import websockets
 from mcap.reader import make_reader
 
+from silog.logformat.messages import schema_text
+from silog.planner.plan_log import plan_topics
 from silog.replay.zenoh_config import free_loopback_port
 from silog.schema_decoder import SchemaDecoder
+from tests.hostile_builders import tiny_checkpoint
 from tests.replay_helpers import SILOG, make_log
 
 # The SDK speaks the protocol as foxglove.sdk.v1 (foxglove.websocket.v1 by its newer name).
@@ -41,15 +45,22 @@ def log_messages(path: Path) -> list[tuple[str, int, bytes]]:
         ]
 
 
-def start_replay(log: Path, port: int, *extra: str) -> subprocess.Popen[str]:
-    """`silog replay` serving Foxglove on ``port``, playing once a client subscribes to all."""
+@contextlib.contextmanager
+def replaying(log: Path, port: int, *extra: str) -> Iterator[subprocess.Popen[str]]:
+    """`silog replay` serving Foxglove on ``port``, playing once a client subscribes to every
+    channel; killed on the way out if it is still running."""
     serving = ("--publish", "foxglove", "--foxglove-port", str(port), "--wait-subscribers", "60")
-    return subprocess.Popen(
+    replay = subprocess.Popen(
         [*SILOG, "replay", str(log), *serving, "--json", *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+    try:
+        yield replay
+    finally:
+        replay.kill()
+        replay.wait()
 
 
 @dataclass
@@ -110,10 +121,45 @@ async def watch(
             watcher.got.append((watcher.topics[subscription], stamp, frame[13:]))
 
 
+def by_topic(messages: list[tuple[str, int, bytes]]) -> dict[str, list[tuple[int, bytes]]]:
+    found: dict[str, list[tuple[int, bytes]]] = {}
+    for topic, stamp, data in messages:
+        found.setdefault(topic, []).append((stamp, data))
+    return found
+
+
+def assert_every_channel_as_stored(log: Path, watcher: Watcher) -> None:
+    """Every channel of ``log`` advertised with its schema as stored, as CDR."""
+    with log.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    advertised = {c["topic"]: c for c in watcher.channels.values()}
+    for channel in summary.channels.values():
+        schema = summary.schemas[channel.schema_id]
+        assert advertised[channel.topic]["encoding"] == "cdr"
+        assert advertised[channel.topic]["schemaEncoding"] == "ros2msg"
+        assert advertised[channel.topic]["schemaName"] == schema.name
+        assert advertised[channel.topic]["schema"] == schema.data.decode()
+
+
+def assert_every_message_decodes(watcher: Watcher) -> None:
+    """Each message deserializes with the schema its channel was advertised with."""
+    decoder = SchemaDecoder()
+    advertised = {c["topic"]: c for c in watcher.channels.values()}
+    for topic, _, data in watcher.got:
+        channel = advertised[topic]
+        assert decoder.decode(channel["schemaName"], channel["schema"], data) is not None
+
+
+def finished(replay: subprocess.Popen[str]) -> str:
+    """The replay's --json report, once it ended well."""
+    out, said = replay.communicate(timeout=120)
+    assert replay.returncode == 0, said
+    return out
+
+
 def test_a_foxglove_client_gets_every_message_as_stored(log: Path) -> None:
     expected = log_messages(log)
     port = free_loopback_port()
-    replay = start_replay(log, port, "--rate", "0.25")
     early, late = Watcher(), Watcher()
 
     async def both() -> None:
@@ -130,47 +176,49 @@ def test_a_foxglove_client_gets_every_message_as_stored(log: Path) -> None:
         )
         await first
 
-    try:
+    with replaying(log, port, "--rate", "0.25") as replay:
         asyncio.run(both())
-        out, said = replay.communicate(timeout=60)
-    finally:
-        replay.kill()
-    assert replay.returncode == 0, said
+        out = finished(replay)
     print(f"foxglove client: {len(early.got)} messages received / {len(expected)} in the log")
-
-    # Every channel, advertised with the schema as stored and CDR.
-    with log.open("rb") as stream:
-        summary = make_reader(stream).get_summary()
-    stored = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
-    advertised = {c["topic"]: c for c in early.channels.values()}
-    assert advertised.keys() == stored.keys()
-    for topic, schema in stored.items():
-        assert advertised[topic]["encoding"] == "cdr"
-        assert advertised[topic]["schemaEncoding"] == "ros2msg"
-        assert advertised[topic]["schemaName"] == schema.name
-        assert advertised[topic]["schema"] == schema.data.decode()
-
+    assert {c["topic"] for c in early.channels.values()} == {t for t, _, _ in expected}
+    assert_every_channel_as_stored(log, early)
     # Every message once, its bytes unchanged, at its log time, in the log's order per topic.
-    def by_topic(messages: list[tuple[str, int, bytes]]) -> dict[str, list[tuple[int, bytes]]]:
-        found: dict[str, list[tuple[int, bytes]]] = {}
-        for topic, stamp, data in messages:
-            found.setdefault(topic, []).append((stamp, data))
-        return found
-
     assert len(early.got) == len(expected)
     assert by_topic(early.got) == by_topic(expected)
     assert json.loads(out)["messages"] == len(expected)
-
-    decoder = SchemaDecoder()
-    for topic, _, data in early.got:
-        channel = advertised[topic]
-        assert decoder.decode(channel["schemaName"], channel["schema"], data) is not None
-
+    assert_every_message_decodes(early)
     # The late joiner gets the /tf_static sent before it came, the early one no second copy.
     tf_static = [data for topic, _, data in expected if topic == "/tf_static"]
     assert [d for t, _, d in late.got if t == "/tf_static"] == tf_static
     assert early.count("/tf_static") == 1
-    assert {t for t, _, _ in late.got} <= {t for t in stored if t.endswith(LATCHED)}
+    assert all(t.endswith(LATCHED) for t, _, _ in late.got)
+
+
+def test_the_planners_channels_reach_a_foxglove_client(log: Path, tmp_path: Path) -> None:
+    checkpoint = tiny_checkpoint(tmp_path / "planner", max_text_tokens=8, denoise_steps=2)
+    expected = log_messages(log)
+    clip_times = [t for topic, t, _ in expected if topic == "/label/clip"]
+    plan_count = len(plan_topics("fox")) * len(clip_times)
+    port = free_loopback_port()
+    planning = ("--plan", "--checkpoint", str(checkpoint), "--run", "fox", "--device", "cpu")
+    watcher = Watcher()
+    total = len(expected) + plan_count
+    with replaying(log, port, *planning) as replay:
+        asyncio.run(watch(port, watcher, lambda _: True, lambda: len(watcher.got) >= total))
+        out = finished(replay)
+    plans = [m for m in watcher.got if m[0].startswith("/plan/fox/")]
+    print(f"foxglove client: {len(plans)} plan messages received / {plan_count} planned")
+    assert json.loads(out)["plan"]["clips"] == len(clip_times)
+    assert by_topic([m for m in watcher.got if m not in plans]) == by_topic(expected)
+    advertised = {c["topic"]: c for c in watcher.channels.values()}
+    for topic, typename in plan_topics("fox"):
+        assert advertised[topic]["encoding"] == "cdr"
+        assert advertised[topic]["schemaEncoding"] == "ros2msg"
+        assert advertised[topic]["schemaName"] == typename
+        assert advertised[topic]["schema"] == schema_text(typename)
+        # One plan per clip, at the clip's log time.
+        assert [stamp for t, stamp, _ in plans if t == topic] == clip_times
+    assert_every_message_decodes(watcher)
 
 
 def test_the_port_needs_foxglove(log: Path) -> None:

@@ -259,6 +259,8 @@ def replay(
         fail(str(exc), EXIT_USAGE)
     except LogError as exc:
         fail(str(exc))
+    if plan and publish != "none":  # before the first clip, so that no subscriber misses it
+        channels += sinks.plan_channels(run_name)
     prefix = None
     if publish == "zenoh" and ros2_settings is None:
         prefix = checked_key_prefix(key_prefix, logs[0], [topic for topic, _, _ in channels])

@@ -240,6 +240,17 @@ def with_clip_topics(topic_filter: TopicFilter) -> TopicFilter:
     return replace(topic_filter, always=frozenset(CLIP_TOPICS))
 
 
+def plan_channels(run_name: str) -> list[Channel]:
+    """The live plan run's channels, declared with the log's before the replay starts."""
+    from silog.logformat.topics import InvalidRunName
+    from silog.planner.live import plan_channels
+
+    try:
+        return plan_channels(run_name)
+    except InvalidRunName as exc:
+        fail(str(exc), EXIT_USAGE)
+
+
 def planning_sink(
     sink: Any,
     checkpoint: Path,
