@@ -221,6 +221,24 @@ def test_the_planners_channels_reach_a_foxglove_client(log: Path, tmp_path: Path
     assert_every_message_decodes(watcher)
 
 
+def test_clock_is_advertised_up_front_and_ticks_in_log_time(log: Path) -> None:
+    port = free_loopback_port()
+    watcher = Watcher()
+    only = ("--topics", "^/ego/state$", "--clock", "10", "--rate", "4")
+    with replaying(log, port, *only) as replay:
+        asyncio.run(watch(port, watcher, lambda _: True, lambda: watcher.count("/ego/state") >= 10))
+        finished(replay)
+    assert {c["topic"] for c in watcher.channels.values()} == {"/ego/state", "/clock"}
+    clock = [(stamp, data) for topic, stamp, data in watcher.got if topic == "/clock"]
+    frames = [stamp for topic, stamp, _ in watcher.got if topic == "/ego/state"]
+    assert [stamp for stamp, _ in clock] == frames  # 10 Hz of log time: one per frame
+    decoder = SchemaDecoder()
+    schema = next(c for c in watcher.channels.values() if c["topic"] == "/clock")
+    for stamp, data in clock:
+        tick = decoder.decode(schema["schemaName"], schema["schema"], data).clock
+        assert tick.sec * 10**9 + tick.nanosec == stamp
+
+
 def test_the_port_needs_foxglove(log: Path) -> None:
     result = subprocess.run(
         [*SILOG, "replay", str(log), "--foxglove-port", "9"], capture_output=True, text=True

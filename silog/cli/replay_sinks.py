@@ -152,12 +152,10 @@ def foxglove_transport(
 
     port = DEFAULT_PORT if port is None else port
     try:
-        sink = FoxgloveSink(port, clock_period_ns=clock_period_ns)
+        sink = FoxgloveSink(declared, port, clock_period_ns=clock_period_ns)
     except RuntimeError as exc:  # the SDK's error for a port in use
         fail(f"cannot start the Foxglove server on {HOST}:{port}: {exc}")
     resources.callback(sink.close)
-    for topic, schema, encoding in declared:
-        sink.declare(topic, schema, encoding)
     err.print(
         f"serving {len(declared)} topics to Foxglove on ws://{HOST}:{sink.port}",
         highlight=False,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import foxglove
 from foxglove.websocket import ChannelView, Client
@@ -42,8 +42,15 @@ class FoxgloveSink:
     # The server drops a slow client's oldest messages without telling the sender.
     drops_known = False
 
-    def __init__(self, port: int = DEFAULT_PORT, *, clock_period_ns: int | None = None) -> None:
-        """Start the server on ``port`` (0: any free one, read back as ``self.port``)."""
+    def __init__(
+        self,
+        channels: Sequence[tuple[str, Schema | None, str]],
+        port: int = DEFAULT_PORT,
+        *,
+        clock_period_ns: int | None = None,
+    ) -> None:
+        """Start the server on ``port`` (0: any free one, read back as ``self.port``) with
+        ``channels`` (topic, schema, message encoding) advertised from the start."""
         self._context = foxglove.Context()  # not the SDK's global one: only this replay's channels
         self._channels: dict[str, foxglove.Channel] = {}
         # channel id -> (channel, data, log time) of the last message on a latched topic
@@ -52,6 +59,13 @@ class FoxgloveSink:
         self._lock = threading.Lock()
         self.clock_period_ns = clock_period_ns
         self._last_clock: int | None = None
+        # Every channel before the server starts: one added while a client is connecting can
+        # be advertised to it and still be refused as unknown when it subscribes (SDK 0.30.3,
+        # in one run of three here).
+        for topic, schema, encoding in channels:
+            self.declare(topic, schema, encoding)
+        if clock_period_ns is not None:
+            self.declare(CLOCK_TOPIC, clock_schema(), "cdr")
         self._server = foxglove.start_server(
             name="silog replay",
             host=HOST,
@@ -90,7 +104,8 @@ class FoxgloveSink:
             return True
 
         def send_latched(item: LogMessage) -> bool:
-            with self._lock:  # before the send: a client subscribing meanwhile gets it either way
+            # Stored before the send: a client subscribing meanwhile may get it twice, never not.
+            with self._lock:
                 self._latched[channel.id()] = (channel, item.data, item.log_time)
             log(item.data, item.log_time)
             return True
@@ -104,8 +119,7 @@ class FoxgloveSink:
         if not clock_due(self._last_clock, log_time, self.clock_period_ns):
             return
         self._last_clock = log_time
-        channel = self.declare(CLOCK_TOPIC, clock_schema(), "cdr")
-        channel.base.log(clock_cdr(log_time), log_time)
+        self._channels[CLOCK_TOPIC].base.log(clock_cdr(log_time), log_time)
 
     # foxglove.websocket.ServerListener, called on the server's threads.
     def on_subscribe(self, client: Client, channel: ChannelView) -> None:
