@@ -9,6 +9,7 @@ import contextlib
 import json
 import struct
 import subprocess
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -17,9 +18,12 @@ from pathlib import Path
 import pytest
 import websockets
 from mcap.reader import make_reader
+from mcap.records import Channel, Schema
 
 from silog.logformat.messages import schema_text
 from silog.planner.plan_log import plan_topics
+from silog.replay.foxglove_sink import FoxgloveSink
+from silog.replay.source import LogMessage
 from silog.replay.zenoh_config import free_loopback_port
 from silog.schema_decoder import SchemaDecoder
 from tests.hostile_builders import tiny_checkpoint
@@ -237,6 +241,30 @@ def test_clock_is_advertised_up_front_and_ticks_in_log_time(log: Path) -> None:
     for stamp, data in clock:
         tick = decoder.decode(schema["schemaName"], schema["schema"], data).clock
         assert tick.sec * 10**9 + tick.nanosec == stamp
+
+
+def test_the_end_of_a_replay_still_reaches_a_subscribed_client() -> None:
+    """The server forgets what it has queued when it stops: closing the sink waits for the
+    client (here, until it leaves with every message)."""
+    count, size = 400, 100_000  # 40 MB: more than the socket buffers take at once
+    schema = Schema(id=1, name="std_msgs/msg/UInt8MultiArray", encoding="ros2msg", data=b"")
+    channel = Channel(id=1, topic="/big", message_encoding="cdr", metadata={}, schema_id=1)
+    sink = FoxgloveSink([("/big", schema, "cdr")], 0)
+    watcher = Watcher()
+    client = threading.Thread(
+        target=asyncio.run,
+        args=(watch(sink.port, watcher, lambda _: True, lambda: len(watcher.got) >= count),),
+    )
+    client.start()
+    assert sink.wait_for_subscribers(30)
+    first = LogMessage(0, 0, 0, schema, channel, bytes(size), 0, 0)
+    send = sink.sender(first)
+    for number in range(count):
+        send(first._replace(log_time=number, sequence=number))
+    sink.close()
+    client.join(timeout=60)
+    print(f"after close: {len(watcher.got)} messages received / {count} sent")
+    assert [stamp for _, stamp, _ in watcher.got] == list(range(count))
 
 
 def test_the_port_needs_foxglove(log: Path) -> None:
