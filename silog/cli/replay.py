@@ -196,8 +196,9 @@ def replay(
     device: str | None,
     as_json: bool,
 ) -> None:
-    """Replay logs in log-time order on a monotonic schedule, optionally onto Zenoh, and
-    report the timing fidelity. Control it live through <prefix>/@control."""
+    """Replay logs in log-time order on a monotonic schedule, optionally onto Zenoh or to
+    Foxglove, and report the timing fidelity. Control it live through <prefix>/@control (Zenoh)
+    or the keys on a terminal."""
     from silog.log_reader import LogError
     from silog.replay.clock import ReplayClock
     from silog.replay.player import ReplayOptions, ReplayRangeError, plan_segments
