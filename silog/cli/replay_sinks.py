@@ -11,8 +11,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rich.markup import escape
-
 from silog.cli.common import EXIT_USAGE, err, fail, zenoh_session
 from silog.cli.zenoh_keys import zenoh_errors
 
@@ -180,6 +178,8 @@ def close_transport(transport: Any, session: Any) -> None:
 
 def print_ros2_graph(sink: Any, settings: Ros2Settings, zenoh_settings: ZenohSettings) -> None:
     """What a --ros2 replay publishes, and the channels that cannot be ROS 2 topics."""
+    from rich.markup import escape  # here: `silog echo --help` must not import rich
+
     for topic, reason in sink.skipped.items():
         err.print(f"[yellow]not publishing {topic}: {reason}[/]")
     node = settings.namespace.rstrip("/") + "/" + settings.node_name
@@ -197,6 +197,8 @@ def watch_reach(
 ) -> None:
     """A warning, a few seconds in, when the session has reached no router and no peer; the
     watch ends before the session closes."""
+    from rich.markup import escape
+
     from silog.replay.reach import REACH_TIMEOUT_S, ReachWatch, reaches_anyone
 
     def warn() -> None:
