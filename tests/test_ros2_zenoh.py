@@ -154,12 +154,15 @@ def subscribe(args: argparse.Namespace) -> dict[str, Any]:
     queried: list[str] = []
     last_count, last_change = 0, time.monotonic()
     while time.monotonic() < deadline:
-        if first.is_set() and not queried:
+        with lock:
+            count = sum(origin == "live" for origin, *_ in samples)
+            live_tokens = {key for kind, key in tokens if kind == "PUT"}
+        # Asked again until the answer holds every token seen live: through a router a token's
+        # declaration can reach the subscriber before the router answers queries with it.
+        if first.is_set() and not live_tokens <= set(queried):
             queried = [
                 str(r.ok.key_expr) for r in session.liveliness().get(lv_key, timeout=2) if r.ok
             ]
-        with lock:
-            count = sum(origin == "live" for origin, *_ in samples)
         if count != last_count:
             last_count, last_change = count, time.monotonic()
         if args.expect and count >= args.expect and queried:
