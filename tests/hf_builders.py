@@ -55,15 +55,21 @@ def _tokenizer(specials: tuple[str, ...]):  # -> PreTrainedTokenizerFast
     )
 
 
+# Every family's language model: 2 layers of width HIDDEN.
+TEXT_SIZES: dict[str, object] = {
+    "vocab_size": TEXT_VOCAB,
+    "hidden_size": HIDDEN,
+    "intermediate_size": 128,
+    "num_hidden_layers": 2,
+    "num_attention_heads": 4,
+    "num_key_value_heads": 2,
+    "max_position_embeddings": 512,
+}
+
+
 def _qwen_text(**extra: object) -> dict[str, object]:
     return {
-        "vocab_size": TEXT_VOCAB,
-        "hidden_size": HIDDEN,
-        "intermediate_size": 128,
-        "num_hidden_layers": 2,
-        "num_attention_heads": 4,
-        "num_key_value_heads": 2,
-        "max_position_embeddings": 512,
+        **TEXT_SIZES,
         "rope_parameters": {
             "rope_type": "default",
             "rope_theta": 10000.0,
@@ -179,16 +185,7 @@ def _build_idefics_like(folder: Path, seed: int, family: str) -> Path:
             "image_size": 32,
             "patch_size": 8,
         },
-        text_config={
-            "model_type": "llama",
-            "vocab_size": TEXT_VOCAB,
-            "hidden_size": HIDDEN,
-            "intermediate_size": 128,
-            "num_hidden_layers": 2,
-            "num_attention_heads": 4,
-            "num_key_value_heads": 2,
-            "max_position_embeddings": 512,
-        },
+        text_config={"model_type": "llama", **TEXT_SIZES},
         scale_factor=2,
         image_token_id=tokenizer.convert_tokens_to_ids("<image>"),
     )

@@ -106,6 +106,19 @@ def log_schemas(log: Path) -> dict[str, str]:
     return {s.name: s.data.decode() for s in summary.schemas.values()}
 
 
+def play_ros2(log: Path, endpoint: str) -> subprocess.CompletedProcess[str]:
+    """``silog replay LOG --ros2`` connected to ``endpoint``, once its subscribers are there."""
+    command = [*SILOG, "replay", str(log), "--ros2", "--connect", endpoint, "--json"]
+    return subprocess.run(
+        [*command, "--wait-subscribers", "10", "--rate", "5"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        env={k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"},  # so domain 0
+    )
+
+
 def subscribe(args: argparse.Namespace) -> dict[str, Any]:
     if args.router:  # a node's default rmw_zenoh session behind the router
         session = open_config(session_config(args.router))
@@ -284,15 +297,7 @@ def test_a_ros2_subscriber_gets_every_message_with_rmw_zenoh_keys_and_attachment
         *f"--listen {listen} --key 0/** --log {log} --expect {total}".split()
     )
     started = time.time_ns()
-    replay = [*SILOG, "replay", str(log), "--ros2", "--connect", listen, "--json"]
-    played = subprocess.run(
-        [*replay, "--wait-subscribers", "10", "--rate", "5"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        cwd=ROOT,
-        env={k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"},  # so domain 0
-    )
+    played = play_ros2(log, listen)
     ended = time.time_ns()
     assert played.returncode == 0, played.stderr
     assert json.loads(played.stdout)["messages"] == total
@@ -387,15 +392,7 @@ def test_a_node_behind_an_rmw_zenoh_router_gets_every_message_and_token(log: Pat
         subscriber = start_subscriber(
             *f"--router {router} --key 0/** --log {log} --expect {total}".split()
         )
-        replay = [*SILOG, "replay", str(log), "--ros2", "--connect", router, "--json"]
-        played = subprocess.run(
-            [*replay, "--wait-subscribers", "10", "--rate", "5"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            cwd=ROOT,
-            env={k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"},
-        )
+        played = play_ros2(log, router)
         assert played.returncode == 0, played.stderr
         result = finish(subscriber)
         dialled_trap = json.loads(stop_rmw_zenoh(processes.pop()))

@@ -111,9 +111,7 @@ class FoxgloveSink:
             return True
 
         chosen = send_latched if topic.endswith(LATCHED_SUFFIXES) else send
-        if self.clock_period_ns is None:
-            return chosen
-        return with_clock(chosen, self._publish_clock)
+        return with_clock(chosen, self.clock_period_ns, self._publish_clock)
 
     def _publish_clock(self, log_time: int) -> None:
         if not clock_due(self._last_clock, log_time, self.clock_period_ns):

@@ -127,9 +127,7 @@ class Ros2Sink:
             return True  # with BLOCK nothing is lost; best-effort drops are counted by receivers
 
         chosen = send if entry is not None else send_nothing  # not a ROS 2 topic
-        if self.clock_period_ns is None:
-            return chosen
-        return with_clock(chosen, self._publish_clock)
+        return with_clock(chosen, self.clock_period_ns, self._publish_clock)
 
     def _put(self, entry: Ros2Topic, data: bytes) -> None:
         entry.sequence += 1

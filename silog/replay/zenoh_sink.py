@@ -58,9 +58,12 @@ def clock_due(last_clock: int | None, log_time: int, period_ns: int) -> bool:
     return last_clock is None or not 0 <= log_time - last_clock < period_ns
 
 
-def with_clock(send: Send, publish_clock: Callable[[int], None]) -> Send:
-    """``send``, with ``publish_clock(log time)`` first (it publishes /clock when one is due):
-    only a sink asked for /clock wraps its senders, so the others pay nothing per message."""
+def with_clock(send: Send, period_ns: int | None, publish_clock: Callable[[int], None]) -> Send:
+    """``send``, with ``publish_clock(log time)`` first (it publishes /clock when one is due)
+    when the sink was asked for /clock (``period_ns`` set); ``send`` itself otherwise, so the
+    others pay nothing per message."""
+    if period_ns is None:
+        return send
 
     def send_with_clock(item: LogMessage) -> bool:
         publish_clock(item.log_time)
@@ -179,9 +182,7 @@ class ZenohSink:
             return True
 
         chosen = send_latched if topic.endswith(LATCHED_SUFFIXES) else send
-        if self.clock_period_ns is None:
-            return chosen
-        return with_clock(chosen, self._publish_clock)
+        return with_clock(chosen, self.clock_period_ns, self._publish_clock)
 
     def _publish_clock(self, log_time: int) -> None:
         if not clock_due(self._last_clock, log_time, self.clock_period_ns):
